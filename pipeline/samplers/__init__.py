@@ -4,6 +4,12 @@ A sampler module defines a function ``(batch: EnvMapBatch, n: int, seed: int, **
 -> list[LightSet]`` and registers it with :func:`register`, giving its registry name, a
 one-line description and its literature reference. ``sample`` validates the request
 once for all methods, so samplers may trust their inputs.
+
+A *temporal* sampler (``temporal=True``) treats the frames of a batch as consecutive
+frames of one sequence and also takes ``previous``: the frame just before the batch as
+``(radiance (3, H, W), LightSet)`` — the LightSet this method gave that frame, labels
+included — or None at the start of a sequence. Its state is exactly that pair, so a
+resumed or distributed run that reloads frame t−1 and its lights gives the same lights.
 """
 
 from __future__ import annotations
@@ -33,22 +39,24 @@ class SamplerInfo:
     conserves_power: bool = True
     #: True when the method draws random numbers (and so takes ``seed``).
     randomised: bool = False
+    #: True when the method carries state across the frames of a sequence (takes ``previous``).
+    temporal: bool = False
 
 
 _REGISTRY: dict[str, SamplerInfo] = {}
 
 #: Modules that register samplers when imported; import order is listing order.
-_SAMPLER_MODULES = ("tmms", "median_cut", "structured", "q2tree", "hsw", "lightcuts", "fhis", "mcis", "ground_truth")
+_SAMPLER_MODULES = ("tmms", "tmms_temporal", "median_cut", "structured", "q2tree", "hsw", "lightcuts", "fhis", "mcis", "ground_truth")
 
 
 def register(name: str, description: str, reference: str, *, conserves_power: bool = True,
-             randomised: bool = False) -> Callable[[SamplerFn], SamplerFn]:
+             randomised: bool = False, temporal: bool = False) -> Callable[[SamplerFn], SamplerFn]:
     """Decorator: add a sampler function to the registry under ``name``."""
 
     def deco(fn: SamplerFn) -> SamplerFn:
         if name in _REGISTRY:
             raise RuntimeError(f"sampler {name!r} registered twice")
-        _REGISTRY[name] = SamplerInfo(name, fn, description, reference, conserves_power, randomised)
+        _REGISTRY[name] = SamplerInfo(name, fn, description, reference, conserves_power, randomised, temporal)
         return fn
 
     return deco
@@ -91,7 +99,24 @@ def _check_radiance(batch: EnvMapBatch) -> None:
             )
 
 
-def sample(envmap_batch, n: int, method: str = "tmms", seed: int = 0, **params) -> list[LightSet]:
+def _check_previous(previous, batch: EnvMapBatch, method: str):
+    """``previous`` must be None or (radiance of the batch's size, LightSet with labels)."""
+    if previous is None:
+        return None
+    try:
+        radiance, lights = previous
+    except (TypeError, ValueError):
+        raise EnvstrataError(f"{method}: previous must be (radiance, LightSet) or None") from None
+    size = (3, batch.height, batch.width)
+    if not isinstance(radiance, torch.Tensor) or tuple(radiance.shape) != size:
+        got = tuple(radiance.shape) if isinstance(radiance, torch.Tensor) else type(radiance).__name__
+        raise EnvstrataError(f"{method}: the previous frame must be a {size} radiance tensor, got {got}")
+    if not isinstance(lights, LightSet) or lights.labels is None or tuple(lights.labels.shape) != size[1:]:
+        raise EnvstrataError(f"{method}: the previous frame's lights must carry a {size[1]}x{size[2]} strata map")
+    return radiance.to(batch.radiance.device, torch.float32), lights
+
+
+def sample(envmap_batch, n: int, method: str = "tmms", seed: int = 0, previous=None, **params) -> list[LightSet]:
     """Sample ``n`` directional lights from each frame of ``envmap_batch``.
 
     Args:
@@ -99,6 +124,8 @@ def sample(envmap_batch, n: int, method: str = "tmms", seed: int = 0, **params) 
         n: lights per frame, 1 ≤ n ≤ H·W.
         method: registry name (see :func:`methods`).
         seed: seed of randomised methods; same input + seed → bit-identical lights.
+        previous: temporal methods only: ``(radiance, LightSet)`` of the frame before the
+            batch, or None at the start of a sequence (see the module docstring).
         **params: the method's own parameters.
 
     Returns:
@@ -112,6 +139,10 @@ def sample(envmap_batch, n: int, method: str = "tmms", seed: int = 0, **params) 
     if n < 1 or n > pixels:
         raise EnvstrataError(f"n = {n} lights requested, but a {batch.width}x{batch.height} map allows 1..{pixels}")
     _check_radiance(batch)
+    if info.temporal:
+        params["previous"] = _check_previous(previous, batch, method)
+    elif previous is not None:
+        raise EnvstrataError(f"{method} samples every frame alone; only temporal methods take previous=")
     start = time.perf_counter()
     results = info.fn(batch, n, seed=seed, **params)
     elapsed = time.perf_counter() - start
