@@ -27,6 +27,13 @@ adjacent regions is always 4-connected. Ties are broken by region label, so call
 seam independence pass labels numbered in a seam-independent way (see ``samplers.tmms``).
 
 Label maps here are (H, W) numpy int arrays, 0..R−1; per-pixel inputs are float64 numpy.
+
+Frozen strata: every step takes an optional ``frozen`` (H, W) bool pixel mask. A region
+whose pixels are frozen is left exactly as it is — never pruned, split, merged or made to
+absorb a neighbour — and counts towards n; only the other regions are worked on. The
+temporal sampler (``samplers.tmms_temporal``) freezes the strata of the previous frame
+where the map has not changed. Regions never straddle the mask (no step joins a frozen
+and a free region), so a region's flag is "any of its pixels is frozen".
 """
 
 from __future__ import annotations
@@ -101,6 +108,13 @@ class Regions:
         return importance(self.lum, self.omega, a, b)
 
 
+def frozen_regions(flat: np.ndarray, frozen: np.ndarray | None, count: int) -> np.ndarray:
+    """(count,) bool: which labels of the flat label map lie in the frozen pixel mask."""
+    if frozen is None:
+        return np.zeros(count, bool)
+    return np.bincount(flat, weights=frozen.reshape(-1).astype(np.float64), minlength=count)[:count] > 0
+
+
 def compact(labels: np.ndarray) -> np.ndarray:
     """Renumber labels to 0..R−1 in order of each label's first pixel (row-major).
 
@@ -143,7 +157,8 @@ def region_adjacency(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     return keys // r, keys % r, length
 
 
-def prune(labels: np.ndarray, pix: PixelData, zeta: float = DEFAULT_ZETA, max_rounds: int = 100) -> np.ndarray:
+def prune(labels: np.ndarray, pix: PixelData, zeta: float = DEFAULT_ZETA, max_rounds: int = 100,
+          frozen: np.ndarray | None = None) -> np.ndarray:
     """Merge regions with Δω < ζ into the neighbour sharing the longest boundary.
 
     Each round, every small region picks its neighbour with the longest shared boundary
@@ -151,21 +166,26 @@ def prune(labels: np.ndarray, pix: PixelData, zeta: float = DEFAULT_ZETA, max_ro
     components. Rounds repeat until no region is below ζ or only one region is left.
     The pixel grid is scanned once for the region adjacency; later rounds relabel and
     re-sum that region graph (a merged pair's boundary is the sum of its parts').
+    Frozen regions are neither pruned nor chosen as a neighbour; a small free region with
+    only frozen neighbours stays as it is.
     """
     flat = compact(labels).reshape(-1)
     u, v, length = region_adjacency(flat.reshape(labels.shape))
     for _ in range(max_rounds):
         r = int(flat.max()) + 1
         omega = np.bincount(flat, weights=pix.omega, minlength=r)
-        small = omega < zeta
+        still = frozen_regions(flat, frozen, r)
+        small = (omega < zeta) & ~still
         if not small.any() or r == 1:
             break
         # (small region, neighbour, boundary) for both directions of every adjacency
         src = np.concatenate([u, v])
         dst = np.concatenate([v, u])
         blen = np.concatenate([length, length])
-        keep = small[src]
+        keep = small[src] & ~still[dst]
         src, dst, blen = src[keep], dst[keep], blen[keep]
+        if len(src) == 0:
+            break
         # best neighbour per source: longest boundary, then larger Δω, then smaller label
         best_len = np.zeros(r, np.int64)
         np.maximum.at(best_len, src, blen)
@@ -257,13 +277,14 @@ def _split_region(pixels: np.ndarray, parts: int, pix: PixelData) -> np.ndarray:
 
 def adaptive_split(labels: np.ndarray, pix: PixelData, a: float = DEFAULT_A, b: float = DEFAULT_B,
                    alpha: float = DEFAULT_ALPHA, epsilon: float = DEFAULT_EPSILON,
-                   max_rounds: int = DEFAULT_MAX_SPLIT_ROUNDS) -> np.ndarray:
+                   max_rounds: int = DEFAULT_MAX_SPLIT_ROUNDS, frozen: np.ndarray | None = None) -> np.ndarray:
     """Algorithm 1: split regions with Γ > α Γ_a into N_k = min(⌊Γ_k/Γ_a⌋, M_k) parts.
 
     A round splits all its regions with one batched k-centre launch and updates the sums
     of the split pixels only: a split region's label dies and its 4-connected pieces get
     fresh labels, so a round costs O(pixels split), not O(map). Γ_a is the mean over the
-    live regions in order of their first pixel (the order of a compacted map).
+    live regions in order of their first pixel (the order of a compacted map), frozen ones
+    included; frozen regions are never split.
     """
     flat = compact(labels).reshape(-1).copy()
     count = int(flat.max()) + 1
@@ -272,11 +293,12 @@ def adaptive_split(labels: np.ndarray, pix: PixelData, a: float = DEFAULT_A, b: 
     size = np.bincount(flat, minlength=count)
     first = np.full(count, flat.size, np.int64)  # each label's first pixel (row-major)
     np.minimum.at(first, flat, np.arange(flat.size, dtype=np.int64))
+    still = frozen_regions(flat, frozen, count)
     gamma_a = importance(lum, omega, a, b).mean()
     for _ in range(max_rounds):
         gamma = importance(lum, omega, a, b)
         parts = np.minimum(np.floor(gamma / gamma_a) if gamma_a > 0 else np.zeros_like(gamma), size)
-        todo = np.nonzero((gamma > alpha * gamma_a) & (parts >= 2))[0]
+        todo = np.nonzero((gamma > alpha * gamma_a) & (parts >= 2) & ~still)[0]
         if len(todo) == 0:
             break
         pixels, starts = _pixels_of(flat, todo, count)
@@ -293,6 +315,7 @@ def adaptive_split(labels: np.ndarray, pix: PixelData, a: float = DEFAULT_A, b: 
         omega = np.concatenate([omega, np.bincount(piece, weights=pix.omega[pixels], minlength=pieces)])
         size = np.concatenate([size, np.bincount(piece, minlength=pieces)])
         first = np.concatenate([first, piece_first])
+        still = np.concatenate([still, np.zeros(pieces, bool)])
         count += pieces
         live = np.nonzero(size > 0)[0]
         live = live[np.argsort(first[live], kind="stable")]
@@ -304,13 +327,18 @@ def adaptive_split(labels: np.ndarray, pix: PixelData, a: float = DEFAULT_A, b: 
     return compact(flat.reshape(labels.shape))
 
 
-def split_to_count(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAULT_A, b: float = DEFAULT_B) -> np.ndarray:
-    """Split the region of largest Γ (ties: larger Δω, then lower label) in two until ≥ n regions."""
+def split_to_count(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAULT_A, b: float = DEFAULT_B,
+                   frozen: np.ndarray | None = None) -> np.ndarray:
+    """Split the free region of largest Γ (ties: larger Δω, then lower label) in two until ≥ n regions."""
     labels = compact(labels)
     reg = Regions(labels, pix)
-    if n > reg.size.sum():
-        raise EnvstrataError(f"cannot make {n} strata from a map of {int(reg.size.sum())} pixels")
     flat = labels.reshape(-1).copy()
+    still = list(frozen_regions(flat, frozen, reg.count))
+    fixed = int(sum(still))
+    free_pixels = int(reg.size.sum() - reg.size[np.asarray(still, bool)].sum())
+    if n > fixed + free_pixels:
+        raise EnvstrataError(f"cannot make {n} strata from a map of {int(reg.size.sum())} pixels"
+                             + (f" with {fixed} frozen strata" if fixed else ""))
     lum, omega, size = list(reg.lum), list(reg.omega), list(reg.size)
     members = None
     while len(size) < n:
@@ -318,7 +346,7 @@ def split_to_count(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAUL
             order, starts = _pixels_by_label(flat)
             members = [order[starts[k]:starts[k + 1]] for k in range(len(size))]
         gamma = importance(np.asarray(lum), np.asarray(omega), a, b)
-        splittable = np.asarray(size) >= 2
+        splittable = (np.asarray(size) >= 2) & ~np.asarray(still, bool)
         k = int(np.lexsort((np.arange(len(size)), -np.asarray(omega), -gamma, ~splittable))[0])
         pixels = members[k]
         local = _split_region(pixels, 2, pix)
@@ -326,7 +354,7 @@ def split_to_count(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAUL
             sel = pixels[local == piece]
             target = k if piece == 0 else len(size)
             if piece > 0:
-                lum.append(0.0), omega.append(0.0), size.append(0), members.append(sel)
+                lum.append(0.0), omega.append(0.0), size.append(0), members.append(sel), still.append(False)
             else:
                 members[k] = sel
             flat[sel] = target
@@ -451,8 +479,7 @@ def _merge_kernel(
                 e = following
             tail[i] = prev
             if best < 0:
-                status[1] = 1  # no neighbour left: the region graph is disconnected
-                break
+                continue  # no neighbour left: i is alone in its component, which is done
             j = best
             kept[merges] = i
             absorbed[merges] = j
@@ -471,6 +498,8 @@ def _merge_kernel(
             size = _heap_push(hkey, hlab, hver, size, wp.pow(lum[i], a) * wp.pow(omega[i], b), i, version[i])
             remaining -= 1
     status[0] = merges
+    if remaining > target:
+        status[1] = 1  # the region graph has more components than target
 
 
 def merge_order(lum: np.ndarray, omega: np.ndarray, pairs: tuple[np.ndarray, np.ndarray], n: int,
@@ -526,16 +555,32 @@ def merge_order(lum: np.ndarray, omega: np.ndarray, pairs: tuple[np.ndarray, np.
     return list(zip(kept, absorbed))
 
 
-def adaptive_merge(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAULT_A, b: float = DEFAULT_B) -> np.ndarray:
-    """Algorithm 2 on a label map: merge down to exactly n regions (needs ≥ n regions)."""
+def adaptive_merge(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAULT_A, b: float = DEFAULT_B,
+                   frozen: np.ndarray | None = None) -> np.ndarray:
+    """Algorithm 2 on a label map: merge down to exactly n regions (needs ≥ n regions).
+
+    With ``frozen``, Algorithm 2 runs on the graph of the free regions alone (their
+    adjacencies among themselves) down to n minus the frozen count.
+    """
     labels = compact(labels)
     reg = Regions(labels, pix)
     if reg.count < n:
         raise EnvstrataError(f"adaptive merge needs at least {n} regions, got {reg.count}")
+    if reg.count == n:
+        return labels
     u, v, _ = region_adjacency(labels)
+    free = np.nonzero(~frozen_regions(labels.reshape(-1), frozen, reg.count))[0]
+    target = n - (reg.count - len(free))
+    if target < 1 and reg.count > n:
+        raise EnvstrataError(f"adaptive merge: {reg.count - len(free)} frozen strata leave no room for {n}")
+    # Free regions keep their relative order, so ties break as on the whole graph.
+    local = np.full(reg.count, -1, np.int64)
+    local[free] = np.arange(len(free))
+    link = (local[u] >= 0) & (local[v] >= 0)
     parent = np.arange(reg.count)
-    for keep, absorbed in merge_order(reg.lum, reg.omega, (u, v), n, a, b):
-        parent[absorbed] = keep
+    order = merge_order(reg.lum[free], reg.omega[free], (local[u[link]], local[v[link]]), max(target, 1), a, b)
+    for keep, absorbed in order:
+        parent[free[absorbed]] = free[keep]
     # resolve chains absorbed → keep → … to the surviving root
     while True:
         nxt = parent[parent]
@@ -547,22 +592,26 @@ def adaptive_merge(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAUL
 
 def build_strata(segments: np.ndarray, pix: PixelData, n: int, a: float = DEFAULT_A, b: float = DEFAULT_B,
                  zeta: float = DEFAULT_ZETA, alpha: float = DEFAULT_ALPHA, epsilon: float = DEFAULT_EPSILON,
-                 timing: dict | None = None) -> np.ndarray:
+                 timing: dict | None = None, frozen: np.ndarray | None = None,
+                 merge_frozen: bool = False) -> np.ndarray:
     """Segments → exactly n 4-connected strata: prune, Alg. 1, split to ≥ n, Alg. 2.
 
-    ``timing`` (optional dict) receives seconds for "prune", "split" and "merge".
+    ``timing`` (optional dict) receives seconds for "prune", "split" and "merge";
+    ``frozen`` (H, W) bool marks pixels whose segments are kept as they are (module doc).
+    ``merge_frozen`` lets Alg. 2 merge frozen regions too (they are still never pruned or
+    split): the light count can then move from where importance fell to where it rose.
     """
     import time
 
     clock = time.perf_counter
     t0 = clock()
     labels = split_disconnected(segments)
-    labels = prune(labels, pix, zeta)
+    labels = prune(labels, pix, zeta, frozen=frozen)
     t1 = clock()
-    labels = adaptive_split(labels, pix, a, b, alpha, epsilon)
-    labels = split_to_count(labels, pix, n, a, b)
+    labels = adaptive_split(labels, pix, a, b, alpha, epsilon, frozen=frozen)
+    labels = split_to_count(labels, pix, n, a, b, frozen=frozen)
     t2 = clock()
-    labels = adaptive_merge(labels, pix, n, a, b)
+    labels = adaptive_merge(labels, pix, n, a, b, frozen=None if merge_frozen else frozen)
     t3 = clock()
     if timing is not None:
         timing.update(prune=t1 - t0, split=t2 - t1, merge=t3 - t2)

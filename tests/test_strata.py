@@ -183,3 +183,63 @@ def test_prune_and_split_match_naive_implementations(seed):
     pruned = strata.prune(labels, pix, zeta)
     assert np.array_equal(pruned, _naive_prune(labels, pix, zeta))
     assert np.array_equal(strata.adaptive_split(pruned, pix), _naive_split(pruned, pix))
+
+
+# ---------------------------------------------------------------- frozen strata
+
+
+def _frozen_case(seed, h=16):
+    """Random segments on a sky map and a mask freezing about half of its regions."""
+    pix = _pix(h)
+    rng = np.random.default_rng(seed)
+    labels, *_ = _random_region_graph(seed, h=h, w=2 * h, r=60)
+    frozen_labels = rng.random(labels.max() + 1) < 0.5
+    return pix, labels, frozen_labels[labels]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_an_empty_frozen_mask_changes_nothing(seed):
+    pix, labels, _ = _frozen_case(seed)
+    none = np.zeros(labels.shape, bool)
+    for n in (5, 40, 120):
+        assert np.array_equal(strata.build_strata(labels, pix, n), strata.build_strata(labels, pix, n, frozen=none))
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("n", [40, 90])
+def test_frozen_regions_come_out_exactly_as_they_went_in(seed, n):
+    pix, labels, frozen = _frozen_case(seed)
+    out = strata.build_strata(labels, pix, n, zeta=1e-2, frozen=frozen)
+    assert out.max() + 1 == n and strata.split_disconnected(out).max() + 1 == n
+    for k in np.unique(labels[frozen]):  # every frozen region is one output stratum, pixel for pixel
+        inside = labels == k
+        assert len(np.unique(out[inside])) == 1
+        assert np.array_equal(out == out[inside][0], inside)
+
+
+def test_merge_frozen_may_join_frozen_regions_but_never_cuts_them():
+    pix, labels, frozen = _frozen_case(4)
+    fixed = len(np.unique(labels[frozen]))
+    n = fixed // 2  # fewer strata than frozen regions: only possible by merging frozen ones
+    out = strata.build_strata(labels, pix, n, frozen=frozen, merge_frozen=True)
+    assert out.max() + 1 == n and strata.split_disconnected(out).max() + 1 == n
+    for k in np.unique(labels[frozen]):
+        assert len(np.unique(out[labels == k])) == 1
+    with pytest.raises(EnvstrataError, match="frozen"):
+        strata.build_strata(labels, pix, n, frozen=frozen)
+
+
+def test_merge_runs_on_free_areas_cut_apart_by_frozen_ones():
+    # Two free bands (rows 0–3 and 12–15) separated by a frozen band: the free region
+    # graph has two components, and Algorithm 2 must finish each without failing.
+    pix = _pix(16)
+    rng = np.random.default_rng(1)
+    labels = strata.split_disconnected(rng.integers(0, 30, (16, 32)))
+    frozen = np.zeros((16, 32), bool)
+    frozen[4:12] = True
+    labels[4:12] = labels.max() + 1  # the frozen band is one region
+    out = strata.adaptive_merge(strata.split_disconnected(labels), pix, 3, frozen=frozen)
+    assert out.max() + 1 == 3  # one stratum per free band, plus the frozen band
+    assert len(np.unique(out[:4])) == len(np.unique(out[12:])) == 1
+    with pytest.raises(EnvstrataError, match="disconnected"):
+        strata.adaptive_merge(strata.split_disconnected(labels), pix, 2, frozen=frozen)
