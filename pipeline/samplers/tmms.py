@@ -77,6 +77,74 @@ def _check_number(name: str, value, positive: bool = True) -> float:
     return float(value)
 
 
+#: Parameters of the segmentation (steps 1–2): they key the segmentation cache.
+SEGMENT_PARAMS = ("h_s", "h_r", "truncation", "tolerance", "max_iter", "grid", "tonemap", "rho", "canonical_seam")
+
+
+def checked_params(h_s: float = meanshift.DEFAULT_H_S, h_r: float = meanshift.DEFAULT_H_R,
+                   truncation: float = meanshift.DEFAULT_TRUNCATION, tolerance: float = meanshift.DEFAULT_TOLERANCE,
+                   max_iter: int = meanshift.DEFAULT_MAX_ITER, grid: int = meanshift.DEFAULT_GRID,
+                   tonemap: bool = True, rho: float = -2.0, a: float = strata.DEFAULT_A, b: float = strata.DEFAULT_B,
+                   zeta: float = strata.DEFAULT_ZETA, alpha: float = strata.DEFAULT_ALPHA,
+                   epsilon: float = strata.DEFAULT_EPSILON, canonical_seam: bool = True, cache: bool = True,
+                   method: str = "tmms", **unknown) -> dict:
+    """Every tmms parameter with its default, checked; unknown names are an error."""
+    if unknown:
+        raise EnvstrataError(f"{method}: unknown parameter(s) {', '.join(sorted(unknown))}")
+    for name, value in (("h_s", h_s), ("h_r", h_r), ("truncation", truncation), ("tolerance", tolerance),
+                        ("a", a), ("alpha", alpha), ("epsilon", epsilon)):
+        _check_number(name, value)
+    for name, value in (("b", b), ("zeta", zeta), ("rho", rho)):
+        _check_number(name, value, positive=False)
+    return dict(h_s=h_s, h_r=h_r, truncation=truncation, tolerance=tolerance, max_iter=max_iter, grid=grid,
+                tonemap=tonemap, rho=rho, a=a, b=b, zeta=zeta, alpha=alpha, epsilon=epsilon,
+                canonical_seam=canonical_seam, cache=cache)
+
+
+def segment(canon: torch.Tensor, params: dict) -> tuple[list[np.ndarray], dict]:
+    """Steps 1–2 for a (B, 3, H, W) batch of canonically rolled frames: mean-shift segments
+    per frame (cached), and the seconds per frame of "tonemap" and "meanshift" (0 when cached)."""
+    seg_params = (float(params["h_s"]), float(params["h_r"]), float(params["truncation"]),
+                  float(params["tolerance"]), int(params["max_iter"]), int(params["grid"]), bool(params["tonemap"]),
+                  float(params["rho"]), bool(params["canonical_seam"]))
+    cache = params["cache"]
+    keys = [_frame_key(f, seg_params) for f in canon]
+    todo = [i for i, k in enumerate(keys) if not (cache and k in _segment_cache)]
+    timing = {"tonemap": 0.0, "meanshift": 0.0}
+    fresh: dict[int, np.ndarray] = {}
+    if todo:
+        clock = time.perf_counter
+        t0 = clock()
+        feats = tone_map(canon[todo], rho=params["rho"]) if params["tonemap"] else canon[todo]
+        t1 = clock()
+        labels, _ = meanshift.mean_shift_segments(feats, *seg_params[:6])
+        t2 = clock()
+        timing = {"tonemap": (t1 - t0) / len(todo), "meanshift": (t2 - t1) / len(todo)}
+        for slot, i in enumerate(todo):
+            fresh[i] = labels[slot].cpu().numpy()
+            if cache:
+                _segment_cache[keys[i]] = fresh[i]
+                while len(_segment_cache) > _CACHE_SIZE:
+                    _segment_cache.popitem(last=False)
+    segments = []
+    for i, key in enumerate(keys):
+        if i in fresh:
+            segments.append(fresh[i])
+        else:
+            _segment_cache.move_to_end(key)
+            segments.append(_segment_cache[key])
+    return segments, {i: (timing if i in fresh else {"tonemap": 0.0, "meanshift": 0.0}) for i in range(len(keys))}
+
+
+def segment_in_place(frame: torch.Tensor, params: dict, shift: int | None = None) -> tuple[np.ndarray, dict]:
+    """Mean-shift segments of one (3, H, W) frame in its own column order (computed at the
+    canonical seam ``shift`` — found here when None — then rolled back), and the timings."""
+    if shift is None:
+        shift = canonical_shift(frame) if params["canonical_seam"] else 0
+    segments, timing = segment(torch.roll(frame, -shift, dims=-1)[None], params)
+    return np.roll(segments[0], shift, axis=1), timing[0]
+
+
 @register(
     "tmms",
     "tone-mapped mean-shift segmentation + adaptive split and merge (the paper's method)",
@@ -84,13 +152,7 @@ def _check_number(name: str, value, positive: bool = True) -> float:
     conserves_power=True,
     randomised=False,
 )
-def sample_tmms(batch: EnvMapBatch, n: int, seed: int = 0, *, h_s: float = meanshift.DEFAULT_H_S,
-                h_r: float = meanshift.DEFAULT_H_R, truncation: float = meanshift.DEFAULT_TRUNCATION,
-                tolerance: float = meanshift.DEFAULT_TOLERANCE, max_iter: int = meanshift.DEFAULT_MAX_ITER,
-                grid: int = meanshift.DEFAULT_GRID, tonemap: bool = True, rho: float = -2.0,
-                a: float = strata.DEFAULT_A, b: float = strata.DEFAULT_B, zeta: float = strata.DEFAULT_ZETA,
-                alpha: float = strata.DEFAULT_ALPHA, epsilon: float = strata.DEFAULT_EPSILON,
-                canonical_seam: bool = True, cache: bool = True, **unknown) -> list[LightSet]:
+def sample_tmms(batch: EnvMapBatch, n: int, seed: int = 0, **params) -> list[LightSet]:
     """Sample exactly ``n`` lights per frame; ``seed`` is unused (the method is deterministic).
 
     Parameters (see :mod:`pipeline.meanshift` and :mod:`pipeline.strata`): ``h_s`` spatial
@@ -99,59 +161,41 @@ def sample_tmms(batch: EnvMapBatch, n: int, seed: int = 0, *, h_s: float = means
     block grid), ``rho`` (tone-map exposure), ``a``, ``b`` (Eq. 5), ``zeta`` (pruning, sr),
     ``alpha``, ``epsilon`` (Alg. 1), ``canonical_seam``, ``cache``.
     """
-    if unknown:
-        raise EnvstrataError(f"tmms: unknown parameter(s) {', '.join(sorted(unknown))}")
-    for name, value in (("h_s", h_s), ("h_r", h_r), ("truncation", truncation), ("tolerance", tolerance),
-                        ("a", a), ("alpha", alpha), ("epsilon", epsilon)):
-        _check_number(name, value)
-    for name, value in (("b", b), ("zeta", zeta), ("rho", rho)):
-        _check_number(name, value, positive=False)
+    params = checked_params(**params)
     clock = time.perf_counter
     frames = batch.radiance
-    h, w = batch.height, batch.width
-    seg_params = (float(h_s), float(h_r), float(truncation), float(tolerance), int(max_iter), int(grid),
-                  bool(tonemap), float(rho), bool(canonical_seam))
-    params = dict(h_s=h_s, h_r=h_r, truncation=truncation, tolerance=tolerance, max_iter=max_iter, grid=grid,
-                  tonemap=tonemap, rho=rho, a=a, b=b, zeta=zeta, alpha=alpha, epsilon=epsilon,
-                  canonical_seam=canonical_seam)
-
-    shifts = [canonical_shift(f) if canonical_seam else 0 for f in frames]
+    shifts = [canonical_shift(f) if params["canonical_seam"] else 0 for f in frames]
     canon = torch.stack([torch.roll(f, -s, dims=-1) for f, s in zip(frames, shifts)])
-    keys = [_frame_key(f, seg_params) for f in canon]
-    todo = [i for i, k in enumerate(keys) if not (cache and k in _segment_cache)]
-    t_tonemap = t_meanshift = 0.0
-    segments: dict[int, np.ndarray] = {}
-    if todo:
-        t0 = clock()
-        feats = tone_map(canon[todo], rho=rho) if tonemap else canon[todo]
-        t1 = clock()
-        labels, _ = meanshift.mean_shift_segments(feats, h_s, h_r, truncation, tolerance, max_iter, grid)
-        t2 = clock()
-        t_tonemap, t_meanshift = (t1 - t0) / len(todo), (t2 - t1) / len(todo)
-        for slot, i in enumerate(todo):
-            segments[i] = labels[slot].cpu().numpy()
-            if cache:
-                _segment_cache[keys[i]] = segments[i]
-                while len(_segment_cache) > _CACHE_SIZE:
-                    _segment_cache.popitem(last=False)
+    segments, timings = segment(canon, params)
     results = []
     for i, frame in enumerate(canon):
-        cached = i not in segments
-        seg = _segment_cache[keys[i]] if cached else segments[i]
-        if cached:
-            _segment_cache.move_to_end(keys[i])
-        timing = {"tonemap": 0.0 if cached else t_tonemap, "meanshift": 0.0 if cached else t_meanshift}
+        timing = dict(timings[i])
         pix = strata.PixelData.from_radiance(frame)
-        labels = strata.build_strata(seg, pix, n, a, b, zeta, alpha, epsilon, timing=timing)
+        labels = strata.build_strata(segments[i], pix, n, *strata_args(params), timing=timing)
         t0 = clock()
-        lab = torch.from_numpy(labels.astype(np.int32)).to(frame.device)
-        lights = lights_from_labels(frame, lab, method="tmms")
-        if shifts[i]:
-            rot = rotation_matrix_y(degrees_for_roll(shifts[i], w), device=frame.device)
-            lights = LightSet(lights.directions @ rot.T, lights.power, torch.roll(lights.labels, shifts[i], dims=-1),
-                              method="tmms", width=w, height=h)
+        lights = lights_at_seam(frame, labels, shifts[i], "tmms")
         timing["lights"] = clock() - t0
-        lights.params = dict(params)
+        lights.params = {k: v for k, v in params.items() if k != "cache"}
         lights.timing_s = timing
         results.append(lights)
     return results
+
+
+def lights_at_seam(canon: torch.Tensor, labels: np.ndarray, shift: int, method: str) -> LightSet:
+    """One light per stratum of a frame rolled to its canonical seam (``canon``, with its
+    ``labels``), returned in the frame's own orientation (rolled back by ``shift``).
+    Computing at the canonical seam makes every tie-break of :func:`lights_from_labels`
+    content-defined, so a whole-pixel turn of the map turns the lights exactly."""
+    lab = torch.from_numpy(np.ascontiguousarray(labels, dtype=np.int32)).to(canon.device)
+    lights = lights_from_labels(canon, lab, method=method)
+    if not shift:
+        return lights
+    h, w = canon.shape[-2:]
+    rot = rotation_matrix_y(degrees_for_roll(shift, w), device=canon.device)
+    return LightSet(lights.directions @ rot.T, lights.power, torch.roll(lights.labels, shift, dims=-1),
+                    method=method, width=w, height=h)
+
+
+def strata_args(params: dict) -> tuple:
+    """(a, b, zeta, alpha, epsilon) of ``params``, in :func:`strata.build_strata` order."""
+    return params["a"], params["b"], params["zeta"], params["alpha"], params["epsilon"]

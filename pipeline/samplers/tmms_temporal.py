@@ -1,21 +1,194 @@
-"""Temporally coherent tmms (work in progress: for now every frame is sampled by tmms)."""
+"""Temporally coherent tmms: carry the previous frame's strata forward, re-stratify only
+where the importance balance of Algorithm 1 broke.
+
+The paper samples every frame of a sequence on its own and notes that its sequence
+results "still suffer from flickering artifacts" (Section 5, future work). Per-frame tmms
+flickers because a change anywhere moves strata everywhere: the tone-mapping statistics,
+Γ_a of Algorithm 1 and the merge order of Algorithm 2 are global, so a flame flaring in
+one corner redraws strata — and moves lights — over the whole sky. And where the map did
+change, re-segmenting from scratch moves the lights of a flame that only flickered in
+brightness, which the shadows show.
+
+``tmms_temporal`` carries the strata of frame t−1 into frame t:
+
+1. **Motion.** The map may have turned about +Y by whole pixels (a panning camera, a
+   rotating sky): the candidate rolls are 0 and the difference of the two frames'
+   canonical seams (:func:`samplers.tmms.canonical_shift`, exact for a whole-pixel turn);
+   the one with the smaller difference between the frames wins, and the previous strata
+   are rolled by it.
+2. **Balance.** With frame t's radiance, a carried stratum is released when Algorithm 1
+   would split it now: Γ_k > α Γ_a with ⌊Γ_k / Γ_a⌋ ≥ 2 parts possible (Eq. 6–8; tmms's
+   own output passes this test, so a static map releases nothing). A flame that brightens
+   in place keeps its strata and its lights' positions, and only their power follows; a
+   light source that moved into a dim stratum makes it unbalanced and gets it re-split.
+3. **Re-stratify the released strata only.** Frame t's mean-shift segments, cut to the
+   released area, go through pruning, Algorithm 1 and split-to-count with the carried
+   strata frozen (:mod:`pipeline.strata`, ``frozen=``); Algorithm 2 then merges over the
+   whole map down to exactly N, so lights move from where importance fell (the least
+   important strata merge first) to where it rose.
+4. **Lights.** One light per stratum as in tmms (its mean direction; power Σ radiance × Δω
+   of frame t, so power is conserved per frame). A stratum carried unchanged keeps its
+   light index and its direction, and only its power follows the map: light k of one
+   frame is light k of the next.
+
+When nothing is released there is no segmentation at all, which is why a slowly changing
+sequence costs less per frame than tmms. The first frame of a sequence (``previous=None``)
+is sampled by tmms. The state is exactly (radiance of t−1, its LightSet), so a resumed run
+that reloads frame t−1 and its lights reproduces an uninterrupted one.
+"""
 
 from __future__ import annotations
 
-from ..envmap import EnvMapBatch
+import time
+
+import numpy as np
+import torch
+
+from .. import strata
+from ..envmap import EnvMapBatch, degrees_for_roll, luminance, rotation_matrix_y
+from ..errors import EnvstrataError
 from ..lights import LightSet
 from . import register
-from .tmms import sample_tmms
+from .tmms import canonical_shift, checked_params, lights_at_seam, sample_tmms, segment_in_place, strata_args
+
+METHOD = "tmms_temporal"
 
 
 @register(
-    "tmms_temporal",
-    "tmms with strata kept across the frames of a sequence where the map has not changed",
-    "this project; builds on Feng et al., IEEE TVCG 2016",
+    METHOD,
+    "tmms that keeps the previous frame's strata where the map has not changed (sequences)",
+    "this project, after Feng et al., IEEE TVCG 2016 (their future work: temporal coherence)",
+    conserves_power=True,
+    randomised=False,
     temporal=True,
 )
-def sample_tmms_temporal(batch: EnvMapBatch, n: int, seed: int = 0, *, previous=None, **params) -> list[LightSet]:
-    lights = sample_tmms(batch, n, seed, **params)
-    for ls in lights:
-        ls.method = "tmms_temporal"
+def sample_tmms_temporal(batch: EnvMapBatch, n: int, seed: int = 0, *, previous=None, resegment: bool = True,
+                         **params) -> list[LightSet]:
+    """Exactly ``n`` lights per frame; the frames of ``batch`` are consecutive.
+
+    ``previous``: (radiance, LightSet) of the frame before the batch, or None.
+    ``resegment``: released strata start from frame t's mean-shift segments (True) or are
+    split by Algorithm 1's k-centre alone (False: no mean-shift at all after frame 0).
+    Other parameters are tmms's.
+    """
+    params = checked_params(method=METHOD, **params)
+    results = []
+    for frame in batch.radiance:
+        if previous is None:
+            lights = sample_tmms(EnvMapBatch(frame[None], names=["frame"]), n, **params)[0]
+            lights.timing_s.update(kept=0.0, shift_px=0.0)
+        else:
+            lights = follow(frame, previous, n, params, resegment)
+        lights.method = METHOD
+        lights.params = {**lights.params, "resegment": resegment}
+        results.append(lights)
+        previous = (frame, lights)
+    return results
+
+
+def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int, params: dict,
+           resegment: bool) -> LightSet:
+    """Frame t's lights from frame t−1's strata: steps 1–4 of the module docstring."""
+    clock = time.perf_counter
+    t0 = clock()
+    before, before_lights = previous
+    if before_lights.labels is None or before_lights.n != n:
+        raise EnvstrataError(f"{METHOD}: the previous frame has {before_lights.n} lights, this one asks for {n}")
+    w = frame.shape[-1]
+    content_seam = canonical_shift(frame)  # also the motion estimate's, whatever canonical_seam says
+    shift = turn(frame, before, content_seam)
+    seam = content_seam if params["canonical_seam"] else 0
+    old = np.roll(before_lights.labels.cpu().numpy().astype(np.int64), shift, axis=1)
+    pix = strata.PixelData.from_radiance(frame)
+    released = unbalanced(strata.Regions(old, pix), params["a"], params["b"], params["alpha"])
+    frozen = ~released[old]
+    timing = {"carry": clock() - t0, "tonemap": 0.0, "meanshift": 0.0, "prune": 0.0, "split": 0.0, "merge": 0.0}
+    if frozen.all():
+        labels = old
+    else:
+        if resegment:
+            segments, seg_timing = segment_in_place(frame, params, seam)
+            timing.update(seg_timing)
+            # Kept strata keep their pixels (offset past the segment labels); released pixels
+            # take frame t's segments, cut along the released area's border by build_strata.
+            seeded = np.where(frozen, old + int(segments.max()) + 1, segments)
+        else:
+            seeded = old
+        labels = strata.build_strata(seeded, pix, n, *strata_args(params), timing=timing, frozen=frozen,
+                                     merge_frozen=True)
+        labels = keep_numbering(labels, old)
+    t1 = clock()
+    lights = lights_at_seam(torch.roll(frame, -seam, dims=-1), np.roll(labels, -seam, axis=1), seam, METHOD)
+    # A stratum carried unchanged has the same mean direction as before (turned with the
+    # map): take it from frame t−1 rather than recompute it, so that neither rounding nor
+    # the closest-pixel tie-break of a non-convex stratum can move its light.
+    unchanged = strata_unchanged(labels, old)
+    carried = torch.from_numpy(unchanged).to(lights.directions.device)
+    if carried.any():
+        directions = before_lights.directions.to(lights.directions.device)
+        if shift:
+            directions = directions @ rotation_matrix_y(degrees_for_roll(shift, w), device=directions.device).T
+        lights.directions[carried] = directions[carried]
+    timing["lights"] = clock() - t1
+    lights.params = {k: v for k, v in params.items() if k != "cache"}
+    lights.timing_s = {**timing, "kept": float(unchanged[labels].mean()), "shift_px": float(shift)}
     return lights
+
+
+def unbalanced(regions: strata.Regions, a: float, b: float, alpha: float) -> np.ndarray:
+    """Strata that Algorithm 1 would split on this frame: Γ_k > α Γ_a with at least two parts."""
+    gamma = regions.gamma(a, b)
+    mean = gamma.mean()
+    if mean <= 0:
+        return np.zeros(regions.count, bool)
+    return (gamma > alpha * mean) & (np.minimum(np.floor(gamma / mean), regions.size) >= 2)
+
+
+def strata_unchanged(labels: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """(count,) bool: which new strata have exactly the pixels of one old stratum."""
+    flat, before = labels.reshape(-1), old.reshape(-1)
+    count, old_count = int(flat.max()) + 1, int(before.max()) + 1
+    pairs = np.unique(flat * old_count + before, return_counts=True)[0]
+    pieces_new = np.bincount(pairs // old_count, minlength=count)  # old strata each new one touches
+    pieces_old = np.bincount(pairs % old_count, minlength=old_count)  # new strata each old one touches
+    first_old = np.zeros(count, np.int64)
+    first_old[flat[::-1]] = before[::-1]  # the old label of some pixel of each new stratum
+    return (pieces_new == 1) & (pieces_old[first_old] == 1)
+
+
+def keep_numbering(labels: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """Renumber strata so that one with exactly the pixels of an old stratum keeps that
+    stratum's light index, and the others take the indices left over (in order of their
+    first pixel): light k of one frame is light k of the next wherever the strata held."""
+    flat, before = labels.reshape(-1), old.reshape(-1)
+    count = int(flat.max()) + 1
+    same = strata_unchanged(labels, old)
+    first = np.full(count, flat.size, np.int64)
+    np.minimum.at(first, flat, np.arange(flat.size, dtype=np.int64))
+    index = np.full(count, -1, np.int64)
+    index[same] = before[first[same]]
+    free = np.setdiff1d(np.arange(count), index[same])
+    fresh = np.nonzero(~same)[0]
+    index[fresh[np.argsort(first[fresh], kind="stable")]] = free
+    return index[flat].reshape(labels.shape)
+
+
+def turn(frame: torch.Tensor, before: torch.Tensor, seam: int | None = None) -> int:
+    """The whole-pixel roll about +Y that best maps ``before`` onto ``frame``: 0, or the
+    difference of their canonical seams (``seam``: the frame's, when already known) when
+    that leaves a smaller difference of log luminance (log, so that a bright source that
+    flickered cannot outvote the whole sky)."""
+    seam = canonical_shift(frame) if seam is None else seam
+    turned = (seam - canonical_shift(before)) % frame.shape[-1]
+    if not turned:
+        return 0
+    now, then = log_luminance(frame), log_luminance(before)
+    still = float((now - then).abs().sum())
+    rolled = float((now - torch.roll(then, turned, dims=-1)).abs().sum())
+    return turned if rolled < still else 0
+
+
+def log_luminance(radiance: torch.Tensor) -> torch.Tensor:
+    """log(Y + 1e-3·mean Y), float64, (H, W): a contrast measure that no pixel dominates."""
+    y = luminance(radiance.double())
+    return torch.log(y.clamp_min(0.0) + 1e-3 * float(y.mean()) + 1e-30)
