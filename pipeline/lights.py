@@ -195,16 +195,23 @@ def stratum_power(radiance: torch.Tensor, labels: torch.Tensor, n: int) -> torch
     return torch.zeros(n, 3, dtype=torch.float64, device=radiance.device).index_add_(0, idx, weighted.T)
 
 
-def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str = "") -> LightSet:
+def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str = "",
+                       placement: str = "centre") -> LightSet:
     """One directional light per stratum of a (3, H, W) map with (H, W) labels 0..N−1.
 
     Power: Σ radiance × Δω over the stratum, accumulated in float64 (so the lights sum
-    to the map's total power). Direction: the stratum's solid-angle-weighted mean
-    direction, normalised; when that direction falls in a pixel of another stratum (a
+    to the map's total power). Direction, with ``placement="centre"`` (the paper's "a
+    directional light source located at the center"): the stratum's solid-angle-weighted
+    mean direction, normalised; when that direction falls in a pixel of another stratum (a
     non-convex stratum), the stratum's pixel centre closest to it instead. A stratum
     whose mean vanishes (e.g. the whole sphere) uses its luminance-weighted mean
-    direction instead, and +Y if that vanishes too.
+    direction instead, and +Y if that vanishes too. With ``placement="energy"``: the
+    luminance × Δω weighted mean direction (where the stratum's light comes from, inside
+    the stratum or not), falling back to the centre where the stratum is black or its
+    mean vanishes.
     """
+    if placement not in ("centre", "energy"):
+        raise EnvstrataError(f"light placement must be 'centre' or 'energy', got {placement!r}")
     from .envmap import directions, directions_to_pixels, luminance, row_solid_angles
 
     _, h, w = radiance.shape
@@ -235,6 +242,13 @@ def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str
         hit = torch.nonzero(score == best[flat])[:, 0]
         pick = torch.full((n,), h * w, dtype=torch.int64, device=device).scatter_reduce(0, flat[hit], hit, "amin")
         centre = torch.where(outside[:, None], dirs[pick.clamp_max(h * w - 1)], centre)
+    if placement == "energy":
+        lum = luminance(radiance.double()).reshape(-1) * omega
+        weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
+        total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
+        length = weighted.norm(dim=1, keepdim=True)
+        usable = (length[:, 0] > 1e-9 * total) & (total > 0)
+        centre = torch.where(usable[:, None], weighted / length.clamp_min(1e-300), centre)
     return LightSet(centre, power, labels.to(torch.int32).reshape(h, w), method=method, width=w, height=h)
 
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from pipeline import data, io, metrics, strata
-from pipeline.envmap import degrees_for_roll, rotation_matrix_y, total_power
+from pipeline.envmap import degrees_for_roll, directions, luminance, rotation_matrix_y, solid_angles, total_power
 from pipeline.errors import EnvstrataError
 from pipeline.samplers import get, sample
 from pipeline.samplers.tmms_temporal import unbalanced
@@ -38,20 +38,29 @@ def test_registered_as_a_temporal_power_conserving_method():
     assert not get("tmms").temporal
 
 
-def test_the_first_frame_is_tmms_bit_for_bit():
+def test_the_first_frame_is_tmms_with_its_lights_at_the_energy_centre():
     x = studio(32)
     ours, theirs = sample(x, 60, "tmms_temporal")[0], sample(x, 60, "tmms")[0]
-    assert torch.equal(ours.labels, theirs.labels)
-    assert torch.equal(ours.directions, theirs.directions) and torch.equal(ours.power, theirs.power)
+    assert torch.equal(ours.labels, theirs.labels) and torch.equal(ours.power, theirs.power)
+    # each light at the luminance-weighted mean direction of its stratum (brute force)
+    weights = (luminance(x.double()) * solid_angles(32, 64)).reshape(-1)
+    dirs = directions(32, 64, dtype=torch.float64).reshape(-1, 3)
+    for k in range(60):
+        inside = ours.labels.reshape(-1) == k
+        mean = (dirs[inside] * weights[inside, None]).sum(0)
+        if weights[inside].sum() > 0:
+            assert torch.allclose(ours.directions[k], mean / mean.norm(), atol=1e-9)
+    centred = sample(x, 60, "tmms_temporal", placement="centre")[0]  # tmms's own placement: tmms bit for bit
+    assert torch.equal(centred.directions, theirs.directions)
 
 
 @pytest.mark.parametrize("name", ["grace", "uffizi", "pisa"])
 def test_tmms_output_is_balanced_so_a_static_map_keeps_every_stratum(name):
     require_data()
     x = io.load(data.resolve(name))
-    first = sample(x, 300, "tmms")[0]
-    regions = strata.Regions(first.labels.numpy(), strata.PixelData.from_radiance(x))
-    assert not unbalanced(regions, strata.DEFAULT_A, strata.DEFAULT_B, strata.DEFAULT_ALPHA).any()
+    regions = strata.Regions(sample(x, 300, "tmms")[0].labels.numpy(), strata.PixelData.from_radiance(x))
+    assert not unbalanced(regions, strata.DEFAULT_A, strata.DEFAULT_B, strata.DEFAULT_ALPHA).any()  # no margin needed
+    first = sample(x, 300, "tmms_temporal")[0]
     again = sample(x, 300, "tmms_temporal", previous=(x, first))[0]
     assert torch.equal(again.labels, first.labels)
     assert torch.equal(again.directions, first.directions) and torch.equal(again.power, first.power)
@@ -146,6 +155,10 @@ def test_bad_previous_is_a_clear_error():
         sample(x, 20, "tmms", previous=(x, first))
     with pytest.raises(EnvstrataError, match="unknown parameter"):
         sample(x, 20, "tmms_temporal", bogus=1)
+    with pytest.raises(EnvstrataError, match="hysteresis"):
+        sample(x, 20, "tmms_temporal", hysteresis=0.5)
+    with pytest.raises(EnvstrataError, match="placement"):
+        sample(x, 20, "tmms_temporal", placement="middle")
 
 
 def test_without_the_canonical_seam_a_turn_is_still_followed():

@@ -87,7 +87,7 @@ def checked_params(h_s: float = meanshift.DEFAULT_H_S, h_r: float = meanshift.DE
                    tonemap: bool = True, rho: float = -2.0, a: float = strata.DEFAULT_A, b: float = strata.DEFAULT_B,
                    zeta: float = strata.DEFAULT_ZETA, alpha: float = strata.DEFAULT_ALPHA,
                    epsilon: float = strata.DEFAULT_EPSILON, canonical_seam: bool = True, cache: bool = True,
-                   method: str = "tmms", **unknown) -> dict:
+                   placement: str = "centre", method: str = "tmms", **unknown) -> dict:
     """Every tmms parameter with its default, checked; unknown names are an error."""
     if unknown:
         raise EnvstrataError(f"{method}: unknown parameter(s) {', '.join(sorted(unknown))}")
@@ -96,9 +96,11 @@ def checked_params(h_s: float = meanshift.DEFAULT_H_S, h_r: float = meanshift.DE
         _check_number(name, value)
     for name, value in (("b", b), ("zeta", zeta), ("rho", rho)):
         _check_number(name, value, positive=False)
+    if placement not in ("centre", "energy"):
+        raise EnvstrataError(f"{method} parameter placement must be 'centre' or 'energy', got {placement!r}")
     return dict(h_s=h_s, h_r=h_r, truncation=truncation, tolerance=tolerance, max_iter=max_iter, grid=grid,
                 tonemap=tonemap, rho=rho, a=a, b=b, zeta=zeta, alpha=alpha, epsilon=epsilon,
-                canonical_seam=canonical_seam, cache=cache)
+                canonical_seam=canonical_seam, cache=cache, placement=placement)
 
 
 def segment(canon: torch.Tensor, params: dict) -> tuple[list[np.ndarray], dict]:
@@ -159,7 +161,9 @@ def sample_tmms(batch: EnvMapBatch, n: int, seed: int = 0, **params) -> list[Lig
     bandwidth σ in pixels, ``h_r`` range bandwidth σ (tone-mapped units, or radiance units
     when ``tonemap=False``), ``truncation``, ``tolerance``, ``max_iter``, ``grid`` (mean-shift
     block grid), ``rho`` (tone-map exposure), ``a``, ``b`` (Eq. 5), ``zeta`` (pruning, sr),
-    ``alpha``, ``epsilon`` (Alg. 1), ``canonical_seam``, ``cache``.
+    ``alpha``, ``epsilon`` (Alg. 1), ``canonical_seam``, ``cache``, ``placement`` (a light at
+    its stratum's "centre", the paper's choice, or at its luminance-weighted mean direction,
+    "energy"; :func:`pipeline.lights.lights_from_labels`).
     """
     params = checked_params(**params)
     clock = time.perf_counter
@@ -173,7 +177,7 @@ def sample_tmms(batch: EnvMapBatch, n: int, seed: int = 0, **params) -> list[Lig
         pix = strata.PixelData.from_radiance(frame)
         labels = strata.build_strata(segments[i], pix, n, *strata_args(params), timing=timing)
         t0 = clock()
-        lights = lights_at_seam(frame, labels, shifts[i], "tmms")
+        lights = lights_at_seam(frame, labels, shifts[i], "tmms", params["placement"])
         timing["lights"] = clock() - t0
         lights.params = {k: v for k, v in params.items() if k != "cache"}
         lights.timing_s = timing
@@ -181,13 +185,14 @@ def sample_tmms(batch: EnvMapBatch, n: int, seed: int = 0, **params) -> list[Lig
     return results
 
 
-def lights_at_seam(canon: torch.Tensor, labels: np.ndarray, shift: int, method: str) -> LightSet:
+def lights_at_seam(canon: torch.Tensor, labels: np.ndarray, shift: int, method: str,
+                   placement: str = "centre") -> LightSet:
     """One light per stratum of a frame rolled to its canonical seam (``canon``, with its
     ``labels``), returned in the frame's own orientation (rolled back by ``shift``).
     Computing at the canonical seam makes every tie-break of :func:`lights_from_labels`
     content-defined, so a whole-pixel turn of the map turns the lights exactly."""
     lab = torch.from_numpy(np.ascontiguousarray(labels, dtype=np.int32)).to(canon.device)
-    lights = lights_from_labels(canon, lab, method=method)
+    lights = lights_from_labels(canon, lab, method=method, placement=placement)
     if not shift:
         return lights
     h, w = canon.shape[-2:]

@@ -17,22 +17,30 @@ brightness, which the shadows show.
    the one with the smaller difference between the frames wins, and the previous strata
    are rolled by it.
 2. **Balance.** With frame t's radiance, a carried stratum is released when Algorithm 1
-   would split it now: Γ_k > α Γ_a with ⌊Γ_k / Γ_a⌋ ≥ 2 parts possible (Eq. 6–8; tmms's
-   own output passes this test, so a static map releases nothing). A flame that brightens
-   in place keeps its strata and its lights' positions, and only their power follows; a
-   light source that moved into a dim stratum makes it unbalanced and gets it re-split.
-3. **Re-stratify the released strata only.** Frame t's mean-shift segments, cut to the
-   released area, go through pruning, Algorithm 1 and split-to-count with the carried
-   strata frozen (:mod:`pipeline.strata`, ``frozen=``); Algorithm 2 then merges over the
-   whole map down to exactly N, so lights move from where importance fell (the least
-   important strata merge first) to where it rose.
-4. **Lights.** One light per stratum as in tmms (its mean direction; power Σ radiance × Δω
-   of frame t, so power is conserved per frame). A stratum carried unchanged keeps its
-   light index and its direction, and only its power follows the map: light k of one
-   frame is light k of the next.
+   would split it now, with a margin: Γ_k > h · α Γ_a (hysteresis h = 1.5) and
+   ⌊Γ_k / Γ_a⌋ ≥ 2 parts possible (Eq. 6–8; tmms's own output passes this test, so a
+   static map releases nothing). A flame that brightens in place keeps its strata and
+   its lights, and only their power follows; a light source that moved into a dim stratum
+   makes it unbalanced and gets it re-split.
+3. **Re-stratify the released strata only.** The released strata go through Algorithm 1
+   and split-to-count with the carried strata frozen (:mod:`pipeline.strata`,
+   ``frozen=``); Algorithm 2 then merges over the whole map down to exactly N, so lights
+   move from where importance fell (the least important strata merge first) to where it
+   rose. ``resegment=True`` starts the released area from frame t's mean-shift segments
+   instead of the released strata themselves; measured on the flame and on a turning
+   probe it flickered more at the same error (benchmarks/bench_temporal.py), so the
+   default splits the released strata by Algorithm 1's k-centre alone.
+4. **Lights.** One light per stratum with power Σ radiance × Δω of frame t, so power is
+   conserved per frame as in tmms, at the stratum's luminance-weighted mean direction
+   (``placement="energy"``) rather than tmms's geometric centre: a carried stratum's light
+   then follows a source that moves inside it, where a centre stays put while the power
+   slides across. (``placement="centre"`` keeps tmms's placement; the carried lights then
+   keep their directions exactly.) A stratum carried unchanged keeps its light index:
+   light k of one frame is light k of the next.
 
-When nothing is released there is no segmentation at all, which is why a slowly changing
-sequence costs less per frame than tmms. The first frame of a sequence (``previous=None``)
+After the first frame there is no tone mapping or mean-shift at all (unless
+``resegment``), and when nothing is released no strata work either, which is why a slowly
+changing sequence costs much less per frame than tmms. The first frame of a sequence (``previous=None``)
 is sampled by tmms. The state is exactly (radiance of t−1, its LightSet), so a resumed run
 that reloads frame t−1 and its lights reproduces an uninterrupted one.
 """
@@ -52,6 +60,9 @@ from . import register
 from .tmms import canonical_shift, checked_params, lights_at_seam, sample_tmms, segment_in_place, strata_args
 
 METHOD = "tmms_temporal"
+#: Release a carried stratum at 1.5× Algorithm 1's split threshold, not at it: a stratum
+#: whose importance hovers near the threshold then does not flip between frames.
+DEFAULT_HYSTERESIS = 1.5
 
 
 @register(
@@ -62,32 +73,35 @@ METHOD = "tmms_temporal"
     randomised=False,
     temporal=True,
 )
-def sample_tmms_temporal(batch: EnvMapBatch, n: int, seed: int = 0, *, previous=None, resegment: bool = True,
-                         **params) -> list[LightSet]:
+def sample_tmms_temporal(batch: EnvMapBatch, n: int, seed: int = 0, *, previous=None,
+                         hysteresis: float = DEFAULT_HYSTERESIS, resegment: bool = False, **params) -> list[LightSet]:
     """Exactly ``n`` lights per frame; the frames of ``batch`` are consecutive.
 
     ``previous``: (radiance, LightSet) of the frame before the batch, or None.
+    ``hysteresis``: a carried stratum is released when Γ_k > hysteresis · α · Γ_a (≥ 1).
     ``resegment``: released strata start from frame t's mean-shift segments (True) or are
-    split by Algorithm 1's k-centre alone (False: no mean-shift at all after frame 0).
-    Other parameters are tmms's.
+    split by Algorithm 1's k-centre alone (False, the default: no mean-shift after frame 0).
+    Other parameters are tmms's; ``placement`` defaults to "energy" here (step 4).
     """
-    params = checked_params(method=METHOD, **params)
+    params = checked_params(method=METHOD, **{"placement": "energy", **params})
+    if isinstance(hysteresis, bool) or not isinstance(hysteresis, (int, float)) or not hysteresis >= 1:
+        raise EnvstrataError(f"{METHOD} parameter hysteresis must be a number >= 1, got {hysteresis!r}")
     results = []
     for frame in batch.radiance:
         if previous is None:
             lights = sample_tmms(EnvMapBatch(frame[None], names=["frame"]), n, **params)[0]
             lights.timing_s.update(kept=0.0, shift_px=0.0)
         else:
-            lights = follow(frame, previous, n, params, resegment)
+            lights = follow(frame, previous, n, params, float(hysteresis), resegment)
         lights.method = METHOD
-        lights.params = {**lights.params, "resegment": resegment}
+        lights.params = {**lights.params, "hysteresis": float(hysteresis), "resegment": resegment}
         results.append(lights)
         previous = (frame, lights)
     return results
 
 
 def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int, params: dict,
-           resegment: bool) -> LightSet:
+           hysteresis: float, resegment: bool) -> LightSet:
     """Frame t's lights from frame t−1's strata: steps 1–4 of the module docstring."""
     clock = time.perf_counter
     t0 = clock()
@@ -100,7 +114,7 @@ def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int,
     seam = content_seam if params["canonical_seam"] else 0
     old = np.roll(before_lights.labels.cpu().numpy().astype(np.int64), shift, axis=1)
     pix = strata.PixelData.from_radiance(frame)
-    released = unbalanced(strata.Regions(old, pix), params["a"], params["b"], params["alpha"])
+    released = unbalanced(strata.Regions(old, pix), params["a"], params["b"], hysteresis * params["alpha"])
     frozen = ~released[old]
     timing = {"carry": clock() - t0, "tonemap": 0.0, "meanshift": 0.0, "prune": 0.0, "split": 0.0, "merge": 0.0}
     if frozen.all():
@@ -118,13 +132,14 @@ def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int,
                                      merge_frozen=True)
         labels = keep_numbering(labels, old)
     t1 = clock()
-    lights = lights_at_seam(torch.roll(frame, -seam, dims=-1), np.roll(labels, -seam, axis=1), seam, METHOD)
-    # A stratum carried unchanged has the same mean direction as before (turned with the
-    # map): take it from frame t−1 rather than recompute it, so that neither rounding nor
-    # the closest-pixel tie-break of a non-convex stratum can move its light.
+    lights = lights_at_seam(torch.roll(frame, -seam, dims=-1), np.roll(labels, -seam, axis=1), seam, METHOD,
+                            params["placement"])
+    # With centre placement a stratum carried unchanged has the same direction as before
+    # (turned with the map): take it from frame t−1 rather than recompute it, so that
+    # neither rounding nor the closest-pixel tie-break of a non-convex stratum moves it.
     unchanged = strata_unchanged(labels, old)
     carried = torch.from_numpy(unchanged).to(lights.directions.device)
-    if carried.any():
+    if params["placement"] == "centre" and carried.any():
         directions = before_lights.directions.to(lights.directions.device)
         if shift:
             directions = directions @ rotation_matrix_y(degrees_for_roll(shift, w), device=directions.device).T
