@@ -1,12 +1,19 @@
 """Ray-caster throughput: shadow rays per second for ``girl`` at 256×256 with 300 lights, and
 ground-truth render times at each GT resolution.
 
-    python benchmarks/bench_render.py [--device cuda] [--gt-levels 64x32,128x64,256x128,512x256]
+    python benchmarks/bench_render.py [--device cuda] [--repeats 7] [--gt-levels 64x32,128x64,256x128]
                                       [--max-gt-seconds 120]
 
 Targets (issue 5): ≥ 15 M shadow rays/s on the 2-core CPU machine; a 256×256 girl
-render with 300 lights in ≤ 1 s. Shadow rays are counted exactly: one per (scene pixel,
-light) above both the shading and the geometric horizon, with non-zero power.
+render with 300 lights in ≤ 1 s. Shadow rays are counted exactly as the renderer casts
+them: one per (scene pixel, light) above both the shading and the geometric horizon,
+with non-zero power (whether the mesh's box, the BVH or the ground answers it). Rates
+are given per wall second of the whole render (primary rays, shadow rays, shading) and
+of the shadow pass alone (the visibility kernel); times are the median of the repeats.
+The machine may be shared: the load average is printed beside every figure.
+
+Ground truth: "first" is the first GT of the view (it casts every shadow ray), "again"
+a GT of another map at the same resolution, which reuses those rays' answers.
 """
 
 from __future__ import annotations
@@ -14,11 +21,13 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import statistics
 import sys
 import time
 from pathlib import Path
 
 import torch
+import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -37,6 +46,8 @@ def random_lights(n: int, seed: int = 0) -> LightSet:
 
 
 def count_shadow_rays(scene, lights: LightSet, width: int, height: int, device) -> int:
+    """(pixel, light) pairs that need a visibility answer: the pixel sees the scene,
+    n_s·ω > 0, n_g·ω > 0 and the light's power is not zero."""
     _, hit, _, ns, ng = raycaster.trace_primary(scene, scene.camera, width, height, device)
     m = hit.bool()
     d = lights.directions.to(device).float()
@@ -45,20 +56,53 @@ def count_shadow_rays(scene, lights: LightSet, width: int, height: int, device) 
 
 
 def load() -> str:
-    return "load avg %.2f" % os.getloadavg()[0] if hasattr(os, "getloadavg") else "load n/a"
+    return "load avg %.2f %.2f %.2f" % os.getloadavg() if hasattr(os, "getloadavg") else "load n/a"
 
 
-def best_of(fn, repeats: int) -> float:
-    best = float("inf")
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+class ShadowPassTimer:
+    """Wall time spent in the visibility kernel's launches (the shadow pass)."""
+
+    def __init__(self):
+        self.seconds = 0.0
+        self._launch = kernels.launch_tiled
+
+    def __enter__(self):
+        def timed(kernel, *args, **kwargs):
+            if kernel is not kernels.visibility:
+                return self._launch(kernel, *args, **kwargs)
+            t0 = time.perf_counter()
+            self._launch(kernel, *args, **kwargs)
+            self.seconds += time.perf_counter() - t0
+
+        kernels.launch_tiled = timed
+        return self
+
+    def __exit__(self, *exc):
+        kernels.launch_tiled = self._launch
+
+
+def timed_renders(render, repeats: int, sync) -> tuple[list[float], list[float]]:
+    """Wall seconds of each whole render and of its shadow pass."""
+    whole, shadow = [], []
     for _ in range(repeats):
-        if torch.cuda.is_available():
-            torch.cuda.synchronize()
-        t0 = time.perf_counter()
-        fn()
-        if torch.cuda.is_available():
-            torch.cuda.synchronize()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        sync()
+        with ShadowPassTimer() as timer:
+            t0 = time.perf_counter()
+            render()
+            sync()
+            whole.append(time.perf_counter() - t0)
+        shadow.append(timer.seconds)
+    return whole, shadow
 
 
 def main() -> int:
@@ -66,25 +110,39 @@ def main() -> int:
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--size", type=int, default=256)
     p.add_argument("--lights", type=int, default=300)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--gt-levels", default="64x32,128x64,256x128,512x256")
+    p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--gt-levels", default="64x32,128x64,256x128", help="also 512x256 (minutes on a CPU)")
     p.add_argument("--max-gt-seconds", type=float, default=120.0)
     args = p.parse_args()
     device = torch.device(args.device)
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs "
-          f"({kernels.cpu_workers()} used), torch {torch.__version__}, device {device}"
-          + (f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else ""))
+    sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
+    print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs ({kernels.cpu_workers()} used), torch {torch.__version__}, "
+          f"warp {wp.__version__}, device {device}"
+          + (f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else "") + f" [{load()}]")
     scene = renderers.get_scene("girl")
     lights = random_lights(args.lights).to(device)
     size = args.size
-    renderers.render(scene, lights, size, size, device=device)  # compile / load kernels, build the BVH
+    renderers.render(scene, lights, size, size, device=device)  # compile / load kernels, build the BVHs
     rays = count_shadow_rays(scene, lights, size, size, device)
+    print(f"girl {size}x{size}, {args.lights} lights: {rays / 1e6:.2f} M shadow rays per render")
     for material in ("diffuse", "phong"):
-        secs = best_of(lambda: renderers.render(scene, lights, size, size, material=material, device=device),
-                       args.repeats)
-        print(f"girl {size}x{size}, {args.lights} lights, {material}: {secs:.3f} s, {rays / 1e6:.2f} M shadow rays, "
-              f"{rays / secs / 1e6:.2f} M shadow rays/s (target >= 15 on 2 CPU cores, <= 1 s) [{load()}]")
-    env = synthetic.sky_with_sun(256)  # 512x256, so every GT level fits
+        whole, shadow = timed_renders(
+            lambda: renderers.render(scene, lights, size, size, material=material, device=device), args.repeats, sync)
+        w, s = statistics.median(whole), statistics.median(shadow)
+        print(f"  {material}: render {w:.3f} s (best {min(whole):.3f}) = {rays / w / 1e6:.1f} M shadow rays/s; "
+              f"shadow pass {s:.3f} s = {rays / s / 1e6:.1f} M shadow rays/s "
+              f"(median of {args.repeats}; target >= 15 M/s, render <= 1 s) [{load()}]")
+    if device.type == "cpu" and kernels.cpu_workers() > 1:  # for scale: the same on one core
+        workers = kernels.cpu_workers
+        kernels.cpu_workers = lambda: 1
+        try:
+            whole, shadow = timed_renders(lambda: renderers.render(scene, lights, size, size, device=device), 3, sync)
+        finally:
+            kernels.cpu_workers = workers
+        print(f"  diffuse on 1 core: render {statistics.median(whole):.3f} s = "
+              f"{rays / statistics.median(whole) / 1e6:.1f} M shadow rays/s; shadow pass "
+              f"{statistics.median(shadow):.3f} s [{load()}]")
+    maps = [synthetic.sky_with_sun(256), synthetic.sky_with_sun(256, sun_elevation=20.0)]  # 512x256, every level fits
     per_light = None  # seconds per GT light at the last level run
     for level in args.gt_levels.split(","):
         w, h = (int(v) for v in level.split("x"))
@@ -93,13 +151,15 @@ def main() -> int:
             print(f"{label}: ESTIMATE {per_light * w * h:.0f} s (extrapolated from the previous level, not run; "
                   f"--max-gt-seconds {args.max_gt_seconds:g})")
             continue
-        t0 = time.perf_counter()
-        ground_truth_entry(scene, env, resolution=(w, h), width=size, height=size, device=device, cache=False)
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        secs = time.perf_counter() - t0
-        per_light = secs / (w * h)
-        print(f"{label}: {secs:.2f} s [{load()}]")
+        raycaster.forget_visibility()  # a cold start: no kept shadow rays
+        times = []
+        for env in maps:
+            t0 = time.perf_counter()
+            ground_truth_entry(scene, env, resolution=(w, h), width=size, height=size, device=device, cache=False)
+            sync()
+            times.append(time.perf_counter() - t0)
+        per_light = times[0] / (w * h)
+        print(f"{label}: first {times[0]:.2f} s, again (another map) {times[1]:.2f} s [{load()}]")
     return 0
 
 

@@ -62,7 +62,7 @@ def _check_lights(lights) -> tuple[list[LightSet], bool]:
 def render(scene: "str | Scene", lights: "LightSet | Sequence[LightSet]", width: int = 256, height: int = 256,
            material: "str | Material" = "diffuse", ks: float | None = None, ns: float | None = None,
            view: "int | Camera" = 0, device=None, envmap: torch.Tensor | None = None, ambient=None,
-           skips: Skips = Skips()) -> tuple[torch.Tensor, torch.Tensor]:
+           skips: Skips = Skips(), reuse_visibility: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """Ray-cast ``scene`` lit by ``lights``.
 
     Args:
@@ -75,6 +75,9 @@ def render(scene: "str | Scene", lights: "LightSet | Sequence[LightSet]", width:
         envmap: optional (3, H, W) map: background pixels show it, and it sets the ambient A.
         ambient: explicit ambient radiance A (number or RGB); see :func:`resolve_ambient`.
         skips: work-avoiding shortcuts (tests turn them off; results do not change).
+        reuse_visibility: keep the shadow rays' answers in memory for a later render of the
+            same view with the same light directions (any power, any material); the ground
+            truth uses it, since its directions do not depend on the map.
 
     Returns:
         image (height, width, 3) float32 linear radiance — or (S, height, width, 3) for a
@@ -95,5 +98,6 @@ def render(scene: "str | Scene", lights: "LightSet | Sequence[LightSet]", width:
     camera = view_camera(scene, view)
     upload = upload_lights(sets, device)
     amb = resolve_ambient(ambient, envmap, upload.total_power)
-    images, mask = render_view(scene, upload, camera, int(width), int(height), mat, amb, envmap, device, skips)
+    images, mask = render_view(scene, upload, camera, int(width), int(height), mat, amb, envmap, device, skips,
+                               reuse_visibility)
     return (images if batched else images[0]), mask

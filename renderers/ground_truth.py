@@ -110,8 +110,10 @@ def ground_truth_entry(scene: "str | Scene", envmap: torch.Tensor, resolution: t
     if rotation:
         radiance = rotate(radiance, float(rotation))
     lights = ground_truth_lights(radiance, resolution)
+    # The GT light directions depend only on the resolution: later ground truths of this
+    # view (other maps, rotations, materials) reuse these shadow rays' answers.
     image, mask = render(scene, lights, width, height, mat, view=camera, device=device, envmap=radiance,
-                         ambient=ambient_of_map(radiance))
+                         ambient=ambient_of_map(radiance), reuse_visibility=True)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         buffer = io.BytesIO()

@@ -1,12 +1,14 @@
-"""The ray caster's two warp kernels and the per-device bookkeeping around them.
+"""The ray caster's warp kernels and the per-device bookkeeping around them.
 
-Two kernels do the work (warp compiles each on first use and caches it in
-``~/.cache/warp``): :func:`intersect` for primary rays and :func:`shade` for the
-shading formula of :mod:`renderers.materials` with one shadow ray per (pixel, light).
-The ground plane y = 0 (a square of half-size ``ground_extent``) is intersected
-analytically in both, so shadow rays that miss the object's bounding box cost almost
-nothing. The mesh is a warp grouped mesh (see :mod:`renderers.occluders`) so that a
-shadow ray never queries the convex group it leaves from. Optional work is switched by runtime flags, not separate kernels.
+Three kernels do the work (warp compiles each on first use and caches it in
+``~/.cache/warp``): :func:`intersect` for primary rays, :func:`visibility` for the
+shadow rays of every (pixel, light) — traced in packets through the BVH of
+:mod:`renderers.bvh`, answers kept as one bit each — and :func:`shade` for the shading
+formula of :mod:`renderers.materials`, which reads those bits. The ground plane y = 0
+(a square of half-size ``ground_extent``) is intersected analytically, so shadow rays
+that miss the object's bounding box cost almost nothing. A shadow ray never queries the
+convex occluder group it leaves from (see :mod:`renderers.occluders`). Optional work is
+switched by runtime flags, not separate kernels.
 
 Warp's CPU backend runs one launch on one thread, so :func:`launch_tiled` splits a
 launch into tiles of threads (an index offset each) and runs them from a thread pool;
@@ -20,12 +22,15 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
+from . import bvh
+
 wp.config.quiet = True
 if hasattr(wp, "LOG_WARNING"):  # warp >= 1.19 prints a start-up banner otherwise
     wp.config.log_level = wp.LOG_WARNING
+wp.set_module_options({"enable_backward": False})  # never differentiated: compile the forward code only
 
-#: Tiles per CPU core: a few, so that uneven tiles (object vs. ground pixels) balance.
-TILES_PER_CORE = 4
+#: Tiles per CPU core: many, so that uneven tiles (object vs. ground pixels) balance.
+TILES_PER_CORE = 16
 
 
 @wp.func
@@ -38,146 +43,6 @@ def ground_hit(o: wp.vec3, d: wp.vec3, extent: float, max_t: float):
         if tg < max_t and wp.abs(p[0]) <= extent and wp.abs(p[2]) <= extent:
             t = tg
     return t
-
-
-@wp.func
-def safe_inverse(d: wp.vec3):
-    """1/d per axis, with |d| clamped to ≥ 1e-12 so slab products stay finite (no 0·∞)."""
-    inv = wp.vec3()
-    for a in range(3):
-        c = d[a]
-        if wp.abs(c) < 1.0e-12:
-            c = wp.where(c < 0.0, -1.0e-12, 1.0e-12)
-        inv[a] = 1.0 / c
-    return inv
-
-
-@wp.func
-def enters_box(o: wp.vec3, inv: wp.vec3, lo: wp.vec3, hi: wp.vec3):
-    """Whether the ray o + t·d (t ≥ 0, inv = safe_inverse(d)) meets the box [lo, hi] (slab test).
-
-    Conservative: boxes are padded by the caller, so rounding never rejects a true hit.
-    """
-    ta = wp.cw_mul(lo - o, inv)
-    tb = wp.cw_mul(hi - o, inv)
-    t0 = wp.max(wp.max(wp.min(ta[0], tb[0]), wp.min(ta[1], tb[1])), wp.max(wp.min(ta[2], tb[2]), 0.0))
-    t1 = wp.min(wp.min(wp.max(ta[0], tb[0]), wp.max(ta[1], tb[1])), wp.max(ta[2], tb[2]))
-    return t0 <= t1
-
-
-# Warp's mesh_query_ray_anyhit (native/mesh.h) with the ray-constant part of its Woop
-# triangle test (native/intersect.h: axis permutation and shear) hoisted out of the
-# triangle loop and the unused hit normal not computed. Every floating-point operation
-# that decides a hit is the same, in the same order, so the answer is the same; only
-# the repeated per-triangle set-up goes. Plain C++, so it compiles for CPU and CUDA.
-_ANYHIT_SNIPPET = r"""
-    using namespace wp;
-    Mesh m = mesh_get(mesh);
-    uint64_t stack[BVH_QUERY_STACK_SIZE];
-    int stack_size = 0;
-    uint64_t cur_node = bvh_query_node_load(m.bvh, (root == -1) ? *m.bvh.root : root);
-    vec3 ray_dir = mesh_query_ray_safe_dir(dir);
-    vec3 rcp_dir(1.0f / ray_dir[0], 1.0f / ray_dir[1], 1.0f / ray_dir[2]);
-    const bool fast_aabb = mesh_query_ray_use_fast_aabb(dir);
-    int kz = max_dim(dir);
-    int kx = kz + 1;
-    if (kx == 3) kx = 0;
-    int ky = kx + 1;
-    if (ky == 3) ky = 0;
-    if (dir[kz] < 0.0f) { int tmp = kx; kx = ky; ky = tmp; }
-    const float Sx = dir[kx] / dir[kz];
-    const float Sy = dir[ky] / dir[kz];
-    const float Sz = 1.0f / dir[kz];
-    while (true) {
-        if (bvh_query_node_is_leaf(cur_node)) {
-            const int primitive_begin = bvh_query_node_lower_payload(cur_node);
-            const int primitive_end = bvh_query_node_upper_payload(cur_node);
-            for (int pc = primitive_begin; pc < primitive_end; ++pc) {
-                const int primitive_index = m.bvh.primitive_indices[pc];
-                const vec3 A = m.points[m.indices[primitive_index * 3 + 0]] - start;
-                const vec3 B = m.points[m.indices[primitive_index * 3 + 1]] - start;
-                const vec3 C = m.points[m.indices[primitive_index * 3 + 2]] - start;
-                const float Ax = A[kx] - Sx * A[kz];
-                const float Ay = A[ky] - Sy * A[kz];
-                const float Bx = B[kx] - Sx * B[kz];
-                const float By = B[ky] - Sy * B[kz];
-                const float Cx = C[kx] - Sx * C[kz];
-                const float Cy = C[ky] - Sy * C[kz];
-                float U = diff_product(Cx, By, Cy, Bx);
-                float V = diff_product(Ax, Cy, Ay, Cx);
-                float W = diff_product(Bx, Ay, By, Ax);
-                if (U == 0.0f || V == 0.0f || W == 0.0f) {
-                    double CxBy = (double)Cx * (double)By;
-                    double CyBx = (double)Cy * (double)Bx;
-                    U = (float)(CxBy - CyBx);
-                    double AxCy = (double)Ax * (double)Cy;
-                    double AyCx = (double)Ay * (double)Cx;
-                    V = (float)(AxCy - AyCx);
-                    double BxAy = (double)Bx * (double)Ay;
-                    double ByAx = (double)By * (double)Ax;
-                    W = (float)(BxAy - ByAx);
-                }
-                if ((U < 0.0f || V < 0.0f || W < 0.0f) && (U > 0.0f || V > 0.0f || W > 0.0f))
-                    continue;
-                const float det = U + V + W;
-                if (det == 0.0f)
-                    continue;
-                const float T = U * (Sz * A[kz]) + V * (Sz * B[kz]) + W * (Sz * C[kz]);
-                if (xorf(T, sign_mask(det)) < 0.0f)
-                    continue;
-                const float tri_t = T * (1.0f / det);
-                if (tri_t < max_t && tri_t >= 0.0f)
-                    return true;
-            }
-            if (stack_size == 0)
-                return false;
-            cur_node = stack[--stack_size];
-            continue;
-        }
-        const int left_index = bvh_query_node_lower_payload(cur_node);
-        const int right_index = bvh_query_node_upper_payload(cur_node);
-        BVHPackedNodeHalf left_lower = bvh_load_node(m.bvh.node_lowers, left_index);
-        BVHPackedNodeHalf left_upper = bvh_load_node(m.bvh.node_uppers, left_index);
-        BVHPackedNodeHalf right_lower = bvh_load_node(m.bvh.node_lowers, right_index);
-        BVHPackedNodeHalf right_upper = bvh_load_node(m.bvh.node_uppers, right_index);
-        float t0 = FLT_MAX;
-        float t1 = FLT_MAX;
-        const bool h0 = mesh_query_ray_intersect_aabb(start, dir, rcp_dir, fast_aabb,
-            vec3(left_lower.x, left_lower.y, left_lower.z), vec3(left_upper.x, left_upper.y, left_upper.z), t0) && t0 < max_t;
-        const bool h1 = mesh_query_ray_intersect_aabb(start, dir, rcp_dir, fast_aabb,
-            vec3(right_lower.x, right_lower.y, right_lower.z), vec3(right_upper.x, right_upper.y, right_upper.z), t1) && t1 < max_t;
-        if (h0 && h1) {
-            const bool near_left = (t0 < t1);
-            if (stack_size >= BVH_QUERY_STACK_SIZE)
-                return false;
-            const uint64_t left_node = bvh_query_node_pack(left_lower, left_upper);
-            const uint64_t right_node = bvh_query_node_pack(right_lower, right_upper);
-            stack[stack_size++] = near_left ? right_node : left_node;
-            cur_node = near_left ? left_node : right_node;
-        } else if (h0) {
-            cur_node = bvh_query_node_pack(left_lower, left_upper);
-        } else if (h1) {
-            cur_node = bvh_query_node_pack(right_lower, right_upper);
-        } else {
-            if (stack_size == 0)
-                return false;
-            cur_node = stack[--stack_size];
-        }
-    }
-"""
-
-
-@wp.func_native(_ANYHIT_SNIPPET)
-def occluded(mesh: wp.uint64, start: wp.vec3, dir: wp.vec3, max_t: float, root: int) -> bool:
-    """Whether the ray start + t·dir, 0 ≤ t < max_t, hits a triangle under BVH node ``root`` (−1: all)."""
-    ...
-
-
-@wp.kernel
-def group_roots(mesh: wp.uint64, out: wp.array(dtype=wp.int32)):
-    """BVH subtree root of each occluder group (−1, the whole mesh, for an ungrouped mesh)."""
-    g = wp.tid()
-    out[g] = wp.mesh_get_group_root(mesh, g)
 
 
 @wp.kernel
@@ -235,24 +100,52 @@ def intersect(mesh: wp.uint64, corner_normals: wp.array(dtype=wp.vec3), origin: 
 
 
 @wp.kernel
-def shade(mesh: wp.uint64, box_lo: wp.vec3, box_hi: wp.vec3, has_ground: int, ground_extent: float,
-          group_lo: wp.array(dtype=wp.vec3), group_hi: wp.array(dtype=wp.vec3), group_root: wp.array(dtype=wp.int32),
-          pos: wp.array(dtype=wp.vec3), ns: wp.array(dtype=wp.vec3), ng: wp.array(dtype=wp.vec3),
-          own_group: wp.array(dtype=wp.int32),
-          view: wp.array(dtype=wp.vec3), light_dir: wp.array(dtype=wp.vec3), light_pow: wp.array(dtype=wp.vec3),
-          set_start: wp.array(dtype=wp.int32), ambient: wp.array(dtype=wp.vec3),
-          kd: float, ks: float, shininess: float, offset: float,
-          shadows: int, cull: int, specular: int, start: int, count: int, n_pix: int,
-          out: wp.array(dtype=wp.vec3)):
+def visibility(nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), box_lo: wp.vec3, box_hi: wp.vec3,
+               pos: wp.array(dtype=wp.vec3), ns: wp.array(dtype=wp.vec3), ng: wp.array(dtype=wp.vec3),
+               own_group: wp.array(dtype=wp.int32), light_dir: wp.array(dtype=wp.vec3),
+               light_pow: wp.array(dtype=wp.vec3), order: wp.array(dtype=wp.int32),
+               set_start: wp.array(dtype=wp.int32), chunk_first: int, chunk_len: int, words: int, offset: float,
+               cull: int, start: int, count: int, n_pix: int, bits: wp.array(dtype=wp.uint32)):
+    """Shadow rays of pixel p under the lights of set s in one chunk: thread (s·n_pix + p).
+
+    The chunk is the set's lights chunk_first .. chunk_first + chunk_len − 1, traced in
+    ``order`` (sorted by direction, so a packet of rays stays together down the BVH); the
+    thread writes one bit per light to its row of ``bits``: 1 when a triangle blocks it.
+    """
+    i = wp.tid() + start
+    if i >= count:
+        return
+    s = i // n_pix
+    p = i - s * n_pix
+    k0 = set_start[s] + chunk_first
+    k1 = wp.min(set_start[s + 1], k0 + chunk_len)
+    g = ng[p]
+    bvh.occlusion_bits(nodes, triangles, light_dir, light_pow, order, k0, k1, k0, pos[p] + offset * g, ns[p], g,
+                       own_group[p], cull, box_lo, box_hi, bits, i, words)
+
+
+@wp.func
+def blocked(bits: wp.array(dtype=wp.uint32), row: int, words: int, b: int):
+    """Bit b of row ``row`` of the visibility bits (see :func:`visibility`)."""
+    word = bits[row * words + (b >> 5)]
+    return (word >> wp.uint32(b & 31)) & wp.uint32(1) != wp.uint32(0)
+
+
+@wp.kernel
+def shade(has_ground: int, ground_extent: float, pos: wp.array(dtype=wp.vec3), ns: wp.array(dtype=wp.vec3),
+          ng: wp.array(dtype=wp.vec3), view: wp.array(dtype=wp.vec3), light_dir: wp.array(dtype=wp.vec3),
+          light_pow: wp.array(dtype=wp.vec3), set_start: wp.array(dtype=wp.int32), ambient: wp.array(dtype=wp.vec3),
+          kd: float, ks: float, shininess: float, offset: float, shadows: int, cull: int, specular: int,
+          chunk_first: int, chunk_len: int, words: int, bits: wp.array(dtype=wp.uint32), last: int,
+          start: int, count: int, n_pix: int, out: wp.array(dtype=wp.vec3)):
     """Radiance of pixel p under light set s: thread (s·n_pix + p) writes out[s·n_pix + p].
 
-    ``cull`` skips lights below the shading or geometric horizon or with zero power
-    before their shadow ray; ``specular`` evaluates the Phong lobe; ``shadows`` casts
-    shadow rays at all. Each skip only avoids work whose result is multiplied by zero.
-    A shadow ray is first tested against the (padded) box of the whole mesh. A ray leaving
-    a convex occluder group ``own_group[p]`` ≥ 0 then queries the BVH of every other group
-    whose (padded) box it enters; any other ray (own −1) queries the whole BVH. (Looping
-    over groups for every ray was measured slower than the BVH's own top levels.)
+    One call covers one chunk of each set's lights (see :func:`visibility`, whose bits
+    say which shadow rays a triangle blocks); ``out`` carries the running sum from chunk
+    to chunk, and the ``last`` chunk adds the ambient term. ``cull`` skips lights below
+    the shading or geometric horizon or with zero power; ``specular`` evaluates the Phong
+    lobe; ``shadows`` applies shadows at all. Each skip only avoids work whose result is
+    multiplied by zero.
     """
     i = wp.tid() + start
     if i >= count:
@@ -263,13 +156,14 @@ def shade(mesh: wp.uint64, box_lo: wp.vec3, box_hi: wp.vec3, has_ground: int, gr
     n = ns[p]
     g = ng[p]
     v = view[p]
-    own = own_group[p]
-    n_groups = group_root.shape[0]
     origin = x + offset * g
     diffuse = kd / wp.pi
     spec_norm = ks * (shininess + 2.0) / (2.0 * wp.pi)
     acc = wp.vec3(0.0, 0.0, 0.0)
-    for k in range(set_start[s], set_start[s + 1]):
+    if chunk_first > 0:
+        acc = out[i]
+    k0 = set_start[s] + chunk_first
+    for k in range(k0, wp.min(set_start[s + 1], k0 + chunk_len)):
         w = light_dir[k]
         e = light_pow[k]
         cos_n = wp.dot(n, w)
@@ -281,20 +175,9 @@ def shade(mesh: wp.uint64, box_lo: wp.vec3, box_hi: wp.vec3, has_ground: int, gr
         if cos_g <= 0.0:
             visible = 0.0
         elif shadows != 0:
-            # The box test first: most shadow rays from the ground miss the object entirely.
-            inv = safe_inverse(w)
-            if enters_box(origin, inv, box_lo, box_hi):
-                if own < 0:
-                    if occluded(mesh, origin, w, 1.0e30, -1):
-                        visible = 0.0
-                else:
-                    # Every group but the convex one the ray leaves from, each behind its box.
-                    for j in range(n_groups):
-                        if j != own and enters_box(origin, inv, group_lo[j], group_hi[j]):
-                            if occluded(mesh, origin, w, 1.0e30, group_root[j]):
-                                visible = 0.0
-                                break
-            if has_ground != 0 and visible > 0.0:
+            if blocked(bits, i, words, k - k0):
+                visible = 0.0
+            elif has_ground != 0:
                 if ground_hit(origin, w, ground_extent, 1.0e30) < 1.0e30:
                     visible = 0.0
         f = diffuse
@@ -304,21 +187,32 @@ def shade(mesh: wp.uint64, box_lo: wp.vec3, box_hi: wp.vec3, has_ground: int, gr
             if rv > 0.0:  # max(0, r·v)^ns without a pow call for the zero half
                 f = f + spec_norm * wp.pow(rv, shininess)
         acc = acc + e * (visible * f * wp.max(cos_n, 0.0))
-    out[i] = ambient[s] + acc
+    if last != 0:
+        out[i] = ambient[s] + acc
+    else:
+        out[i] = acc
 
 
 _POOL: ThreadPoolExecutor | None = None
 
 
 def cpu_workers() -> int:
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+    """Render threads: the usable cores, capped by OMP_NUM_THREADS when that is set (as a
+    Dask nanny sets it to 1 in each worker, so that workers sharing a machine don't
+    oversubscribe it)."""
+    cores = max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+    limit = os.environ.get("OMP_NUM_THREADS", "")
+    return min(cores, int(limit)) if limit.isdigit() and int(limit) >= 1 else cores
 
 
 def _pool() -> ThreadPoolExecutor:
+    """The tiles' thread pool, one thread per :func:`cpu_workers` (remade if that changes)."""
     global _POOL
-    if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=cpu_workers(), thread_name_prefix="envstrata-render")
-    return _POOL
+    workers = cpu_workers()
+    pool = _POOL
+    if pool is None or pool._max_workers != workers:  # an old pool's idle threads end with it
+        pool = _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="envstrata-render")
+    return pool
 
 
 def launch_tiled(kernel, count: int, inputs_before: list, inputs_after: list, device: str) -> None:
@@ -342,9 +236,9 @@ def launch_tiled(kernel, count: int, inputs_before: list, inputs_after: list, de
     workers = cpu_workers()
     tiles = max(1, min(workers * TILES_PER_CORE, count // 64))
     size = -(-count // tiles)
-    # The first launch compiles/loads the module; do it on this thread, then fan out.
-    wp.launch(kernel, dim=size, inputs=inputs_before + [0, count] + inputs_after, device=device)
-    rest = [_pool().submit(wp.launch, kernel, dim=size, inputs=inputs_before + [t * size, count] + inputs_after,
-                           device=device) for t in range(1, tiles)]
-    for future in rest:
+    # Compile/load the module on this thread first, then run every tile from the pool.
+    wp.load_module(kernel.module, device=device)
+    futures = [_pool().submit(wp.launch, kernel, dim=size, inputs=inputs_before + [t * size, count] + inputs_after,
+                              device=device) for t in range(tiles)]
+    for future in futures:
         future.result()

@@ -2,9 +2,8 @@
 
 Shadow rays are the renderer's main cost, and a ray leaving a surface starts inside the
 mesh's bounding box, so the one-box test of the whole mesh rejects none of them. The
-ray caster therefore queries the BVH per *group* (a warp grouped mesh, one subtree per
-group) and only for groups whose padded bounding box the ray enters, and it skips the
-group a ray leaves from when that group is convex:
+shadow rays' BVH (:mod:`renderers.bvh`) therefore keeps each *group* in its own subtree,
+and a ray skips the subtree of the group it leaves from when that group is convex:
 
     if every vertex v of a group satisfies n_f·(v − x_f) ≤ tol for the outward unit
     normal n_f and a point x_f of each of its faces f (all of the group lies below the
@@ -30,7 +29,7 @@ import warp as wp
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-#: Most groups a shadow ray loops over (each costs one box test per ray).
+#: Most groups (warp's grouped mesh of the primary rays uses them too).
 MAX_GROUPS = 48
 #: Convexity tolerance as a fraction of the shadow-ray offset (see the module docstring).
 CONVEX_TOL_FRACTION = 0.1

@@ -2,16 +2,20 @@
 
 One call renders one camera view of one scene under S light sets (e.g. every method,
 or every frame of a sequence) and returns S linear images plus the object mask. The
-scene's warp BVH is built once per device, and a light set (or list of them) used by
-several renders is uploaded once (see :func:`upload_lights`).
+scene's warp BVH (primary rays) and its shadow-ray BVH (:mod:`renderers.bvh`) are built
+once per device, and a light set (or list of them) used by several renders is uploaded
+once (see :func:`upload_lights`), with its lights sorted by direction for the shadow
+rays' packets. Shadow rays are answered first, one bit per (pixel, light), then shaded
+in the lights' own order, so the pixels do not depend on that sorting.
 """
 
 from __future__ import annotations
 
+import hashlib
 import threading
 import weakref
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -22,6 +26,7 @@ from pipeline.envmap import directions_to_pixels
 from pipeline.lights import LightSet
 
 from . import kernels
+from .bvh import build_bvh
 from .camera import Camera
 from .materials import Material
 from .occluders import occluder_groups
@@ -29,6 +34,8 @@ from .scenes import Scene
 
 #: Shadow-ray origin offset along the geometric normal, as a fraction of the scene's size.
 OFFSET_FRACTION = 1e-4
+#: Most bytes of shadow-ray visibility bits held at once (more lights go in chunks).
+VISIBILITY_BYTES = 32 << 20
 
 
 @dataclass(frozen=True)
@@ -72,14 +79,17 @@ class DeviceScene:
     """A scene's geometry on one device, built once (see :func:`scene_mesh`).
 
     Attributes:
-        mesh: warp BVH of the triangles, grouped by occluder group when the scene casts shadows.
+        mesh: warp BVH of the triangles (primary rays), grouped by occluder group when the
+            scene casts shadows.
         corner_normals: (3F,) vec3 shading normal of each face corner.
         offset: shadow-ray origin offset along the geometric normal, metres.
         box_lo, box_hi: (3,) float64 bounds of the mesh padded by 2·offset.
         face_group: (F,) int32 occluder group of each face.
         group_convex: (G,) int32, 1 for a convex group; all zeros = never skip the own group.
         no_convex: (G,) int32 zeros (the own-group skip switched off).
-        group_lo, group_hi: (G,) vec3 padded group boxes; group_root (G,) int32 BVH roots.
+        groups: (F,) int32 numpy copy of ``face_group``, for building the shadow rays' BVH.
+        bvh_nodes, bvh_triangles: the shadow rays' BVH (:mod:`renderers.bvh`), flat float32;
+            built on first use (:func:`shadow_bvh`), None until then.
     """
 
     mesh: wp.Mesh
@@ -90,9 +100,9 @@ class DeviceScene:
     face_group: wp.array
     group_convex: wp.array
     no_convex: wp.array
-    group_lo: wp.array
-    group_hi: wp.array
-    group_root: wp.array
+    groups: np.ndarray
+    bvh_nodes: wp.array | None = None
+    bvh_triangles: wp.array | None = None
 
 
 def scene_mesh(scene: Scene, device: str) -> DeviceScene:
@@ -109,25 +119,33 @@ def scene_mesh(scene: Scene, device: str) -> DeviceScene:
             n_faces = scene.triangle_count
             if scene.occluders:
                 groups = occluder_groups(scene.vertices, scene.faces, offset)
-                face_group = wp.array(groups.face_group, dtype=wp.int32, device=device)
-                mesh = wp.Mesh(points=points, indices=indices, groups=face_group)
+                face_group = groups.face_group
+                mesh = wp.Mesh(points=points, indices=indices,
+                               groups=wp.array(face_group, dtype=wp.int32, device=device))
                 convex = groups.convex.astype(np.int32)
-                g_lo, g_hi = groups.lower - pad, groups.upper + pad
-            else:  # no shadow rays: one group, never used by shade
-                face_group = wp.zeros(n_faces, dtype=wp.int32, device=device)
+            else:  # no shadow rays unless asked for (Skips.occluder_free off): one group, never convex
+                face_group = np.zeros(n_faces, dtype=np.int32)
                 mesh = wp.Mesh(points=points, indices=indices)
                 convex = np.zeros(1, dtype=np.int32)
-                g_lo, g_hi = (lo - pad)[None], (hi + pad)[None]
-            roots = wp.full(len(convex), -1, dtype=wp.int32, device=device)  # -1: the whole BVH
-            if scene.occluders:
-                wp.launch(kernels.group_roots, dim=len(convex), inputs=[mesh.id, roots], device=device)
-            vec = lambda a: wp.array(np.asarray(a, dtype=np.float32).reshape(-1, 3), dtype=wp.vec3, device=device)  # noqa: E731
             per_device[device] = DeviceScene(
-                mesh=mesh, corner_normals=vec(scene.corner_normals), offset=offset, box_lo=lo - pad, box_hi=hi + pad,
-                face_group=face_group, group_convex=wp.array(convex, dtype=wp.int32, device=device),
-                no_convex=wp.zeros(len(convex), dtype=wp.int32, device=device), group_lo=vec(g_lo), group_hi=vec(g_hi),
-                group_root=roots)
+                mesh=mesh, corner_normals=wp.array(np.asarray(scene.corner_normals, np.float32).reshape(-1, 3),
+                                                   dtype=wp.vec3, device=device),
+                offset=offset, box_lo=lo - pad, box_hi=hi + pad,
+                face_group=wp.array(face_group, dtype=wp.int32, device=device),
+                group_convex=wp.array(convex, dtype=wp.int32, device=device),
+                no_convex=wp.zeros(len(convex), dtype=wp.int32, device=device), groups=face_group)
         return per_device[device]
+
+
+def shadow_bvh(scene: Scene, device: str) -> DeviceScene:
+    """:func:`scene_mesh` with the shadow rays' BVH built (once per scene and device)."""
+    geo = scene_mesh(scene, device)
+    with _LOCK:
+        if geo.bvh_nodes is None:
+            flat = build_bvh(scene.vertices, scene.faces, geo.groups)
+            geo.bvh_triangles = wp.array(flat.triangles.reshape(-1), dtype=float, device=device)
+            geo.bvh_nodes = wp.array(flat.nodes.reshape(-1), dtype=float, device=device)
+    return geo
 
 
 @dataclass
@@ -139,10 +157,50 @@ class LightUpload:
     set_start: torch.Tensor  # int32 (S + 1,)
     total_power: torch.Tensor  # float64 (S, 3), for the default ambient term
     sources: tuple  # the LightSet tensors, kept alive so their ids stay unique while cached
+    sizes: tuple = ()  # lights per set, on the host
+    _orders: dict = field(default_factory=dict, repr=False)
 
     @property
     def count(self) -> int:
         return self.set_start.shape[0] - 1
+
+    def order(self, chunk_len: int) -> torch.Tensor:
+        """(L,) int32 light indices, each set's chunks of ``chunk_len`` lights sorted by
+        direction within themselves (see :func:`direction_order`); cached per chunk size."""
+        if chunk_len not in self._orders:
+            set_of = torch.repeat_interleave(torch.arange(self.count, device=self.directions.device),
+                                             torch.as_tensor(self.sizes, device=self.directions.device))
+            local = torch.arange(len(set_of), device=set_of.device) - self.set_start[:-1].long()[set_of]
+            self._orders[chunk_len] = direction_order(self.directions, set_of * (1 << 20) + local // chunk_len)
+        return self._orders[chunk_len]
+
+
+def direction_order(directions: torch.Tensor, segment: torch.Tensor) -> torch.Tensor:
+    """Indices that sort unit ``directions`` (L, 3) along a Hilbert curve, within each ``segment`` id.
+
+    The curve runs over the octahedral map of the sphere (1024² cells), so consecutive
+    directions are close: a pixel's shadow rays in this order share most of their BVH
+    traversal (see :mod:`renderers.bvh`). Only speed depends on the order, never a pixel.
+    """
+    d = directions.double()
+    d = d / d.abs().sum(dim=1, keepdim=True).clamp_min(1e-300)
+    x, y, z = d.unbind(1)
+    u = torch.where(y >= 0, x, (1 - z.abs()) * torch.where(x >= 0, 1.0, -1.0))
+    v = torch.where(y >= 0, z, (1 - x.abs()) * torch.where(z >= 0, 1.0, -1.0))
+    n = 1024
+    cx = ((u + 1) * 0.5 * (n - 1)).round().long().clamp(0, n - 1)
+    cy = ((v + 1) * 0.5 * (n - 1)).round().long().clamp(0, n - 1)
+    key = torch.zeros_like(cx)
+    s = n // 2
+    while s > 0:  # the classic xy → Hilbert index loop, all cells at once
+        rx = (cx & s) > 0
+        ry = (cy & s) > 0
+        key += s * s * ((3 * rx.long()) ^ ry.long())
+        flip = ~ry & rx
+        cx, cy = torch.where(flip, n - 1 - cx, cx), torch.where(flip, n - 1 - cy, cy)
+        cx, cy = torch.where(~ry, cy, cx), torch.where(~ry, cx, cy)
+        s //= 2
+    return torch.argsort(segment.long() * (n * n) + key, stable=True).int().contiguous()
 
 
 #: How many times lights were copied to a device (tests check that sharing avoids copies).
@@ -170,7 +228,7 @@ def upload_lights(light_sets: Sequence[LightSet], device: torch.device) -> Light
     power = torch.cat([ls.power.to(device) for ls in light_sets])
     total = torch.stack([ls.power.to(device).sum(dim=0) for ls in light_sets])
     upload = LightUpload(dirs, power.float().contiguous(), start, total,
-                         tuple((ls.directions, ls.power) for ls in light_sets))
+                         tuple((ls.directions, ls.power) for ls in light_sets), tuple(counts))
     with _LOCK:
         UPLOAD_COUNT += 1
         _UPLOADS[key] = upload
@@ -224,46 +282,132 @@ def trace_primary_groups(scene: Scene, camera: Camera, width: int, height: int, 
     return dirs, hit, pos, ns, ng, own
 
 
+def chunk_length(rows: int, max_set: int) -> int:
+    """Lights per chunk: all of the largest set when the visibility bits of ``rows``
+    (set, pixel) rows fit in :data:`VISIBILITY_BYTES`, else fewer; a multiple of 32."""
+    fit = max(1, VISIBILITY_BYTES // (4 * max(rows, 1))) * 32
+    return max(32, min(-(-max_set // 32) * 32, fit))
+
+
 def render_view(scene: Scene, lights: LightUpload, camera: Camera, width: int, height: int, material: Material,
                 ambient: torch.Tensor, envmap: torch.Tensor | None, device: torch.device,
-                skips: Skips = Skips()) -> tuple[torch.Tensor, torch.Tensor]:
+                skips: Skips = Skips(), reuse_visibility: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """Render one view under every uploaded light set.
 
     Args:
         ambient: (S, 3) ambient radiance A per light set (multiplied by ka here).
         envmap: (3, H, W) map shown by background pixels, or None for black.
+        reuse_visibility: keep the shadow rays' answers in memory and reuse them for a
+            later render of the same view and light directions, whatever the light power
+            or material (ground truth: its directions do not depend on the map).
 
     Returns:
         images (S, height, width, 3) float32 linear radiance, mask (height, width) bool
         (True where the pixel sees the scene, False for background).
     """
-    wdev = warp_device(device)
-    geo = scene_mesh(scene, wdev)
     dirs, hit, pos, ns, ng, own = trace_primary_groups(scene, camera, width, height, device,
                                                        convex_groups=skips.own_convex_group)
     n = dirs.shape[0]
-    ground = 1 if scene.ground else 0
     mask = hit.bool()
     shade_idx = mask.nonzero().squeeze(1) if skips.background else torch.arange(n, device=device)
-    n_pix = shade_idx.numel()
     s_count = lights.count
     images = background(envmap, dirs).unsqueeze(0).repeat(s_count, 1, 1)  # (S, P, 3)
-    if n_pix:
+    if shade_idx.numel():
+        key = None
+        if reuse_visibility:
+            digest = hashlib.sha1(lights.directions.cpu().numpy().tobytes()).hexdigest()
+            key = (scene.key, astuple(camera), width, height, str(device), skips.background, skips.horizon,
+                   lights.sizes, digest)
         gather = lambda t: t[shade_idx].contiguous()  # noqa: E731
-        view = (-dirs[shade_idx]).contiguous()
-        out = torch.empty(s_count * n_pix, 3, dtype=torch.float32, device=device)
-        ka_ambient = (material.ka * ambient.to(device=device, dtype=torch.float64)).float().contiguous()
-        shadows = 1 if (scene.occluders or not skips.occluder_free) else 0
-        specular = 1 if (material.ks > 0 or not skips.specular) else 0
-        kernels.launch_tiled(
-            kernels.shade, s_count * n_pix,
-            [geo.mesh.id, wp.vec3(*geo.box_lo.tolist()), wp.vec3(*geo.box_hi.tolist()), ground,
-             float(scene.ground_extent), geo.group_lo, geo.group_hi, geo.group_root, _vec3(gather(pos)), _vec3(gather(ns)), _vec3(gather(ng)),
-             wp.from_torch(gather(own)), _vec3(view), _vec3(lights.directions), _vec3(lights.power),
-             wp.from_torch(lights.set_start), _vec3(ka_ambient), float(material.kd), float(material.ks),
-             float(material.ns), float(geo.offset), shadows, 1 if skips.horizon else 0, specular],
-            [n_pix, _vec3(out)], wdev)
-        out = out.reshape(s_count, n_pix, 3)
+        out = _shade_pixels(scene, lights, material, ambient, device, skips, gather(pos), gather(ns), gather(ng),
+                            gather(own), (-dirs[shade_idx]).contiguous(), key)
         hit_rows = mask[shade_idx]
         images[:, shade_idx[hit_rows]] = out[:, hit_rows]
     return images.reshape(s_count, height, width, 3), mask.reshape(height, width)
+
+
+def _shade_pixels(scene: Scene, lights: LightUpload, material: Material, ambient: torch.Tensor,
+                  device: torch.device, skips: Skips, pos, ns, ng, own, view, key) -> torch.Tensor:
+    """(S, P, 3) radiance of P shaded points under every light set.
+
+    Lights go in chunks (usually one): per chunk, :func:`kernels.visibility` casts the
+    shadow rays into bits — or the bits kept under ``key`` are reused — then
+    :func:`kernels.shade` sums the lights in their order.
+    """
+    global VISIBILITY_LAUNCHES
+    wdev = warp_device(device)
+    n_pix, s_count = pos.shape[0], lights.count
+    rows = s_count * n_pix
+    shadows = scene.occluders or not skips.occluder_free
+    geo = shadow_bvh(scene, wdev) if shadows else scene_mesh(scene, wdev)
+    max_set = max(lights.sizes, default=0)
+    chunk = chunk_length(rows, max_set)
+    words = chunk // 32 if shadows else 0
+    starts = range(0, max(max_set, 1), chunk)
+    if not shadows or 4 * rows * words * len(starts) > VISIBILITY_CACHE_BYTES:
+        key = None  # nothing to keep, or too much
+    kept = _kept_visibility(key)
+    if kept is not None:
+        bits = kept
+    elif key is not None:  # one buffer per chunk, to keep
+        bits = [wp.zeros(rows * words, dtype=wp.uint32, device=wdev) for _ in starts]
+    else:  # one buffer for every chunk
+        bits = [wp.zeros(max(1, rows * words), dtype=wp.uint32, device=wdev)]
+    out = torch.empty(rows, 3, dtype=torch.float32, device=device)
+    ka_ambient = (material.ka * ambient.to(device=device, dtype=torch.float64)).float().contiguous()
+    cull = 1 if skips.horizon else 0
+    # Kept visibility must hold for any light power, so only then are zero-power lights traced.
+    ray_cull = (1 if skips.horizon else 0) | (2 if skips.horizon and key is None else 0)
+    point_args = [_vec3(pos), _vec3(ns), _vec3(ng)]
+    light_args = [_vec3(lights.directions), _vec3(lights.power)]
+    for c, first in enumerate(starts):
+        chunk_bits = bits[min(c, len(bits) - 1)]
+        if shadows and kept is None:
+            VISIBILITY_LAUNCHES += 1
+            kernels.launch_tiled(
+                kernels.visibility, rows,
+                [geo.bvh_nodes, geo.bvh_triangles, wp.vec3(*geo.box_lo.tolist()), wp.vec3(*geo.box_hi.tolist())]
+                + point_args + [wp.from_torch(own)] + light_args
+                + [wp.from_torch(lights.order(chunk)), wp.from_torch(lights.set_start), first, chunk, words,
+                   float(geo.offset), ray_cull],
+                [n_pix, chunk_bits], wdev)
+        kernels.launch_tiled(
+            kernels.shade, rows,
+            [1 if scene.ground else 0, float(scene.ground_extent)] + point_args + [_vec3(view)] + light_args
+            + [wp.from_torch(lights.set_start), _vec3(ka_ambient), float(material.kd), float(material.ks),
+               float(material.ns), float(geo.offset), 1 if shadows else 0, cull,
+               1 if (material.ks > 0 or not skips.specular) else 0, first, chunk, words, chunk_bits,
+               1 if first + chunk >= max_set else 0],
+            [n_pix, _vec3(out)], wdev)
+    if kept is None and key is not None:
+        _keep_visibility(key, bits)
+    return out.reshape(s_count, n_pix, 3)
+
+
+#: Most bytes of shadow-ray visibility kept for reuse (``render_view(reuse_visibility=True)``).
+VISIBILITY_CACHE_BYTES = 256 << 20
+#: How many times shadow rays were cast (tests check that kept visibility casts none).
+VISIBILITY_LAUNCHES = 0
+_KEPT: "OrderedDict[tuple, list]" = OrderedDict()
+
+
+def forget_visibility() -> None:
+    """Drop every kept shadow-ray visibility (benchmarks start cold with it)."""
+    with _LOCK:
+        _KEPT.clear()
+
+
+def _kept_visibility(key) -> list | None:
+    with _LOCK:
+        if key is None or key not in _KEPT:
+            return None
+        _KEPT.move_to_end(key)
+        return _KEPT[key]
+
+
+def _keep_visibility(key, bits: list) -> None:
+    """Keep ``bits`` under ``key``, dropping the least recently used entries beyond the budget."""
+    with _LOCK:
+        _KEPT[key] = bits
+        while sum(b.capacity for v in _KEPT.values() for b in v) > VISIBILITY_CACHE_BYTES:
+            _KEPT.popitem(last=False)

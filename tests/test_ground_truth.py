@@ -77,3 +77,28 @@ def test_convergence_report_rmse_shrinks_with_resolution(tmp_path):
     assert "64x32" in format_convergence(report)
     again = convergence_report("girl", env, levels=((8, 4), (16, 8)), width=24, height=24, cache_dir=tmp_path)
     assert all(r.cached for r in again)
+
+
+def test_ground_truths_of_one_view_reuse_their_shadow_rays(sky, monkeypatch):
+    """GT light directions do not depend on the map: a second GT of the view casts no shadow
+    ray, and gives what a GT computed from scratch gives."""
+    from collections import OrderedDict
+
+    from renderers import raycaster
+
+    monkeypatch.setattr(raycaster, "_KEPT", OrderedDict())
+    kw = dict(resolution=(32, 16), width=24, height=24, cache=False)
+    renderers.ground_truth("girl", sky, **kw)
+    launches = raycaster.VISIBILITY_LAUNCHES
+    other = dict(rotation=45.0, material="phong", ks=0.4, ns=20.0)
+    kept, mask = renderers.ground_truth("girl", sky * 3.0 + 0.1, **kw, **other)
+    assert raycaster.VISIBILITY_LAUNCHES == launches  # no shadow ray cast
+    renderers.ground_truth("girl", sky, view=1, **kw)
+    assert raycaster.VISIBILITY_LAUNCHES > launches  # another view: its own shadow rays
+    launches = raycaster.VISIBILITY_LAUNCHES
+    monkeypatch.setattr(raycaster, "VISIBILITY_CACHE_BYTES", 0)  # nothing kept from now on
+    monkeypatch.setattr(raycaster, "_KEPT", OrderedDict())
+    fresh, mask2 = renderers.ground_truth("girl", sky * 3.0 + 0.1, **kw, **other)
+    assert raycaster.VISIBILITY_LAUNCHES > launches
+    assert torch.equal(mask, mask2) and torch.equal(kept, fresh)
+    assert not raycaster._KEPT

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -226,3 +227,13 @@ def test_ambient_defaults_to_the_lights_mean_radiance():
 def test_bad_requests_raise_one_line_errors(call, match):
     with pytest.raises(EnvstrataError, match=match):
         call()
+
+
+def test_render_threads_honour_omp_num_threads(monkeypatch):
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    cores = len(os.sched_getaffinity(0))
+    assert renderers.kernels.cpu_workers() == cores
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # what a Dask nanny sets in each worker
+    assert renderers.kernels.cpu_workers() == 1
+    monkeypatch.setenv("OMP_NUM_THREADS", "not a number")
+    assert renderers.kernels.cpu_workers() == cores

@@ -1,12 +1,11 @@
-"""Occluder groups and the native any-hit shadow query, against independent expectations."""
+"""Occluder groups, against independent expectations (the shadow query itself: test_render_bvh.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
-import warp as wp
 
-from renderers import kernels, raycaster
+from renderers import raycaster
 from renderers.occluders import face_components, is_convex, occluder_groups
 from renderers.primitives import Part, box, ellipsoid, lathe, merge
 from renderers.scenes import get_scene
@@ -50,44 +49,6 @@ def test_many_components_are_pooled_and_pools_are_not_convex():
     sizes = np.bincount(groups.face_group, minlength=10)
     assert (sizes == 12).sum() == groups.convex.sum() == 5  # the kept single boxes
     assert not groups.convex[sizes > 12].any()
-
-
-@wp.kernel
-def _both_queries(mesh: wp.uint64, roots: wp.array(dtype=wp.int32), o: wp.array(dtype=wp.vec3),
-                  d: wp.array(dtype=wp.vec3), max_t: float, ours: wp.array2d(dtype=wp.int32),
-                  warps: wp.array2d(dtype=wp.int32)):
-    i, r = wp.tid()
-    ours[i, r] = wp.where(kernels.occluded(mesh, o[i], d[i], max_t, roots[r]), 1, 0)
-    warps[i, r] = wp.where(wp.mesh_query_ray_anyhit(mesh, o[i], d[i], max_t, roots[r]), 1, 0)
-
-
-def test_native_anyhit_agrees_with_warps_own_query():
-    """The hoisted Woop test returns exactly what wp.mesh_query_ray_anyhit returns, per group root too."""
-    scene = get_scene("girl")
-    geo = raycaster.scene_mesh(scene, "cpu")
-    rng = np.random.default_rng(0)
-    n = 20000
-    # Rays leaving the surface (like shadow rays) and rays from random points in the box.
-    face = rng.integers(0, scene.triangle_count, n // 2)
-    bary = rng.dirichlet(np.ones(3), n // 2)
-    on_surface = np.einsum("nc,ncx->nx", bary, scene.vertices[scene.faces[face]].astype(np.float64))
-    lo, hi = scene.bounds()
-    inside = lo + rng.random((n // 2, 3)) * (hi - lo)
-    origins = np.concatenate([on_surface, inside]).astype(np.float32)
-    dirs = rng.normal(size=(n, 3))
-    dirs = (dirs / np.linalg.norm(dirs, axis=1, keepdims=True)).astype(np.float32)
-    roots = np.concatenate([[-1], geo.group_root.numpy()]).astype(np.int32)
-    ours = wp.zeros((n, len(roots)), dtype=wp.int32)
-    warps = wp.zeros((n, len(roots)), dtype=wp.int32)
-    for max_t in (1.0e30, 0.05):
-        wp.launch(_both_queries, dim=(n, len(roots)),
-                  inputs=[geo.mesh.id, wp.array(roots, dtype=wp.int32), wp.array(origins, dtype=wp.vec3),
-                          wp.array(dirs, dtype=wp.vec3), max_t, ours, warps], device="cpu")
-        a, b = ours.numpy(), warps.numpy()
-        assert 0.05 < a[:, 0].mean() < 0.95  # both hits and misses are exercised
-        np.testing.assert_array_equal(a, b)
-        # A ray is blocked by the whole mesh exactly when some group blocks it.
-        np.testing.assert_array_equal(a[:, 0], a[:, 1:].max(axis=1))
 
 
 def test_convex_group_skip_is_used_and_changes_no_pixel():
