@@ -9,7 +9,7 @@ the built-in flame (synthetic:flame:512) and a real map turning half a pixel per
 (segmentation cache off, so every frame is sampled in full) and with tmms_temporal (each
 frame given the previous one), and prints the median seconds per frame after the first.
 
-``quality`` runs `envstrata sequence` (every method + tmms_temporal, girl, 96×96) on the
+``quality`` runs `envstrata sequence` (its default methods: tmms_temporal and all the others, girl, 96×96) on the
 flame sequence and on a probe turning half a pixel per frame, then prints the mean SSIM,
 relative RMSE and flicker per method from each metrics.csv; each folder also holds the
 report (report.html) with the flicker plot. Both print the machine they ran on.
@@ -37,7 +37,7 @@ from cli.common import frame_sources  # noqa: E402
 from pipeline import io  # noqa: E402
 from pipeline.envmap import degrees_for_roll, rotate  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
-from pipeline.sequences import ALL_METHODS  # noqa: E402
+from pipeline.sequences import SEQUENCE_METHODS  # noqa: E402
 
 
 def machine() -> str:
@@ -84,7 +84,7 @@ def quality(args) -> None:
         probe.mkdir()
         for k, frame in enumerate(turning(frame_sources(args.probe)[0].load(), args.frames, 0.5)):
             io.save(probe / f"frame_{k:04d}.exr", frame)
-    methods = ",".join(["tmms_temporal", *ALL_METHODS])
+    methods = ",".join(SEQUENCE_METHODS)
     print(machine())
     for label, frames, gt in (("flame (synthetic:flame:64)", "synthetic:flame:64", "128x64"),
                               (f"{args.probe} turning 0.5 px/frame", str(probe), args.gt_resolution)):

@@ -23,7 +23,7 @@ from pipeline.errors import EnvstrataError
 from pipeline.report import write_report
 from pipeline.sequences import ALL_METHODS, SequenceRun, SequenceSettings
 
-from .common import parse_size, resolve_device
+from .common import add_executor_arguments, executor_from_args, parse_size, resolve_device
 from .sweep import _maps, sweep_frames
 
 
@@ -41,6 +41,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--device", help="cpu or cuda (default: cuda when available)")
     p.add_argument("--cache-dir", help="ground-truth cache folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -69,6 +70,7 @@ def run(args) -> int:
         raise EnvstrataError(f"--n must be comma-separated integers, got {args.n!r}") from None
     if not counts or min(counts) < 1:
         raise EnvstrataError(f"--n needs positive light counts, got {args.n!r}")
+    executor = executor_from_args(args)
     specs = args.maps or data.names((1024, 512))
     maps = _maps(specs, sanitize=False)
     frames = []
@@ -82,7 +84,8 @@ def run(args) -> int:
                                 # Time the whole sampler at every N: no reuse of tmms's segmentation.
                                 sampler_params={"tmms": {"cache": False}})
     job = SequenceRun(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
-    csv_path = job.run(frames, batch_size=1, progress=not args.no_progress)
+    with executor:
+        csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
     report = write_report(args.out, title=f"run time against error — {args.scene}")
     print(summary(csv_path))
     print(f"metrics: {csv_path}\nreport: {report}")

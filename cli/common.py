@@ -1,4 +1,4 @@
-"""Argument helpers every subcommand shares: what an INPUT may be, sizes, devices."""
+"""Argument helpers every subcommand shares: what an INPUT may be, sizes, devices, executors."""
 
 from __future__ import annotations
 
@@ -89,3 +89,20 @@ def add_input_arguments(parser, many: bool = False) -> None:
     parser.add_argument("input", metavar="INPUT", nargs="+" if many else None, help=INPUT_HELP)
     parser.add_argument("--sanitize", action="store_true",
                         help="set NaN, Inf and negative pixels to 0 (reporting how many) instead of failing")
+
+
+def add_executor_arguments(parser) -> None:
+    """--scheduler and --workers: where the work units run (pipeline.executor)."""
+    parser.add_argument("--scheduler", metavar="WHERE",
+                        help="run the work units on Dask: 'local' (a cluster of --workers processes on this "
+                             "machine, started and stopped by the command) or a scheduler address such as "
+                             "tcp://host:8786; default: in this process")
+    parser.add_argument("--workers", type=int, metavar="K",
+                        help="worker processes of --scheduler local (default: one per CPU core)")
+
+
+def executor_from_args(args):
+    """The executor that --scheduler/--workers ask for, checked but not started (a context manager)."""
+    from pipeline.executor import make_executor
+
+    return make_executor(args.scheduler, args.workers)

@@ -6,9 +6,9 @@ import logging
 
 from pipeline.errors import EnvstrataError
 from pipeline.report import write_report
-from pipeline.sequences import ALL_METHODS, SequenceRun, SequenceSettings
+from pipeline.sequences import SEQUENCE_METHODS, SequenceRun, SequenceSettings
 
-from .common import INPUT_HELP, frame_sources, parse_size, resolve_device
+from .common import INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_size, resolve_device
 
 log = logging.getLogger("envstrata")
 
@@ -22,7 +22,7 @@ def add_parser(subparsers) -> None:
                    help=f"{INPUT_HELP}; default: the built-in flame sequence ({DEFAULT_FRAMES})")
     p.add_argument("--scene", default="girl", help="ball, girl, tableset, tree or a mesh file (default girl)")
     p.add_argument("-n", type=int, default=300, help="lights per frame (default 300)")
-    p.add_argument("--methods", default=",".join(ALL_METHODS), help="comma-separated sampler names")
+    p.add_argument("--methods", default=",".join(SEQUENCE_METHODS), help="comma-separated sampler names")
     p.add_argument("--out", required=True, help="output folder (created; a rerun resumes it)")
     p.add_argument("--width", type=int, default=128, help="render width (default 128)")
     p.add_argument("--height", type=int, default=128, help="render height (default 128)")
@@ -44,12 +44,14 @@ def add_parser(subparsers) -> None:
     p.add_argument("--fail-fast", action="store_true", help="stop at the first bad frame instead of skipping it")
     p.add_argument("--cache-dir", help="ground-truth cache folder (default ~/.cache/envstrata/gt)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     if args.n < 1:
         raise EnvstrataError(f"-n must be at least 1, got {args.n}")
+    executor = executor_from_args(args)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
         raise EnvstrataError("--methods names no method")
@@ -68,7 +70,8 @@ def run(args) -> int:
         frames = frames[: args.max_frames]
     job = SequenceRun(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir,
                       fail_fast=args.fail_fast)
-    csv_path = job.run(frames, batch_size=args.batch, progress=not args.no_progress)
+    with executor:
+        csv_path = job.run(frames, batch_size=args.batch, progress=not args.no_progress, executor=executor)
     report = write_report(args.out, title=f"{args.frames} — {args.scene}, n = {args.n}")
     print(f"metrics: {csv_path}\nreport: {report}")
     if job.failed:

@@ -28,7 +28,7 @@ from pipeline.errors import EnvstrataError
 from pipeline.report import write_report
 from pipeline.sequences import ALL_METHODS, Frame, SequenceRun, SequenceSettings
 
-from .common import INPUT_HELP, frame_sources, parse_size, resolve_device
+from .common import INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_size, resolve_device
 
 SWEEPS = ("rotation", "viewpoint", "samples", "materials")
 
@@ -57,6 +57,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--sanitize", action="store_true", help="set NaN/Inf/negative pixels to 0 instead of failing")
     p.add_argument("--cache-dir", help="ground-truth cache folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -122,6 +123,7 @@ def run(args) -> int:
         raise EnvstrataError("--methods names no method")
     if args.runs < 1:
         raise EnvstrataError("--runs must be at least 1")
+    executor = executor_from_args(args)
     scene = args.scene or ("ball" if args.kind == "materials" else "girl")
     maps = _maps(args.maps, args.sanitize)
     frames, x_column = sweep_frames(args.kind, maps, args)
@@ -132,7 +134,8 @@ def run(args) -> int:
         runs=args.runs if args.kind == "samples" else 1, x_column=x_column, temporal=False,
     )
     job = SequenceRun(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
-    csv_path = job.run(frames, batch_size=1, progress=not args.no_progress)
+    with executor:
+        csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
     report = write_report(args.out, title=f"{args.kind} sweep — {', '.join(n for n, _ in maps)} — {scene}")
     print(f"metrics: {csv_path}\nreport: {report}")
     if job.failed:

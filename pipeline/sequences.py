@@ -8,12 +8,24 @@ Layout of an output folder ``DIR``::
                                       frame's completion marker
     DIR/frames/<frame>.npz            its renders (methods + GT) and mask, for plots/report
     DIR/lights/<method>/<frame>.json  the lights of each method
+    DIR/lights/<method>/<frame>.npz   temporal methods in a time sequence: the lights with
+                                      their strata, the state the next frame is sampled from
     DIR/images/<method>/<frame>.exr   renders, with --save-images (and .png)
     DIR/errors.log                    frames that could not be processed, one line each
+    DIR/timing.json                   seconds per unit and per worker of the last run
+
+Work is split in two (``pipeline.executor`` runs it here or on Dask): a *unit*
+(:func:`compute_unit`: a batch of loaded frames in, rows, lights and renders out, as
+objects — it writes nothing but the shared ground-truth cache) and the *commit*, on the
+client (:class:`SequenceRun`): flicker against the previous frame's stored renders and
+every result file, atomically. In a time sequence frames are committed in input order;
+sweeps commit as units finish. Temporal methods (``SamplerInfo.temporal``) get the
+previous frame's radiance and lights from :func:`sample_temporal`, a chain of small
+units, each depending on the one before.
 
 Resuming: a frame whose ``frames/<frame>.csv`` exists (and whose lights files all exist)
 is skipped; anything else of a frame is redone. Every file is written through a temp
-file + rename, so a killed run loses at most the frame in flight. ``metrics.csv`` is
+file + rename, so a killed run loses at most the frames in flight. ``metrics.csv`` is
 rebuilt from the per-frame files after each frame.
 """
 
@@ -24,7 +36,8 @@ import io as stdio
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from collections import deque
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -35,7 +48,9 @@ from . import metrics
 from .atomic import write_bytes_atomic, write_text_atomic
 from .envmap import EnvMapBatch
 from .errors import EnvstrataError
+from .executor import InProcess, Timings, prepare_worker
 from .io import save
+from .lights import LightSet, read_npz, write_npz
 from .samplers import get as get_sampler
 from .samplers import sample
 
@@ -43,6 +58,9 @@ log = logging.getLogger("envstrata")
 
 COLUMNS = ("frame", "method", "n", "ssim", "rmse", "rel_rmse", "jod", "sample_s", "render_s")
 ALL_METHODS = ("tmms", "median_cut", "structured", "q2tree", "hsw", "lightcuts", "fhis", "mcis")
+#: A time sequence's default: every method plus tmms's temporally coherent variant (in a
+#: sweep its frames are no sequence, and tmms_temporal would only repeat tmms).
+SEQUENCE_METHODS = ("tmms", "tmms_temporal", *ALL_METHODS[1:])
 
 
 @dataclass
@@ -83,7 +101,7 @@ class SequenceSettings:
 
 @dataclass
 class Frame:
-    """A unit of work: a name, a map loader (skipped frames are never read), and for sweeps
+    """A frame or sweep cell: a name, a map loader (skipped frames are never read), and for sweeps
     ``overrides`` of the settings (``n``, ``view``, ``material``, ``ks``, ``ns``) and extra
     ``columns`` recorded in its rows (e.g. the rotation angle)."""
 
@@ -94,6 +112,239 @@ class Frame:
 
     def setting(self, settings: "SequenceSettings", key: str):
         return self.overrides.get(key, getattr(settings, key))
+
+    def detached(self) -> "Frame":
+        """This frame without its loader: what travels to a worker beside the loaded map."""
+        return Frame(self.name, _not_loadable, dict(self.overrides), dict(self.columns))
+
+
+def _not_loadable():
+    raise RuntimeError("a detached frame travels with its radiance; it is never loaded again")
+
+
+# ---------------------------------------------------------------------- units (pure)
+
+
+@dataclass(frozen=True)
+class UnitSpec:
+    """What every unit needs besides its frames; picklable, it travels to Dask workers."""
+
+    settings: SequenceSettings
+    device: str
+    #: Ground-truth cache folder (None: the renderer's default); shared by all workers.
+    cache_dir: str | None
+    #: Temporal methods whose ``previous`` is chained from frame to frame (empty in sweeps).
+    chained: tuple[str, ...] = ()
+
+
+@dataclass
+class FrameResult:
+    """What a unit computed for one frame; the client commits it (flicker, files)."""
+
+    name: str
+    error: Exception | None = None
+    rows: list[dict] = field(default_factory=list)
+    #: The seed-``seed`` lights of every method (strata kept for chained methods only).
+    lights: dict[str, LightSet] = field(default_factory=dict)
+    #: (method, run) of every render; renders (S, H, W, 3), gt (H, W, 3) and mask (H, W) on
+    #: the CPU, kept only when flicker or --save-images needs them.
+    flat: list[tuple[str, int]] = field(default_factory=list)
+    renders: torch.Tensor | None = None
+    gt: torch.Tensor | None = None
+    mask: torch.Tensor | None = None
+    #: frames/<frame>.npz, ready to write.
+    npz: bytes = b""
+
+
+@dataclass
+class UnitResult:
+    frames: list[FrameResult]
+    worker: str
+    seconds: float
+    #: (label, worker, seconds) of the sample_temporal steps it was given, for the timings.
+    steps: list[tuple[str, str, float]] = field(default_factory=list)
+
+
+@dataclass
+class TemporalResult:
+    """The chained methods' lights of some consecutive frames: frame → method → LightSet."""
+
+    lights: dict[str, dict[str, LightSet]] = field(default_factory=dict)
+    errors: dict[str, Exception] = field(default_factory=dict)
+    label: str = ""
+    worker: str = ""
+    seconds: float = 0.0
+
+
+def sample_temporal(spec: UnitSpec, items: list, previous_radiance: torch.Tensor | None, previous_name: str | None,
+                    previous_result: TemporalResult | None, repeat: bool = False) -> TemporalResult:
+    """Unit: the chained methods' lights for consecutive ``items`` [(Frame, radiance)].
+
+    The frame before them is ``previous_name`` (radiance ``previous_radiance``), whose lights
+    are in ``previous_result`` when its sampling succeeded (else None: no previous). With
+    ``repeat``, ``items`` is one frame that repeats that previous frame and keeps its lights.
+    """
+    out = TemporalResult(label="temporal " + _label([f for f, _ in items]), worker=prepare_worker())
+    start = time.perf_counter()
+    prev = None
+    if previous_result is not None and previous_name in previous_result.lights:
+        prev = (previous_radiance, previous_result.lights[previous_name])
+    if repeat and prev is not None:
+        out.lights[items[0][0].name] = prev[1]
+    else:
+        _sample_chained(spec, items, prev, out)
+    out.seconds = time.perf_counter() - start
+    return out
+
+
+def _sample_chained(spec: UnitSpec, items: list, prev, out: TemporalResult) -> None:
+    s = spec.settings
+    if len(items) == 1 or len({(tuple(x.shape), f.setting(s, "n")) for f, x in items}) == 1:
+        try:
+            batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(torch.device(spec.device))
+            if prev is not None and tuple(prev[0].shape) != tuple(items[0][1].shape):
+                prev = None  # another map size: nothing to carry over
+            per_method = {m: sample(batch, items[0][0].setting(s, "n"), method=m, seed=s.seed,
+                                    previous=None if prev is None else (prev[0], prev[1][m]),
+                                    **s.sampler_params.get(m, {}))
+                          for m in spec.chained}
+        except EnvstrataError as exc:
+            if len(items) == 1:
+                out.errors[items[0][0].name] = exc
+                return
+        else:
+            for k, (frame, _) in enumerate(items):
+                out.lights[frame.name] = {m: per_method[m][k].to("cpu") for m in spec.chained}
+            return
+    for frame, radiance in items:  # find the culprit: frame by frame, each after the one before
+        _sample_chained(spec, [(frame, radiance)], prev, out)
+        prev = (radiance, out.lights[frame.name]) if frame.name in out.lights else None
+
+
+def compute_unit(spec: UnitSpec, items: list, temporal: list[TemporalResult]) -> UnitResult:
+    """Unit: sample ``items`` [(Frame, radiance)] with every method — the chained methods'
+    lights come from ``temporal`` — then render and score each frame against its ground
+    truth. Pure: nothing is written but the shared ground-truth cache; a bad frame fails alone."""
+    worker = prepare_worker()
+    start = time.perf_counter()
+    chained, errors = {}, {}
+    for step in temporal:
+        chained.update(step.lights)
+        errors.update(step.errors)
+    results = {name: FrameResult(name, error=exc) for name, exc in errors.items()}
+    for result in _process(spec, [(f, x) for f, x in items if f.name not in errors], chained):
+        results[result.name] = result
+    return UnitResult([results[f.name] for f, _ in items], worker, time.perf_counter() - start,
+                      [(step.label, step.worker, step.seconds) for step in temporal])
+
+
+def _process(spec: UnitSpec, items: list, chained: dict) -> list[FrameResult]:
+    """Results of one batch of loaded frames, in order."""
+    if not items:
+        return []
+    s = spec.settings
+    # Frames of one batch must share a size and a light count to be sampled together.
+    if len({(tuple(x.shape), f.setting(s, "n")) for f, x in items}) != 1:
+        return [r for item in items for r in _process(spec, [item], chained)]
+    n = items[0][0].setting(s, "n")
+    device = torch.device(spec.device)
+    try:
+        batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(device)
+        per_method = {m: [sample(batch, n, method=m, seed=s.seed + r, **s.sampler_params.get(m, {}))
+                          for r in range(_runs(s, m))]
+                      for m in s.methods if m not in spec.chained}
+    except EnvstrataError as exc:
+        if len(items) > 1:  # find the culprit: retry the frames one by one
+            return [r for item in items for r in _process(spec, [item], chained)]
+        return [FrameResult(items[0][0].name, error=exc)]
+    out = []
+    for k, (frame, radiance) in enumerate(items):
+        lights = {m: [chained[frame.name][m]] if m in spec.chained else [runs[k] for runs in per_method[m]]
+                  for m in s.methods}
+        try:
+            out.append(_evaluate(spec, frame, radiance.to(device), lights))
+        except EnvstrataError as exc:
+            out.append(FrameResult(frame.name, error=exc))
+    return out
+
+
+def _runs(settings: SequenceSettings, method: str) -> int:
+    return settings.runs if get_sampler(method).randomised else 1
+
+
+def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict[str, list]) -> FrameResult:
+    """Render one frame under every method's lights (all runs) and score against its GT."""
+    import renderers  # the renderer is only needed once there is work to do
+
+    s = spec.settings
+    device = torch.device(spec.device)
+    look = {key: frame.setting(s, key) for key in ("view", "material", "ks", "ns")}
+    gt, mask = renderers.ground_truth(s.scene, radiance, resolution=s.gt_resolution, width=s.width,
+                                      height=s.height, device=device, cache_dir=spec.cache_dir, **look)
+    flat = [(m, r) for m in s.methods for r in range(len(lights[m]))]
+    start = time.perf_counter()
+    images, _ = renderers.render(s.scene, [lights[m][r] for m, r in flat], s.width, s.height, look["material"],
+                                 look["ks"], look["ns"], view=look["view"], device=device, envmap=radiance)
+    render_s = (time.perf_counter() - start) / len(flat)
+    ours = images.permute(0, 3, 1, 2)  # (S, 3, H, W)
+    reference = gt.permute(2, 0, 1)
+    scores = {
+        "ssim": metrics.ssim(ours, reference, mask).score,
+        "rmse": metrics.rmse(ours, reference, mask),
+        "rel_rmse": metrics.relative_rmse(ours, reference, mask),
+    }
+    if s.jod:
+        scores["jod"] = metrics.jod(ours, reference, mask)
+    rows = []
+    firsts = [flat.index((m, 0)) for m in s.methods]  # the seed-`seed` run of each method
+    for method in s.methods:
+        picks = [k for k, (m, _) in enumerate(flat) if m == method]
+        row = {"frame": frame.name, "method": method, "n": len(lights[method][0])}
+        for key, fmt in (("ssim", ".6f"), ("rmse", ".6g"), ("rel_rmse", ".6g"), ("jod", ".4f")):
+            row[key] = format(float(scores[key][picks].mean()), fmt) if key in scores else ""
+        row["sample_s"] = f"{sum(ls.timing_s.get('total', 0.0) for ls in lights[method]) / len(picks):.4f}"
+        row["render_s"] = f"{render_s:.4f}"
+        if s.temporal:
+            row["flicker"] = ""  # the client fills it in: it needs the previous frame's renders
+        row.update({key: str(value) for key, value in frame.columns.items()})
+        if len(picks) > 1:
+            row["runs"] = str(len(picks))
+        rows.append(row)
+    buffer = stdio.BytesIO()
+    np.savez_compressed(buffer, methods=np.array(s.methods), renders=images[firsts].cpu().numpy(),
+                        gt=gt.cpu().numpy(), mask=mask.cpu().numpy())
+    # Strata are only needed where they are the next frame's state; leave the rest behind.
+    first = {m: (lights[m][0] if m in spec.chained else replace(lights[m][0], labels=None)).to("cpu")
+             for m in s.methods}
+    keep = s.temporal or s.save_images
+    return FrameResult(frame.name, rows=rows, lights=first, flat=flat, npz=buffer.getvalue(),
+                       renders=images.cpu() if keep else None, gt=gt.cpu() if keep else None,
+                       mask=mask.cpu() if keep else None)
+
+
+# ---------------------------------------------------------------------- the client
+
+
+@dataclass
+class _Unit:
+    """A submitted compute_unit: its handle until the result has been fetched, then the result."""
+
+    label: str
+    handle: object
+    frames: dict[str, FrameResult] | None = None
+
+
+@dataclass
+class _Entry:
+    """A pending frame awaiting its commit: computed by ``unit``, failed to load, or a repeat."""
+
+    frame: Frame
+    kind: str  # "unit", "failed" or "repeat"
+    chunk: int
+    unit: _Unit | None = None
+    error: Exception | None = None
+    radiance: torch.Tensor | None = None
+    step: object = None  # a repeat's temporal-lights handle
 
 
 class SequenceRun:
@@ -107,9 +358,15 @@ class SequenceRun:
         self.cache_dir = cache_dir
         self.fail_fast = fail_fast
         self.failed: list[str] = []  # frames of the last run() that could not be processed
+        self.timings = Timings()
         self._bar = _NoBar()
         for method in settings.methods:
             get_sampler(method)  # unknown names fail before any work
+        # Temporal methods carry state from frame to frame only in a time sequence.
+        self._chained = tuple(m for m in settings.methods if get_sampler(m).temporal) if settings.temporal else ()
+        for method in self._chained:
+            if get_sampler(method).randomised and settings.runs > 1:
+                raise EnvstrataError(f"{method}: a temporal method is sampled once per frame; runs must be 1")
         self._prepare_folder()
 
     # ------------------------------------------------------------------ folder
@@ -142,15 +399,22 @@ class SequenceRun:
     def _lights_path(self, method: str, frame: str) -> Path:
         return self.out / "lights" / method / f"{frame}.json"
 
+    def _state_path(self, method: str, frame: str) -> Path:
+        return self.out / "lights" / method / f"{frame}.npz"
+
     def is_complete(self, frame: str) -> bool:
         if not (self.out / "frames" / f"{frame}.csv").is_file():
             return False
-        return all(self._lights_path(m, frame).is_file() for m in self.settings.methods)
+        return (all(self._lights_path(m, frame).is_file() for m in self.settings.methods)
+                and all(self._state_path(m, frame).is_file() for m in self._chained))
 
     # ------------------------------------------------------------------ work
 
-    def run(self, frames: Sequence[Frame], batch_size: int = 4, progress: bool = True) -> Path:
-        """Process every incomplete frame, ``batch_size`` frames per sampling batch."""
+    def run(self, frames: Sequence[Frame], batch_size: int = 4, progress: bool = True, executor=None) -> Path:
+        """Process every incomplete frame, ``batch_size`` frames per sampling batch (a unit).
+
+        ``executor`` (``pipeline.executor``) says where units run; default: here, at once.
+        """
         if batch_size < 1:
             raise EnvstrataError(f"--batch must be at least 1, got {batch_size}")
         names = [f.name for f in frames]
@@ -160,41 +424,193 @@ class SequenceRun:
                 raise EnvstrataError(f"frame name {name!r} is not a plain file name")
         if len(set(names)) != len(names):
             raise EnvstrataError("frame names repeat in the input; give every frame a unique file name")
+        executor = executor if executor is not None else InProcess()
         self._previous = {b: a for a, b in zip(names, names[1:])} if self.settings.temporal else {}
+        self._frames = {f.name: f for f in frames}
         self._last_loaded = None  # (name, radiance) of the last frame loaded, for unchanged-frame reuse
+        self._chain = None  # (name, radiance, handle) of the last frame given to sample_temporal
         pending = [f for f in frames if not self.is_complete(f.name)]
         skipped = len(frames) - len(pending)
         if skipped:
             log.info("%s: %d of %d frame(s) already complete, resuming", self.out, skipped, len(frames))
         bar = self._bar = _progress(len(frames), skipped, enabled=progress)
         self.failed = []
+        self.timings = Timings()
+        spec = self._spec(executor)
+        chunks = enumerate(pending[start:start + batch_size] for start in range(0, len(pending), batch_size))
+        queue: deque[_Entry] = deque()
+        more = True
         try:
-            for start in range(0, len(pending), batch_size):
-                chunk = pending[start:start + batch_size]
-                loaded, repeats = [], []
-                for frame in chunk:
-                    try:
-                        radiance = frame.load()
-                    except EnvstrataError as exc:
-                        self._frame_failed(frame.name, exc)
-                        continue
-                    if self._repeats_previous(frame, radiance):
-                        repeats.append((frame, radiance))
+            while more or queue:
+                # Keep `capacity` chunks in flight (in-process: one), loading frames only as room frees.
+                while more and len({e.chunk for e in queue}) < executor.capacity():
+                    chunk = next(chunks, None)
+                    if chunk is None:
+                        more = False
                     else:
-                        loaded.append((frame, radiance))
-                    self._last_loaded = (frame.name, radiance)
-                for name, rows in self._process(loaded):
-                    self._write_rows(name, rows)
-                    self.write_metrics(names)
-                    bar.update(1)
-                for frame, radiance in repeats:
-                    self._reuse_previous(frame, radiance)
-                    self.write_metrics(names)
-                    bar.update(1)
+                        queue.extend(self._submit(chunk[1], chunk[0], spec, executor))
+                if queue:
+                    self._commit_ready(queue, spec, executor, names)
         finally:
             bar.close()
         self.write_metrics(names)
+        self.timings.write(self.out / "timing.json", executor.name)
+        if executor.distributed:
+            for line in self.timings.summary(executor.describe()):
+                log.info("%s", line)
         return self.out / "metrics.csv"
+
+    def _spec(self, executor) -> UnitSpec:
+        cache = self.cache_dir
+        if executor.distributed:
+            # Workers may run elsewhere: hand them the client's absolute cache folder, so that a
+            # shared one is shared (a ground truth is then rendered once, not once per worker).
+            from renderers.ground_truth import default_cache_dir
+
+            cache = Path(cache).expanduser().resolve() if cache is not None else default_cache_dir()
+        return UnitSpec(self.settings, str(self.device), None if cache is None else str(cache), self._chained)
+
+    def _submit(self, chunk: list[Frame], index: int, spec: UnitSpec, executor) -> list[_Entry]:
+        """Load ``chunk`` here and submit its work: one compute_unit, plus the temporal chain."""
+        entries: list[_Entry] = []
+        loaded, steps, group = [], [], []
+
+        def flush():  # a run of consecutive loaded frames becomes one sample_temporal step
+            if group:
+                steps.append(self._chain_step(list(group), spec, executor))
+                group.clear()
+
+        for frame in chunk:
+            try:
+                radiance = frame.load()
+            except EnvstrataError as exc:
+                if self.fail_fast:
+                    raise
+                flush()
+                self._chain = None  # the frame after this one has no previous
+                entries.append(_Entry(frame, "failed", index, error=exc))
+                continue
+            repeat = self._repeats_previous(frame, radiance)
+            self._last_loaded = (frame.name, radiance)
+            step = None
+            if self._chained:
+                if group and (repeat or self._previous.get(frame.name) != group[-1][0].name):
+                    flush()
+                if repeat:
+                    step = self._chain_step([(frame, radiance)], spec, executor, repeat=True)
+                else:
+                    group.append((frame, radiance))
+            if repeat:
+                entries.append(_Entry(frame, "repeat", index, radiance=radiance, step=step))
+            else:
+                loaded.append((frame, radiance))
+                entries.append(_Entry(frame, "unit", index))
+        flush()
+        if loaded:
+            label = _label([f for f, _ in loaded])
+            unit = _Unit(label, executor.submit(compute_unit, spec, [(f.detached(), x) for f, x in loaded], steps,
+                                                label=label))
+            for entry in entries:
+                if entry.kind == "unit":
+                    entry.unit = unit
+        return entries
+
+    def _chain_step(self, items: list, spec: UnitSpec, executor, repeat: bool = False):
+        """Submit sample_temporal for consecutive ``items``, after the frame before them."""
+        before = self._previous.get(items[0][0].name)
+        if self._chain is not None and self._chain[0] == before:
+            _, radiance, state = self._chain
+        else:
+            radiance, state = self._stored_state(before)
+        handle = executor.submit(sample_temporal, spec, [(f.detached(), x) for f, x in items], radiance, before,
+                                 state, repeat, label=_label([f for f, _ in items]))
+        self._chain = (items[-1][0].name, items[-1][1], handle)
+        return handle
+
+    def _stored_state(self, frame: str | None):
+        """(radiance, TemporalResult) of a frame completed by an earlier run, else (None, None)."""
+        if frame is None or not self.is_complete(frame):
+            return None, None
+        try:
+            lights = {m: read_npz(self._state_path(m, frame)) for m in self._chained}
+            radiance = self._frames[frame].load()
+        except EnvstrataError as exc:
+            log.warning("frame %s: cannot reload it as the previous frame (%s); its successor starts afresh",
+                        frame, exc)
+            return None, None
+        return radiance, TemporalResult(lights={frame: lights})
+
+    def _commit_ready(self, queue: deque, spec: UnitSpec, executor, names: list[str]) -> None:
+        """Commit what has arrived, waiting for one unit when nothing has. A time sequence
+        commits in frame order (flicker and reuse read the previous frame's files); a sweep
+        commits whatever is done."""
+        def ready(entry):
+            return entry.unit is None or entry.unit.frames is not None or executor.done(entry.unit.handle)
+
+        if self.settings.temporal:
+            if not ready(queue[0]):
+                executor.wait_any([queue[0].unit.handle])
+            while queue and ready(queue[0]):
+                self._commit(queue.popleft(), spec, executor, names)
+            return
+        done = [e for e in queue if ready(e)]
+        if not done:
+            executor.wait_any(list({id(e.unit): e.unit.handle for e in queue}.values()))
+            done = [e for e in queue if ready(e)]
+        for entry in done:
+            queue.remove(entry)
+            self._commit(entry, spec, executor, names)
+
+    def _commit(self, entry: _Entry, spec: UnitSpec, executor, names: list[str]) -> None:
+        if entry.kind == "failed":
+            self._frame_failed(entry.frame.name, entry.error)
+            return
+        if entry.kind == "repeat":
+            done = self._reuse_previous(entry, spec, executor)
+        else:
+            if entry.unit.frames is None:
+                self._fetch(entry.unit, executor)
+            done = self._commit_frame(entry.unit.frames[entry.frame.name])
+        if done:
+            self.write_metrics(names)
+            self._bar.update(1)
+
+    def _fetch(self, unit: _Unit, executor) -> None:
+        value = executor.result(unit.handle, unit.label)
+        unit.frames = {r.name: r for r in value.frames}
+        unit.handle = None  # the result is here now: let the executor forget it
+        for step in value.steps:
+            self.timings.add(*step)
+        self.timings.add(unit.label, value.worker, value.seconds)
+
+    def _commit_frame(self, result: FrameResult) -> bool:
+        """Write one computed frame: lights, images, renders, then its rows (the marker), atomically.
+        False when the frame failed (logged instead)."""
+        if result.error is not None:
+            self._frame_failed(result.name, result.error)
+            return False
+        s = self.settings
+        rows = result.rows
+        if s.temporal:
+            flicker = self._flicker(result.name, result.renders, result.gt, result.mask, result.flat)
+            for row in rows:
+                picks = [k for k, (m, _) in enumerate(result.flat) if m == row["method"]]
+                row["flicker"] = "" if flicker is None else f"{float(flicker[picks].mean()):.6g}"
+        for method in s.methods:
+            result.lights[method].to_json(_ensure_parent(self._lights_path(method, result.name)))
+            if method in self._chained:
+                write_npz(result.lights[method], self._state_path(method, result.name))
+        if s.save_images:
+            reference, mask = result.gt.permute(2, 0, 1), result.mask
+            exposure = metrics.display_exposure(reference[None], mask[None])[0]
+            for method in s.methods:
+                image = result.renders[result.flat.index((method, 0))].permute(2, 0, 1)
+                exr = _ensure_parent(self.out / "images" / method / f"{result.name}.exr")
+                save(exr, image)
+                save(exr.with_suffix(".png"), metrics.display_image(image, exposure))
+        write_bytes_atomic(self.out / "frames" / f"{result.name}.npz", result.npz)
+        self._write_rows(result.name, rows)
+        return True
 
     def _repeats_previous(self, frame: Frame, radiance: torch.Tensor) -> bool:
         """True when ``frame`` is (within tolerance) the frame before it, and that one is done."""
@@ -209,16 +625,21 @@ class SequenceRun:
         limit = self.settings.unchanged_tolerance * float(before.abs().max())
         return float((radiance - before).abs().max()) <= limit
 
-    def _reuse_previous(self, frame: Frame, radiance: torch.Tensor) -> None:
+    def _reuse_previous(self, entry: _Entry, spec: UnitSpec, executor) -> bool:
         """Results of an unchanged frame: the previous frame's lights and renders, no work."""
+        frame = entry.frame
         previous = self._previous[frame.name]
         if not self.is_complete(previous):  # the previous frame failed: do the work after all
-            for name, rows in self._process([(frame, radiance)]):
-                self._write_rows(name, rows)
-            return
+            unit = _Unit(frame.name, executor.submit(compute_unit, spec, [(frame.detached(), entry.radiance)],
+                                                     [] if entry.step is None else [entry.step], label=frame.name))
+            self._fetch(unit, executor)
+            return self._commit_frame(unit.frames[frame.name])
         for method in self.settings.methods:
             text = self._lights_path(method, previous).read_text()
             write_text_atomic(self._lights_path(method, frame.name), text)
+            if method in self._chained:
+                write_bytes_atomic(self._state_path(method, frame.name),
+                                   self._state_path(method, previous).read_bytes())
         write_bytes_atomic(self.out / "frames" / f"{frame.name}.npz",
                            (self.out / "frames" / f"{previous}.npz").read_bytes())
         with open(self.out / "frames" / f"{previous}.csv", newline="", encoding="utf-8") as fh:
@@ -226,6 +647,7 @@ class SequenceRun:
         for row in rows:
             row.update(frame=frame.name, sample_s="0.0000", render_s="0.0000", flicker="0", reused_from=previous)
         self._write_rows(frame.name, rows)
+        return True
 
     def _frame_failed(self, frame: str, exc: Exception) -> None:
         if self.fail_fast:
@@ -235,91 +657,6 @@ class SequenceRun:
         log.warning("frame %s skipped: %s", frame, exc)
         with open(self.out / "errors.log", "a", encoding="utf-8") as fh:
             fh.write(f"{frame}: {exc}\n")
-
-    def _process(self, loaded: list[tuple[Frame, torch.Tensor]]):
-        """Yield (frame, rows) for one batch of loaded frames; a bad frame fails alone."""
-        if not loaded:
-            return
-        # Frames of one batch must share a size and a light count to be sampled together.
-        if len({(tuple(x.shape), f.setting(self.settings, "n")) for f, x in loaded}) != 1:
-            for item in loaded:
-                yield from self._process([item])
-            return
-        n = loaded[0][0].setting(self.settings, "n")
-        try:
-            batch = EnvMapBatch([x for _, x in loaded], names=[f.name for f, _ in loaded]).to(self.device)
-            per_method = {m: [sample(batch, n, method=m, seed=self.settings.seed + r,
-                                     **self.settings.sampler_params.get(m, {})) for r in range(self._runs(m))]
-                          for m in self.settings.methods}
-        except EnvstrataError as exc:
-            if len(loaded) > 1:  # find the culprit: retry the frames one by one
-                for item in loaded:
-                    yield from self._process([item])
-            else:
-                self._frame_failed(loaded[0][0].name, exc)
-            return
-        for k, (frame, radiance) in enumerate(loaded):
-            lights = {m: [runs[k] for runs in per_method[m]] for m in self.settings.methods}
-            try:
-                rows = self._evaluate(frame, radiance.to(self.device), lights)
-            except EnvstrataError as exc:
-                self._frame_failed(frame.name, exc)
-                continue
-            yield frame.name, rows
-
-    def _runs(self, method: str) -> int:
-        return self.settings.runs if get_sampler(method).randomised else 1
-
-    def _evaluate(self, frame: Frame, radiance: torch.Tensor, lights: dict[str, list]) -> list[dict]:
-        """Render one frame under every method's lights (all runs) and score against its GT."""
-        import renderers  # the renderer is only needed once there is work to do
-
-        s = self.settings
-        look = {key: frame.setting(s, key) for key in ("view", "material", "ks", "ns")}
-        gt, mask = renderers.ground_truth(s.scene, radiance, resolution=s.gt_resolution, width=s.width,
-                                          height=s.height, device=self.device, cache_dir=self.cache_dir, **look)
-        flat = [(m, r) for m in s.methods for r in range(len(lights[m]))]
-        start = time.perf_counter()
-        images, _ = renderers.render(s.scene, [lights[m][r] for m, r in flat], s.width, s.height, look["material"],
-                                     look["ks"], look["ns"], view=look["view"], device=self.device, envmap=radiance)
-        render_s = (time.perf_counter() - start) / len(flat)
-        ours = images.permute(0, 3, 1, 2)  # (S, 3, H, W)
-        reference = gt.permute(2, 0, 1)
-        scores = {
-            "ssim": metrics.ssim(ours, reference, mask).score,
-            "rmse": metrics.rmse(ours, reference, mask),
-            "rel_rmse": metrics.relative_rmse(ours, reference, mask),
-        }
-        if s.jod:
-            scores["jod"] = metrics.jod(ours, reference, mask)
-        flicker = self._flicker(frame.name, images, gt, mask, flat) if s.temporal else None
-        rows = []
-        firsts = [flat.index((m, 0)) for m in s.methods]  # the seed-`seed` run of each method
-        for method, first_index in zip(s.methods, firsts):
-            picks = [k for k, (m, _) in enumerate(flat) if m == method]
-            first = lights[method][0]
-            first.to_json(_ensure_parent(self._lights_path(method, frame.name)))
-            row = {"frame": frame.name, "method": method, "n": len(first)}
-            for key, fmt in (("ssim", ".6f"), ("rmse", ".6g"), ("rel_rmse", ".6g"), ("jod", ".4f")):
-                row[key] = format(float(scores[key][picks].mean()), fmt) if key in scores else ""
-            row["sample_s"] = f"{sum(ls.timing_s.get('total', 0.0) for ls in lights[method]) / len(picks):.4f}"
-            row["render_s"] = f"{render_s:.4f}"
-            if s.temporal:
-                row["flicker"] = "" if flicker is None else f"{float(flicker[picks].mean()):.6g}"
-            row.update({key: str(value) for key, value in frame.columns.items()})
-            if len(picks) > 1:
-                row["runs"] = str(len(picks))
-            rows.append(row)
-            if s.save_images:
-                exr = _ensure_parent(self.out / "images" / method / f"{frame.name}.exr")
-                save(exr, ours[first_index])
-                exposure = metrics.display_exposure(reference[None], mask[None])[0]
-                save(exr.with_suffix(".png"), metrics.display_image(ours[first_index], exposure))
-        buffer = stdio.BytesIO()
-        np.savez_compressed(buffer, methods=np.array(s.methods), renders=images[firsts].cpu().numpy(),
-                            gt=gt.cpu().numpy(), mask=mask.cpu().numpy())
-        write_bytes_atomic(self.out / "frames" / f"{frame.name}.npz", buffer.getvalue())
-        return rows
 
     def _flicker(self, frame: str, images: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, flat: list):
         """Flicker of every render of ``frame`` against the previous frame's stored renders."""
@@ -351,6 +688,11 @@ class SequenceRun:
                 with open(path, newline="", encoding="utf-8") as fh:
                     rows.extend(csv.DictReader(fh))
         write_text_atomic(self.out / "metrics.csv", _csv_text(rows))
+
+
+def _label(frames: list[Frame]) -> str:
+    """A unit's name in progress and timing output: its first frame (+ how many more)."""
+    return frames[0].name + (f"+{len(frames) - 1}" if len(frames) > 1 else "")
 
 
 def _csv_text(rows: list[dict]) -> str:

@@ -38,3 +38,15 @@ def run_cli(*args: str, cwd=None, env=None, timeout=600) -> subprocess.Completed
         full_env.update(env)
     return subprocess.run([sys.executable, "-m", "cli", *args], cwd=cwd or REPO, env=full_env,
                           capture_output=True, text=True, timeout=timeout)
+
+
+def repeating_flame(folder: Path) -> Path:
+    """Three 32×16 flame frames in ``folder`` (created), the second an exact repeat of the first."""
+    from pipeline import io
+    from pipeline.synthetic import flame_frame
+
+    folder.mkdir(parents=True, exist_ok=True)
+    a, b = flame_frame(16, 0.0), flame_frame(16, 0.5)
+    for k, x in enumerate((a, a, b)):
+        io.save(folder / f"frame_{k:04d}.exr", x)
+    return folder

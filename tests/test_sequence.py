@@ -15,7 +15,7 @@ from pipeline.synthetic import flame_frame
 
 from cli.main import main
 
-from .conftest import REPO, run_cli
+from .conftest import REPO, repeating_flame, run_cli
 
 
 class _Result:
@@ -140,11 +140,7 @@ def test_unknown_method_and_scene_fail_before_work(tmp_path, capsys):
 
 
 def test_flicker_column_and_unchanged_frames_are_reused(tmp_path, capsys):
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    a, b = flame_frame(16, 0.0), flame_frame(16, 0.5)
-    for k, x in enumerate((a, a, b)):  # frame 1 repeats frame 0 exactly
-        io.save(frames / f"frame_{k:04d}.exr", x)
+    frames = repeating_flame(tmp_path / "frames")  # frame 1 repeats frame 0 exactly
     result = run_inproc(capsys, "sequence", str(frames), *SMALL, "--methods", _methods(),
                         "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "o"))
     assert result.returncode == 0, result.stderr
