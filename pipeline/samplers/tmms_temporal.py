@@ -118,7 +118,7 @@ def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int,
     frozen = ~released[old]
     timing = {"carry": clock() - t0, "tonemap": 0.0, "meanshift": 0.0, "prune": 0.0, "split": 0.0, "merge": 0.0}
     if frozen.all():
-        labels = old
+        labels, unchanged = old, np.ones(n, bool)
     else:
         if resegment:
             segments, seg_timing = segment_in_place(frame, params, seam)
@@ -128,16 +128,14 @@ def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int,
             seeded = np.where(frozen, old + int(segments.max()) + 1, segments)
         else:
             seeded = old
-        labels = strata.build_strata(seeded, pix, n, *strata_args(params), timing=timing, frozen=frozen,
-                                     merge_frozen=True)
-        labels = keep_numbering(labels, old)
+        labels, unchanged = keep_numbering(strata.build_strata(seeded, pix, n, *strata_args(params), timing=timing,
+                                                               frozen=frozen, merge_frozen=True), old)
     t1 = clock()
     lights = lights_at_seam(torch.roll(frame, -seam, dims=-1), np.roll(labels, -seam, axis=1), seam, METHOD,
                             params["placement"])
     # With centre placement a stratum carried unchanged has the same direction as before
     # (turned with the map): take it from frame t−1 rather than recompute it, so that
     # neither rounding nor the closest-pixel tie-break of a non-convex stratum moves it.
-    unchanged = strata_unchanged(labels, old)
     carried = torch.from_numpy(unchanged).to(lights.directions.device)
     if params["placement"] == "centre" and carried.any():
         directions = before_lights.directions.to(lights.directions.device)
@@ -167,14 +165,15 @@ def strata_unchanged(labels: np.ndarray, old: np.ndarray) -> np.ndarray:
     pieces_new = np.bincount(pairs // old_count, minlength=count)  # old strata each new one touches
     pieces_old = np.bincount(pairs % old_count, minlength=old_count)  # new strata each old one touches
     first_old = np.zeros(count, np.int64)
-    first_old[flat[::-1]] = before[::-1]  # the old label of some pixel of each new stratum
+    first_old[flat] = before  # the old label of some pixel of each new stratum (all alike where it matters)
     return (pieces_new == 1) & (pieces_old[first_old] == 1)
 
 
-def keep_numbering(labels: np.ndarray, old: np.ndarray) -> np.ndarray:
+def keep_numbering(labels: np.ndarray, old: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Renumber strata so that one with exactly the pixels of an old stratum keeps that
     stratum's light index, and the others take the indices left over (in order of their
-    first pixel): light k of one frame is light k of the next wherever the strata held."""
+    first pixel): light k of one frame is light k of the next wherever the strata held.
+    Returns the new labels and, per new index, whether that stratum was carried unchanged."""
     flat, before = labels.reshape(-1), old.reshape(-1)
     count = int(flat.max()) + 1
     same = strata_unchanged(labels, old)
@@ -185,15 +184,16 @@ def keep_numbering(labels: np.ndarray, old: np.ndarray) -> np.ndarray:
     free = np.setdiff1d(np.arange(count), index[same])
     fresh = np.nonzero(~same)[0]
     index[fresh[np.argsort(first[fresh], kind="stable")]] = free
-    return index[flat].reshape(labels.shape)
+    carried = np.zeros(count, bool)
+    carried[index[same]] = True
+    return index[flat].reshape(labels.shape), carried
 
 
-def turn(frame: torch.Tensor, before: torch.Tensor, seam: int | None = None) -> int:
+def turn(frame: torch.Tensor, before: torch.Tensor, seam: int) -> int:
     """The whole-pixel roll about +Y that best maps ``before`` onto ``frame``: 0, or the
-    difference of their canonical seams (``seam``: the frame's, when already known) when
-    that leaves a smaller difference of log luminance (log, so that a bright source that
-    flickered cannot outvote the whole sky)."""
-    seam = canonical_shift(frame) if seam is None else seam
+    difference of their canonical seams (``seam``: the frame's) when that leaves a smaller
+    difference of log luminance (log, so that a bright source that flickered cannot
+    outvote the whole sky)."""
     turned = (seam - canonical_shift(before)) % frame.shape[-1]
     if not turned:
         return 0
