@@ -359,6 +359,7 @@ class SequenceRun:
         self.fail_fast = fail_fast
         self.failed: list[str] = []  # frames of the last run() that could not be processed
         self.timings = Timings()
+        self._frame_rows: dict[str, list[dict]] = {}  # the rows of frames/<frame>.csv, once read or written
         self._bar = _NoBar()
         for method in settings.methods:
             get_sampler(method)  # unknown names fail before any work
@@ -677,16 +678,24 @@ class SequenceRun:
                                gt.permute(2, 0, 1), prev_gt.permute(2, 0, 1), mask & prev_mask)
 
     def _write_rows(self, frame: str, rows: list[dict]) -> None:
-        write_text_atomic(self.out / "frames" / f"{frame}.csv", _csv_text(rows))
+        text = _csv_text(rows)
+        write_text_atomic(self.out / "frames" / f"{frame}.csv", text)
+        self._frame_rows[frame] = list(csv.DictReader(stdio.StringIO(text)))  # as a reread would give them
 
     def write_metrics(self, order: Sequence[str]) -> None:
-        """Rebuild ``metrics.csv`` from the per-frame files, in frame then method order."""
+        """Rebuild ``metrics.csv`` from the per-frame files, in frame then method order.
+
+        Each frame's file is read once (frames of this run are known from writing them), so
+        a sequence of thousands of frames does not reread all of them after every frame."""
         rows = []
         for frame in order:
-            path = self.out / "frames" / f"{frame}.csv"
-            if path.is_file():
+            if frame not in self._frame_rows:
+                path = self.out / "frames" / f"{frame}.csv"
+                if not path.is_file():
+                    continue
                 with open(path, newline="", encoding="utf-8") as fh:
-                    rows.extend(csv.DictReader(fh))
+                    self._frame_rows[frame] = list(csv.DictReader(fh))
+            rows.extend(self._frame_rows[frame])
         write_text_atomic(self.out / "metrics.csv", _csv_text(rows))
 
 
