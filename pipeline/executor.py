@@ -150,6 +150,7 @@ class DaskExecutor:
         self.client = None
         self._cluster = None
         self._saved_logging = None
+        self._saved_environ = None
 
     @property
     def name(self) -> str:
@@ -195,7 +196,7 @@ class DaskExecutor:
                 except Exception:  # a cluster that is already gone: nothing left to stop
                     pass
         self.client = self._cluster = None
-        if getattr(self, "_saved_environ", None) is not None:
+        if self._saved_environ is not None:
             os.environ.clear()
             os.environ.update(self._saved_environ)
             self._saved_environ = None
