@@ -33,9 +33,9 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.make_rotating_sequence import turning  # noqa: E402
 from cli.common import frame_sources  # noqa: E402
 from pipeline import io  # noqa: E402
-from pipeline.envmap import degrees_for_roll, rotate  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 from pipeline.sequences import SEQUENCE_METHODS  # noqa: E402
 
@@ -43,11 +43,6 @@ from pipeline.sequences import SEQUENCE_METHODS  # noqa: E402
 def machine() -> str:
     return (f"{platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
             f"{torch.get_num_threads()} threads, load {os.getloadavg()[0]:.2f}")
-
-
-def turning(radiance: torch.Tensor, frames: int, pixels_per_frame: float) -> list[torch.Tensor]:
-    step = degrees_for_roll(1, radiance.shape[-1]) * pixels_per_frame
-    return [rotate(radiance, k * step) for k in range(frames)]
 
 
 def cost(args) -> None:

@@ -20,6 +20,12 @@ from pipeline import io  # noqa: E402
 from pipeline.envmap import degrees_for_roll, downsample, rotate  # noqa: E402
 
 
+def turning(radiance, frames: int, pixels_per_frame: float) -> list:
+    """``frames`` copies of a (3, H, W) map, the k-th turned by k · ``pixels_per_frame`` pixels."""
+    step = degrees_for_roll(1, radiance.shape[-1]) * pixels_per_frame
+    return [rotate(radiance, k * step) for k in range(frames)]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("map", help="a map file, manifest name or synthetic:NAME")
@@ -33,9 +39,9 @@ def main() -> int:
         radiance = downsample(radiance, args.downsample)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    for k, frame in enumerate(turning(radiance, args.frames, args.pixels_per_frame)):
+        io.save(out / f"frame_{k:04d}.exr", frame)
     step = degrees_for_roll(1, radiance.shape[-1]) * args.pixels_per_frame
-    for k in range(args.frames):
-        io.save(out / f"frame_{k:04d}.exr", rotate(radiance, k * step))
     print(f"{args.frames} frames, {abs(step):.4f} degrees per frame, in {out}")
     return 0
 
