@@ -162,11 +162,11 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
         numbered = [(int(m.group(1)), folder / name) for name in os.listdir(folder) if (m := pattern.match(name))]
         files = [p for _, p in sorted(numbered)]
     elif any(ch in text for ch in "*?["):
-        files = sorted((Path(p) for p in globlib.glob(text)), key=_natural_key)
+        files = sorted((Path(p) for p in globlib.glob(text)), key=natural_key)
         files = [p for p in files if p.is_file()]
     elif Path(text).is_dir():
         folder = Path(text)
-        files = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in HDR_EXTENSIONS), key=_natural_key)
+        files = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in HDR_EXTENSIONS), key=natural_key)
     elif Path(text).is_file():
         files = [Path(text)]
     else:
@@ -176,8 +176,9 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
     return files
 
 
-def _natural_key(path: Path) -> list:
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
+def natural_key(name: str | os.PathLike) -> list:
+    """Sort key of a file name that compares the numbers in it as numbers (``f2`` before ``f10``)."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", Path(name).name)]
 
 
 def load_sequence(spec: str | os.PathLike, sanitize: bool = False) -> Iterator[tuple[str, torch.Tensor]]:

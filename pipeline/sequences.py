@@ -7,6 +7,8 @@ Layout of an output folder ``DIR``::
     DIR/frames/<frame>.csv            the rows of one frame: written last, atomically — the
                                       frame's completion marker
     DIR/frames/<frame>.npz            its renders (methods + GT) and mask, for plots/report
+    DIR/frames/<frame>.input.json     the fingerprint of its input (content hash of the map as
+                                      sampled, sweep overrides): a resume refuses another input
     DIR/lights/<method>/<frame>.json  the lights of each method
     DIR/lights/<method>/<frame>.npz   temporal methods in a time sequence: the lights with
                                       their strata, the state the next frame is sampled from
@@ -23,10 +25,14 @@ sweeps commit as units finish. Temporal methods (``SamplerInfo.temporal``) get t
 previous frame's radiance and lights from :func:`sample_temporal`, a chain of small
 units, each depending on the one before.
 
-Resuming: a frame whose ``frames/<frame>.csv`` exists (and whose lights files all exist)
-is skipped; anything else of a frame is redone. Every file is written through a temp
-file + rename, so a killed run loses at most the frames in flight. ``metrics.csv`` is
-rebuilt from the per-frame files after each frame.
+Resuming: a frame whose ``frames/<frame>.csv`` exists (and whose lights files and input
+record all exist) is skipped; anything else of a frame is redone. Before any work, every
+complete frame is loaded again and its fingerprint compared with the stored one: another
+input under the same frame name (another file, another synthetic size, ``--sanitize``
+changing pixels) is refused, naming the frame. Rows of complete frames that this run does
+not list (a rerun with a smaller ``--frames``) are kept in ``metrics.csv``. Every file is
+written through a temp file + rename, so a killed run loses at most the frames in flight.
+``metrics.csv`` is rebuilt from the per-frame files after each frame.
 """
 
 from __future__ import annotations
@@ -46,10 +52,10 @@ import torch
 
 from . import metrics
 from .atomic import write_bytes_atomic, write_text_atomic
-from .envmap import EnvMapBatch
+from .envmap import EnvMapBatch, content_hash
 from .errors import EnvstrataError
 from .executor import InProcess, Timings, prepare_worker
-from .io import save
+from .io import natural_key, save
 from .lights import LightSet, read_npz, write_npz
 from .samplers import get as get_sampler
 from .samplers import sample
@@ -361,6 +367,8 @@ class SequenceRun:
         self.timings = Timings()
         self._frame_rows: dict[str, list[dict]] = {}  # the rows of frames/<frame>.csv, once read or written
         self._bar = _NoBar()
+        self._fingerprints: dict[str, dict] = {}  # frame → input record, of the frames loaded by this run
+        self._kept: list[str] = []  # complete frames in the folder that this run does not list
         for method in settings.methods:
             get_sampler(method)  # unknown names fail before any work
         # Temporal methods carry state from frame to frame only in a time sequence.
@@ -368,19 +376,16 @@ class SequenceRun:
         for method in self._chained:
             if get_sampler(method).randomised and settings.runs > 1:
                 raise EnvstrataError(f"{method}: a temporal method is sampled once per frame; runs must be 1")
-        self._prepare_folder()
+        self._check_folder()
 
     # ------------------------------------------------------------------ folder
 
-    def _prepare_folder(self) -> None:
+    def _check_folder(self) -> None:
+        """Refuse an output folder that cannot hold this run; writes nothing (``run`` creates it)."""
         if self.out.exists() and not self.out.is_dir():
             raise EnvstrataError(f"{self.out}: exists and is not a folder")
         if not self.out.parent.is_dir():
             raise EnvstrataError(f"{self.out}: parent folder {self.out.parent} does not exist")
-        try:
-            (self.out / "frames").mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise EnvstrataError(f"{self.out}: cannot create the output folder ({exc.strerror})") from None
         run_file = self.out / "run.json"
         wanted = self.settings.to_json()
         if run_file.exists():
@@ -394,8 +399,46 @@ class SequenceRun:
                 raise EnvstrataError(
                     f"{self.out}: holds a run with other settings ({', '.join(changed)}); use a new --out folder"
                 )
-        else:
-            write_text_atomic(run_file, json.dumps(wanted, indent=1))
+
+    def _create_folder(self) -> None:
+        try:
+            (self.out / "frames").mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise EnvstrataError(f"{self.out}: cannot create the output folder ({exc.strerror})") from None
+        run_file = self.out / "run.json"
+        if not run_file.exists():
+            write_text_atomic(run_file, json.dumps(self.settings.to_json(), indent=1))
+
+    def _input_path(self, frame: str) -> Path:
+        return self.out / "frames" / f"{frame}.input.json"
+
+    @staticmethod
+    def _input_record(frame: Frame, radiance: torch.Tensor) -> dict:
+        """What identifies a frame's input: the map as sampled, and a sweep cell's overrides."""
+        return {"sha256": content_hash(radiance), "size": [int(radiance.shape[-1]), int(radiance.shape[-2])],
+                "overrides": frame.overrides, "columns": frame.columns}
+
+    def _check_inputs(self, frames: Sequence[Frame]) -> None:
+        """Load every complete frame again and refuse one whose input is not the one it was computed from."""
+        for frame in frames:
+            if not self.is_complete(frame.name):
+                continue
+            try:
+                stored = json.loads(self._input_path(frame.name).read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                raise EnvstrataError(f"{self._input_path(frame.name)}: damaged input record; use a new --out "
+                                     "folder") from None
+            now = json.loads(json.dumps(self._input_record(frame, frame.load())))  # as stored
+            if now == stored:
+                continue
+            if now["size"] != stored.get("size"):
+                what = "a {}x{} map then, {}x{} now".format(*stored.get("size", ["?", "?"]), *now["size"])
+            elif now["sha256"] != stored.get("sha256"):
+                what = f"map content sha256 {str(stored.get('sha256'))[:12]}… then, {now['sha256'][:12]}… now"
+            else:
+                what = "other sweep settings of the frame"
+            raise EnvstrataError(f"{self.out}: frame {frame.name} was computed from another input ({what}: another "
+                                 "file, map size or --sanitize); use a new --out folder or the same input")
 
     def _lights_path(self, method: str, frame: str) -> Path:
         return self.out / "lights" / method / f"{frame}.json"
@@ -404,7 +447,7 @@ class SequenceRun:
         return self.out / "lights" / method / f"{frame}.npz"
 
     def is_complete(self, frame: str) -> bool:
-        if not (self.out / "frames" / f"{frame}.csv").is_file():
+        if not (self.out / "frames" / f"{frame}.csv").is_file() or not self._input_path(frame).is_file():
             return False
         return (all(self._lights_path(m, frame).is_file() for m in self.settings.methods)
                 and all(self._state_path(m, frame).is_file() for m in self._chained))
@@ -425,6 +468,12 @@ class SequenceRun:
                 raise EnvstrataError(f"frame name {name!r} is not a plain file name")
         if len(set(names)) != len(names):
             raise EnvstrataError("frame names repeat in the input; give every frame a unique file name")
+        self._create_folder()
+        self._check_inputs(frames)
+        listed = set(names)
+        self._kept = sorted((p.name[:-len(".csv")] for p in (self.out / "frames").glob("*.csv")
+                             if p.name[:-len(".csv")] not in listed and self.is_complete(p.name[:-len(".csv")])),
+                            key=natural_key)
         executor = executor if executor is not None else InProcess()
         self._previous = {b: a for a, b in zip(names, names[1:])} if self.settings.temporal else {}
         self._frames = {f.name: f for f in frames}
@@ -491,6 +540,7 @@ class SequenceRun:
                 self._chain = None  # the frame after this one has no previous
                 entries.append(_Entry(frame, "failed", index, error=exc))
                 continue
+            self._fingerprints[frame.name] = self._input_record(frame, radiance)
             repeat = self._repeats_previous(frame, radiance)
             self._last_loaded = (frame.name, radiance)
             step = None
@@ -610,6 +660,7 @@ class SequenceRun:
                 save(exr, image)
                 save(exr.with_suffix(".png"), metrics.display_image(image, exposure))
         write_bytes_atomic(self.out / "frames" / f"{result.name}.npz", result.npz)
+        self._write_input_record(result.name)
         self._write_rows(result.name, rows)
         return True
 
@@ -647,6 +698,7 @@ class SequenceRun:
             rows = list(csv.DictReader(fh))
         for row in rows:
             row.update(frame=frame.name, sample_s="0.0000", render_s="0.0000", flicker="0", reused_from=previous)
+        self._write_input_record(frame.name)
         self._write_rows(frame.name, rows)
         return True
 
@@ -677,18 +729,22 @@ class SequenceRun:
         return metrics.flicker(images.permute(0, 3, 1, 2), prev_images[index].permute(0, 3, 1, 2),
                                gt.permute(2, 0, 1), prev_gt.permute(2, 0, 1), mask & prev_mask)
 
+    def _write_input_record(self, frame: str) -> None:
+        write_text_atomic(self._input_path(frame), json.dumps(self._fingerprints[frame], indent=1))
+
     def _write_rows(self, frame: str, rows: list[dict]) -> None:
         text = _csv_text(rows)
         write_text_atomic(self.out / "frames" / f"{frame}.csv", text)
         self._frame_rows[frame] = list(csv.DictReader(stdio.StringIO(text)))  # as a reread would give them
 
     def write_metrics(self, order: Sequence[str]) -> None:
-        """Rebuild ``metrics.csv`` from the per-frame files, in frame then method order.
+        """Rebuild ``metrics.csv`` from the per-frame files, in frame then method order; complete
+        frames of an earlier run that this one does not list follow, in natural name order.
 
         Each frame's file is read once (frames of this run are known from writing them), so
         a sequence of thousands of frames does not reread all of them after every frame."""
         rows = []
-        for frame in order:
+        for frame in [*order, *self._kept]:
             if frame not in self._frame_rows:
                 path = self.out / "frames" / f"{frame}.csv"
                 if not path.is_file():
