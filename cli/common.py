@@ -20,22 +20,20 @@ INPUT_HELP = (
 )
 
 
-def frame_sources(spec: str, sanitize: bool = False) -> list[Frame]:
+def frame_sources(spec: str, sanitize: bool = False, layer: str | None = None) -> list[Frame]:
     """The frames of any INPUT the CLI accepts (see INPUT_HELP), in order, not yet loaded."""
     if spec.startswith("synthetic:"):
         return _synthetic(spec)
-    if spec in data.manifest() and not Path(spec).exists():
-        path = data.resolve(spec)
-        return [Frame(spec, lambda: io.load(path, sanitize=sanitize))]
-    files = io.sequence_files(spec)
+    files = _input_files(spec)
     if len(files) == 1:
-        return [Frame(files[0].stem, lambda: io.load(files[0], sanitize=sanitize))]
+        name = spec if spec in data.manifest() and not Path(spec).exists() else files[0].stem
+        return [Frame(name, lambda: io.load(files[0], sanitize=sanitize, layer=layer))]
     # Several files: load through load_sequence's checks, one frame at a time.
     first_size: list = []
 
     def loader(path):
         def load() -> torch.Tensor:
-            radiance = io.load(path, sanitize=sanitize)
+            radiance = io.load(path, sanitize=sanitize, layer=layer)
             io.check_same_size(path, radiance, first_size, spec)
             return radiance
         return load
@@ -43,13 +41,28 @@ def frame_sources(spec: str, sanitize: bool = False) -> list[Frame]:
     return [Frame(path.stem, loader(path)) for path in files]
 
 
-def load_input(spec: str, sanitize: bool = False) -> Iterator[tuple[str, torch.Tensor]]:
+def _input_files(spec: str) -> list[Path]:
+    """The files of a file, sequence or manifest-name INPUT."""
+    if spec in data.manifest() and not Path(spec).exists():
+        return [data.resolve(spec)]
+    return io.sequence_files(spec)
+
+
+def input_sizes(spec: str) -> list[tuple[int, int]]:
+    """(H, W) of every frame of INPUT, from the file headers: no pixel is read."""
+    if spec.startswith("synthetic:"):
+        name, height = _synthetic_name(spec)
+        return [(height, 2 * height)] * (synthetic.FLAME_FRAMES if name == "flame" else 1)
+    return [io.image_size(path)[::-1] for path in _input_files(spec)]
+
+
+def load_input(spec: str, sanitize: bool = False, layer: str | None = None) -> Iterator[tuple[str, torch.Tensor]]:
     """Yield ``(frame_name, (3, H, W) map)`` for any INPUT, loading lazily in order."""
-    for source in frame_sources(spec, sanitize=sanitize):
+    for source in frame_sources(spec, sanitize=sanitize, layer=layer):
         yield source.name, source.load()
 
 
-def _synthetic(spec: str) -> list[Frame]:
+def _synthetic_name(spec: str) -> tuple[str, int]:
     match = re.fullmatch(r"synthetic:(\w+)(?::(\d+))?", spec)
     name = match.group(1) if match else spec
     if not match or name not in synthetic.SYNTHETIC:
@@ -57,6 +70,11 @@ def _synthetic(spec: str) -> list[Frame]:
     height = int(match.group(2) or DEFAULT_SYNTHETIC_HEIGHT)
     if height < 1:
         raise EnvstrataError(f"{spec}: height must be at least 1")
+    return name, height
+
+
+def _synthetic(spec: str) -> list[Frame]:
+    name, height = _synthetic_name(spec)
     if name == "flame":
         count = synthetic.FLAME_FRAMES
         return [Frame(f"flame_{k:04d}", lambda k=k: synthetic.flame_frame(height, k / (count - 1)))
@@ -89,6 +107,9 @@ def add_input_arguments(parser, many: bool = False) -> None:
     parser.add_argument("input", metavar="INPUT", nargs="+" if many else None, help=INPUT_HELP)
     parser.add_argument("--sanitize", action="store_true",
                         help="set NaN, Inf and negative pixels to 0 (reporting how many) instead of failing")
+    parser.add_argument("--layer", metavar="NAME",
+                        help="the layer of a multi-layer EXR to read (NAME.R, NAME.G, NAME.B); default: the "
+                             "top-level R, G, B, or the only layer that has them")
 
 
 def add_executor_arguments(parser) -> None:

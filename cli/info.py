@@ -48,7 +48,7 @@ def describe(name: str, radiance: torch.Tensor, rho: float = -2.0) -> str:
 def run(args) -> int:
     first = None
     for spec in args.input:
-        for name, radiance in load_input(spec, sanitize=args.sanitize):
+        for name, radiance in load_input(spec, sanitize=args.sanitize, layer=args.layer):
             print(describe(name, radiance, rho=args.rho))
             first = radiance if first is None else first
     if args.preview:

@@ -13,14 +13,16 @@ from pipeline.atomic import write_text_atomic
 from pipeline.memory import check_memory_budget, parse_bytes
 from pipeline.samplers import methods, sample
 
-from .common import add_input_arguments, load_input
+from .common import add_input_arguments, input_sizes, load_input
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("sample", help="turn an environment map into N directional lights")
     add_input_arguments(p)
     p.add_argument("-n", type=int, required=True, help="lights per frame")
-    p.add_argument("--method", default="tmms", help="sampler (default tmms, the paper's method)")
+    p.add_argument("--method", default="tmms",
+                   help=f"sampler: {', '.join(methods())} (default tmms, the paper's method; "
+                        "`envstrata methods` says what each is)")
     p.add_argument("--out", default="lights.json",
                    help="output: .json, .npz, .xml (Mitsuba 3) or .pbrt; a sequence writes NAME_<frame>.EXT")
     p.add_argument("--strata", metavar="PNG", help="write the strata over the tone-mapped map (paper Fig. 5)")
@@ -55,18 +57,22 @@ def strata_image(radiance: torch.Tensor, lights: LightSet, seed: int = 0) -> tor
     return out.clamp(0, 1)
 
 
-def _write(lights: LightSet, path: Path) -> None:
-    suffix = path.suffix.lower()
-    if suffix == ".json":
-        lights.to_json(path)
-    elif suffix == ".npz":
-        write_npz(lights, path)
-    elif suffix == ".xml":
-        write_text_atomic(path, to_mitsuba_xml(lights))
-    elif suffix == ".pbrt":
-        write_text_atomic(path, to_pbrt(lights))
-    else:
-        raise EnvstrataError(f"{path}: unknown output type {suffix!r} (use .json, .npz, .xml or .pbrt)")
+#: What each --out extension is written by.
+WRITERS = {
+    ".json": lambda lights, path: lights.to_json(path),
+    ".npz": write_npz,
+    ".xml": lambda lights, path: write_text_atomic(path, to_mitsuba_xml(lights)),
+    ".pbrt": lambda lights, path: write_text_atomic(path, to_pbrt(lights)),
+}
+
+
+def _check_output(path: Path, what: str, suffixes) -> None:
+    """Refuse, before any work, an output whose type is unknown or whose folder is missing."""
+    if path.suffix.lower() not in suffixes:
+        raise EnvstrataError(f"{path}: unknown {what} type {path.suffix.lower() or '(none)'!r} "
+                             f"(use {', '.join(suffixes)})")
+    if not path.parent.is_dir():
+        raise EnvstrataError(f"{path}: output folder {path.parent} does not exist")
 
 
 def _numbered(path: Path, name: str, many: bool) -> Path:
@@ -83,20 +89,25 @@ def run(args) -> int:
         if args.method != "tmms":
             raise EnvstrataError("--h-s / --h-r apply to --method tmms only")
         params.update({k: v for k, v in (("h_s", args.h_s), ("h_r", args.h_r)) if v is not None})
-    frames = list(load_input(args.input, sanitize=args.sanitize))
+    out = Path(args.out)
+    _check_output(out, "output", tuple(WRITERS))
+    if args.strata:
+        _check_output(Path(args.strata), "--strata image", io.LDR_EXTENSIONS + (".exr",))
+    if args.max_memory:
+        # From the file headers, before a single frame is loaded.
+        budget = parse_bytes(args.max_memory)
+        sizes = input_sizes(args.input)
+        check_memory_budget(*max(sizes, key=lambda hw: hw[0] * hw[1]), budget, frames=len(sizes), method=args.method)
+    frames = list(load_input(args.input, sanitize=args.sanitize, layer=args.layer))
     if not frames:
         raise EnvstrataError(f"{args.input}: no frames")
     names = [name for name, _ in frames]
-    if args.max_memory:
-        check_memory_budget(*frames[0][1].shape[-2:], parse_bytes(args.max_memory), frames=len(frames),
-                            method=args.method)
     batch = envmap.EnvMapBatch([t for _, t in frames], names).to(args.device)
     results = sample(batch, args.n, method=args.method, seed=args.seed, **params)
-    out = Path(args.out)
     many = len(results) > 1
     for name, radiance, lights in zip(names, batch.radiance, results):
         target = _numbered(out, name, many)
-        _write(lights, target)
+        WRITERS[out.suffix.lower()](lights, target)
         line = f"{name}: {len(lights)} lights -> {target} ({lights.timing_s.get('total', 0.0):.2f} s)"
         if args.strata:
             png = _numbered(Path(args.strata), name, many)

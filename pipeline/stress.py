@@ -11,7 +11,9 @@ odd sizes. This module builds those inputs reproducibly for the stress tests
 - :func:`dirty_map`: a map holding NaN, +Inf, −Inf and negative pixels (before sanitising);
 - :func:`large_map`: a big smooth map for memory measurements (4096×2048 and friends);
 - :func:`write_bad_files`: broken files on disk (truncated EXR/HDR, a PNG renamed .exr, …);
-- :func:`write_sequence`: an EXR sequence with one corrupt frame in the middle.
+- :func:`write_sequence`: an EXR sequence with one corrupt frame in the middle;
+- :func:`write_layered_exrs`: EXR files with layers, several parts, deep samples, or a
+  header claiming a huge size.
 
 Every generator takes a ``seed``; the same seed gives bit-identical maps and files.
 """
@@ -245,6 +247,77 @@ def write_sequence(folder: str | Path, frames: int = 5, corrupt: int | None = 2,
             path.write_bytes(data[: len(data) // 3])
         paths.append(path)
     return paths
+
+
+def write_layered_exrs(folder: str | Path, seed: int = 0, height: int = 8) -> dict[str, tuple[Path, dict]]:
+    """EXR files whose RGB is not simply the R, G, B channels; by case name, (path, layers).
+
+    ``layers`` maps each layer name ("" = top level) to the (3, H, 2H) map stored in it.
+    Cases: ``two_layers`` (``beauty.*`` and ``specular.*``, no top level), ``top_and_layer``
+    (top-level RGB beside ``specular.*``), ``one_layer`` (only ``beauty.*``), ``mixed``
+    (``depth.R`` with top-level G and B), ``rgb_in_part_1`` (part 0 holds only Z, part 1 RGB),
+    ``deep`` (a deep scanline file), ``huge_header`` (an 8×16 file whose header claims
+    65536×32768 pixels).
+    """
+    import OpenEXR
+    import OpenImageIO as oiio
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    g = _generator(seed, 400)
+    maps = [_random_map(height, g).numpy() for _ in range(3)]
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+
+    def channels(prefix: str, x: np.ndarray, components: str = "RGB") -> dict[str, np.ndarray]:
+        return {prefix + c: np.ascontiguousarray(x["RGB".index(c)]) for c in components}
+
+    files: dict[str, tuple[Path, dict]] = {}
+
+    def write(name: str, chans: dict, layers: dict) -> None:
+        path = folder / f"{name}.exr"
+        OpenEXR.File(dict(header), chans).write(str(path))
+        files[name] = (path, layers)
+
+    write("two_layers", {**channels("beauty.", maps[0]), **channels("specular.", maps[1])},
+          {"beauty": maps[0], "specular": maps[1]})
+    write("top_and_layer", {**channels("", maps[0]), **channels("specular.", maps[1])},
+          {"": maps[0], "specular": maps[1]})
+    write("one_layer", channels("beauty.", maps[2]), {"beauty": maps[2]})
+    write("mixed", {**channels("depth.", maps[0], "R"), **channels("", maps[1], "GB")}, {})
+    path = folder / "rgb_in_part_1.exr"
+    OpenEXR.File([OpenEXR.Part(dict(header), {"Z": np.ascontiguousarray(maps[0][0])}, name="depth"),
+                  OpenEXR.Part(dict(header), channels("", maps[1]), name="beauty")]).write(str(path))
+    files["rgb_in_part_1"] = (path, {})
+    spec = oiio.ImageSpec(2 * height, height, 4, "float")
+    spec.channelnames = ("R", "G", "B", "Z")
+    spec.deep = True
+    spec.z_channel = 3
+    deep = oiio.ImageBuf(spec)
+    for y in range(height):
+        for x in range(2 * height):
+            deep.set_deep_samples(x, y, 0, 1)
+            for c in range(4):
+                deep.set_deep_value(x, y, 0, c, 0, float(maps[0][min(c, 2), y, x]))
+    path = folder / "deep.exr"
+    if not deep.write(str(path)):
+        raise RuntimeError(f"cannot write the deep EXR case: {deep.geterror()}")
+    files["deep"] = (path, {})
+    path = folder / "huge_header.exr"
+    files["huge_header"] = (write_huge_header_exr(path, 65536, 32768, height), {})
+    return files
+
+
+def write_huge_header_exr(path: str | Path, width: int, height: int, stored_height: int = 8) -> Path:
+    """A small valid EXR whose data and display windows are rewritten to claim width × height."""
+    path = Path(path)
+    save(path, torch.ones(3, stored_height, 2 * stored_height))
+    data = bytearray(path.read_bytes())
+    for name in (b"dataWindow", b"displayWindow"):
+        tag = name + b"\x00box2i\x00" + (16).to_bytes(4, "little")
+        at = data.index(tag) + len(tag)
+        data[at:at + 16] = b"".join(v.to_bytes(4, "little", signed=True) for v in (0, 0, width - 1, height - 1))
+    path.write_bytes(bytes(data))
+    return path
 
 
 def finite_relative_error(total: torch.Tensor, reference: torch.Tensor) -> float:

@@ -185,3 +185,127 @@ def _current_umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+# --------------------------------------------------------------------------- layers, parts, headers (issue 17)
+
+
+@pytest.fixture(scope="module")
+def layered(tmp_path_factory):
+    from pipeline.stress import write_layered_exrs
+
+    return write_layered_exrs(tmp_path_factory.mktemp("layered"))
+
+
+def _as_map(pixels: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(pixels)
+
+
+def test_top_level_rgb_is_read_beside_another_layer(layered):
+    path, layers = layered["top_and_layer"]
+    assert torch.equal(io.load(path), _as_map(layers[""]))
+    assert torch.equal(io.load(path, layer="specular"), _as_map(layers["specular"]))
+
+
+def test_the_only_rgb_layer_is_read(layered):
+    path, layers = layered["one_layer"]
+    assert torch.equal(io.load(path), _as_map(layers["beauty"]))
+
+
+def test_two_layers_without_top_level_rgb_are_refused_naming_them(layered):
+    path, layers = layered["two_layers"]
+    with pytest.raises(InputFileError, match=r"2 layers hold RGB \(beauty, specular\); pick one with --layer"):
+        io.load(path)
+    assert torch.equal(io.load(path, layer="beauty"), _as_map(layers["beauty"]))
+    assert torch.equal(io.load(path, layer="specular"), _as_map(layers["specular"]))
+    with pytest.raises(InputFileError, match="no layer 'diffuse'.*layers with RGB: beauty, specular"):
+        io.load(path, layer="diffuse")
+
+
+def test_channels_of_different_layers_are_never_mixed(layered):
+    path, _ = layered["mixed"]  # depth.R with top-level G and B
+    with pytest.raises(InputFileError, match="needs R, G and B channels, found 3 channel\\(s\\): B, G, depth.R"):
+        io.load(path)
+
+
+def test_rgb_in_a_later_part_is_named(layered):
+    path, _ = layered["rgb_in_part_1"]
+    with pytest.raises(InputFileError, match=r"part 0 has no R, G, B channels but part 1 \('beauty'\) has"):
+        io.load(path)
+
+
+def test_a_deep_exr_is_a_clear_error(layered):
+    with pytest.raises(InputFileError, match="a deep OpenEXR file"):
+        io.load(layered["deep"][0])
+
+
+def test_a_huge_header_is_refused_before_any_pixel_is_allocated(layered, monkeypatch):
+    path, _ = layered["huge_header"]
+    assert path.stat().st_size < 25_000
+    assert io.image_size(path) == (65536, 32768)
+    opened = []
+    real = io.OpenEXR.File
+
+    def spy(*args, **kwargs):
+        opened.append(kwargs.get("header_only", False))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(io.OpenEXR, "File", spy)
+    with pytest.raises(InputFileError, match="claims 65536x32768 pixels, over the limit"):
+        io.load(path)
+    assert opened == [True]  # only the header was read
+    small = path.with_name("small.exr")
+    io.save(small, torch.ones(3, 8, 16))
+    with pytest.raises(InputFileError, match="claims 16x8 pixels, over the limit of 100 pixels"):
+        io.read_map(small, max_pixels=100)
+
+
+def test_a_huge_header_of_another_format_is_refused_too(tmp_path):
+    out = oiio.ImageOutput.create("big.tif")
+    spec = oiio.ImageSpec(40, 20, 3, "float")
+    assert out.open(str(tmp_path / "big.tif"), spec) and out.write_image(np.ones((20, 40, 3), np.float32))
+    out.close()
+    with pytest.raises(InputFileError, match="claims 40x20 pixels, over the limit of 799 pixels"):
+        io.read_map(tmp_path / "big.tif", max_pixels=799)
+
+
+def test_8_bit_input_is_linearised_from_srgb_with_a_warning(tmp_path, caplog):
+    io.save(tmp_path / "ldr.png", torch.full((3, 8, 16), 0.5))
+    stored = 128 / 255  # what 0.5 became in 8 bits
+    expected = ((stored + 0.055) / 1.055) ** 2.4  # the sRGB curve, IEC 61966-2-1
+    with caplog.at_level("WARNING", logger="envstrata"):
+        x = io.load(tmp_path / "ldr.png")
+    assert torch.allclose(x, torch.full_like(x, expected), rtol=1e-6)
+    assert "uint8 image holds display values, not radiance" in caplog.text
+
+
+def test_integer_exr_warns(tmp_path, caplog):
+    import OpenEXR
+
+    z = np.full((8, 16), 7, np.uint32)
+    OpenEXR.File({"type": OpenEXR.scanlineimage}, {"R": z, "G": z, "B": z}).write(str(tmp_path / "uint.exr"))
+    with caplog.at_level("WARNING", logger="envstrata"):
+        assert float(io.load(tmp_path / "uint.exr").max()) == 7.0
+    assert "integer (UINT) colour channels" in caplog.text
+
+
+def test_a_symlink_loop_is_named_as_such(tmp_path):
+    (tmp_path / "a.exr").symlink_to(tmp_path / "b.exr")
+    (tmp_path / "b.exr").symlink_to(tmp_path / "a.exr")
+    with pytest.raises(InputFileError, match="a.exr: a symbolic link loop"):
+        io.load(tmp_path / "a.exr")
+    (tmp_path / "c.exr").symlink_to(tmp_path / "gone.exr")
+    with pytest.raises(InputFileError, match="c.exr: a symbolic link to a missing file"):
+        io.load(tmp_path / "c.exr")
+
+
+def test_load_takes_a_manifest_name_as_the_cli_does(monkeypatch, tmp_path):
+    from pipeline import data
+    from pipeline.errors import DataError
+
+    monkeypatch.delenv(data.ENV_VAR, raising=False)
+    monkeypatch.chdir(tmp_path)  # no file called "grace" here
+    with pytest.raises(DataError, match=f"grace: set {data.ENV_VAR}"):
+        io.load("grace")
+    with pytest.raises(InputFileError, match="no such file"):
+        io.load("not_a_map_name")

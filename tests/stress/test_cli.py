@@ -143,22 +143,68 @@ def test_sample_rejects_bad_arguments(capsys, tmp_path, good_map, bad):
         expect_error(capsys, [*base, "-n", "4", "--device", "cuda"], "cuda", out)
 
 
-def test_sample_strata_into_missing_folder_leaves_no_partial_files(capsys, tmp_path, good_map):
-    """--strata into a missing folder: exit 2; the lights file, if written first, is whole."""
-    CASES[LABEL] += 1
+def test_sample_strata_into_missing_folder_leaves_no_files(capsys, tmp_path, good_map):
+    """--strata into a missing folder: exit 2 before any work; the lights file is not written either."""
     out = tmp_path / "out"
     out.mkdir()
-    capsys.readouterr()
-    code = main(["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"),
-                 "--strata", str(tmp_path / "missing" / "s.png")])
-    line = error_line(capsys.readouterr().err)
-    assert code == 2 and "missing" in line
-    leftovers = snapshot(out)
-    assert not any(name.startswith(".") or name.endswith(".tmp") for name in leftovers), leftovers
-    if "l.json" in leftovers:
-        from pipeline.lights import LightSet
+    expect_error(capsys, ["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"),
+                          "--strata", str(tmp_path / "missing" / "s.png")], "missing", out, match="does not exist")
+    expect_error(capsys, ["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"),
+                          "--strata", str(out / "s.txt")], "s.txt", out, match="unknown --strata image type")
 
-        assert len(LightSet.from_json(out / "l.json")) == 4
+
+def test_sample_rejects_a_bad_output_or_method_before_loading(capsys, tmp_path, bad):
+    """The output type and the method are checked before the input is read: a broken input
+    file is not what the user hears about first."""
+    out = tmp_path / "out"
+    out.mkdir()
+    broken = str(bad["truncated_exr"])
+    expect_error(capsys, ["sample", broken, "-n", "4", "--out", str(out / "l.txt")], "l.txt", out,
+                 match="unknown output type")
+    expect_error(capsys, ["sample", broken, "-n", "4", "--method", "nosuch", "--out", str(out / "l.json")], "nosuch",
+                 out, match="unknown method")
+
+
+def test_sample_help_lists_the_methods(capsys):
+    from pipeline.samplers import methods
+
+    with pytest.raises(SystemExit):
+        main(["sample", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(name in text for name in methods()), text
+
+
+def test_sample_reads_the_layer_asked_for(capsys, tmp_path):
+    from pipeline.lights import LightSet
+    from pipeline.stress import write_layered_exrs
+
+    files = write_layered_exrs(tmp_path / "maps")
+    path, layers = files["two_layers"]
+    out = tmp_path / "out"
+    out.mkdir()
+    expect_error(capsys, ["sample", str(path), "-n", "4", "--out", str(out / "l.json")], "two_layers.exr", out,
+                 match="--layer")
+    for layer in ("beauty", "specular"):
+        CASES[LABEL] += 1
+        assert main(["sample", str(path), "-n", "4", "--method", "median_cut", "--layer", layer,
+                     "--out", str(out / f"{layer}.json")]) == 0
+        total = LightSet.from_json(out / f"{layer}.json").total_power()
+        from pipeline.envmap import total_power
+
+        assert torch.allclose(total, total_power(torch.from_numpy(layers[layer])), rtol=1e-9)
+
+
+def test_sample_max_memory_is_checked_from_the_header(capsys, tmp_path):
+    from pipeline.stress import write_huge_header_exr
+
+    out = tmp_path / "out"
+    out.mkdir()
+    path = write_huge_header_exr(tmp_path / "claims_4k.exr", 4096, 2048)  # 8x16 pixels stored
+    expect_error(capsys, ["sample", str(path), "-n", "4", "--out", str(out / "l.json"), "--max-memory", "1G"],
+                 "4096x2048", out, match="over the --max-memory budget")
+    huge = write_huge_header_exr(tmp_path / "claims_64k.exr", 65536, 32768)
+    expect_error(capsys, ["sample", str(huge), "-n", "4", "--out", str(out / "l.json")], "claims_64k.exr", out,
+                 match="claims 65536x32768 pixels, over the limit")
 
 
 @pytest.mark.skipif(ROOT, reason=ROOT_REASON)
