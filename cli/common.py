@@ -90,6 +90,19 @@ def parse_size(text: str, what: str = "size") -> tuple[int, int]:
     return int(match.group(1)), int(match.group(2))
 
 
+#: The largest image a command renders: 16384 pixels a side, 64 M pixels in all (0.75 GiB of
+#: float32 RGB, several times that while rendering).
+MAX_IMAGE_SIDE = 16384
+MAX_IMAGE_PIXELS = 8192 * 8192
+
+
+def check_image_size(width: int, height: int) -> None:
+    """Refuse a --width/--height that is not positive or would not fit in memory."""
+    if not (1 <= width <= MAX_IMAGE_SIDE and 1 <= height <= MAX_IMAGE_SIDE) or width * height > MAX_IMAGE_PIXELS:
+        raise EnvstrataError(f"image size {width}x{height}: each side must be 1..{MAX_IMAGE_SIDE} and the image at "
+                             f"most {MAX_IMAGE_PIXELS} pixels ({MAX_IMAGE_SIDE // 2}x{MAX_IMAGE_SIDE // 2})")
+
+
 def resolve_device(name: str | None) -> torch.device:
     """``cpu``, ``cuda`` or None (CUDA when available, else CPU), with a clear error."""
     if name in (None, "auto"):

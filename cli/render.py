@@ -10,13 +10,15 @@
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 from pipeline import io, tonemap
 from pipeline.errors import EnvstrataError
-from pipeline.lights import LightSet
+from pipeline.lights import read_lights
+from renderers.camera import MAX_ORBIT_VIEW
 
-from .common import INPUT_HELP, load_input, parse_size, resolve_device
+from .common import INPUT_HELP, check_image_size, load_input, parse_size, resolve_device
 
 log = logging.getLogger("envstrata")
 
@@ -25,7 +27,7 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("render", help="ray-cast a scene lit by a lights file, or its ground truth")
     p.add_argument("--scene", required=True, help="ball, girl, tableset, tree, or a mesh file (.obj, .ply)")
     source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--lights", metavar="JSON", help="a lights file written by `envstrata sample`")
+    source.add_argument("--lights", metavar="FILE", help="a lights file written by `envstrata sample` (.json or .npz)")
     source.add_argument("--ground-truth", metavar="MAP", help="render lit by every pixel of MAP: " + INPUT_HELP)
     p.add_argument("--out", required=True, help="output image: .exr (linear) or .png (tone-mapped)")
     p.add_argument("--png", action="store_true", help="also write a tone-mapped PNG beside the EXR")
@@ -34,7 +36,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--material", choices=("diffuse", "phong"), default="diffuse", help="Table 1 material")
     p.add_argument("--ks", type=float, default=None, help="Phong specular coefficient (default 0.6)")
     p.add_argument("--ns", type=float, default=None, help="Phong shininess (default 10)")
-    p.add_argument("--view", type=int, default=0, help="0: the scene's camera; K >= 1: the K-th orbit view")
+    p.add_argument("--view", type=int, default=0,
+                   help=f"0: the scene's camera; K from 1 to {MAX_ORBIT_VIEW}: the K-th orbit view")
     p.add_argument("--envmap", metavar="MAP", help="with --lights: the map for the background and the ambient term")
     p.add_argument("--gt-resolution", metavar="WxH", default=None,
                    help="ground-truth light resolution (default: 256x128, or the map's size if smaller)")
@@ -75,11 +78,20 @@ def run(args) -> int:
     out = Path(args.out)
     if not out.parent.is_dir():
         raise EnvstrataError(f"{out}: output folder {out.parent} does not exist")
+    if out.suffix.lower() not in io.HDR_EXTENSIONS + io.LDR_EXTENSIONS:
+        raise EnvstrataError(f"{out}: unknown image type {out.suffix.lower() or '(none)'!r} "
+                             f"(use {', '.join(io.HDR_EXTENSIONS + io.LDR_EXTENSIONS)})")
+    check_image_size(args.width, args.height)
+    if not math.isfinite(args.rotation):
+        raise EnvstrataError(f"--rotation must be a finite number of degrees, got {args.rotation}")
+    if not 0 <= args.view <= MAX_ORBIT_VIEW:
+        raise EnvstrataError(f"--view must be 0 (the scene's camera) or an orbit view from 1 to {MAX_ORBIT_VIEW}, "
+                             f"got {args.view}")
     scene = renderers.get_scene(args.scene)
     common = dict(width=args.width, height=args.height, material=args.material, ks=args.ks, ns=args.ns,
                   view=args.view, device=device)
     if args.lights:
-        lights = LightSet.from_json(args.lights)
+        lights = read_lights(args.lights)
         envmap = _one_map(args.envmap)[1] if args.envmap else None
         image, mask = renderers.render(scene, lights.to(device), envmap=envmap, **common)
         log.info("%s: %s lit by %d lights from %s, %dx%d", out, scene.name, len(lights), args.lights,

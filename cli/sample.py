@@ -107,6 +107,7 @@ def run(args) -> int:
     many = len(results) > 1
     for name, radiance, lights in zip(names, batch.radiance, results):
         target = _numbered(out, name, many)
+        lights.source = {"name": name, "sha256": envmap.content_hash(radiance)}
         WRITERS[out.suffix.lower()](lights, target)
         line = f"{name}: {len(lights)} lights -> {target} ({lights.timing_s.get('total', 0.0):.2f} s)"
         if args.strata:

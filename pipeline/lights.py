@@ -5,12 +5,25 @@ A :class:`LightSet` is N directional lights: unit ``directions`` (N, 3) and RGB 
 (W/m² of irradiance on a surface facing the light), so a stratifying sampler's powers sum
 to the map's total power.
 
-JSON schema (``LightSet.to_json`` / ``LightSet.from_json``)::
+Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema version 2::
 
-    {"method": str, "n": int, "width": int, "height": int,
-     "directions": [[x, y, z], ...]   # n unit vectors, +Y up
-     "power": [[r, g, b], ...],        # n non-negative finite triples
-     "params": {...}, "timing_s": {stage: seconds}}
+    {"schema": "envstrata.lights", "version": 2,
+     "units": {...},                   # the two lines below, in words
+     "method": str, "params": {...},   # the sampler and its parameters
+     "n": int,
+     "directions": [[x, y, z], ...],   # n unit vectors towards the light, world frame, +Y up
+     "power": [[r, g, b], ...],        # n finite triples ≥ 0: Σ radiance × solid angle over the
+                                       # stratum (irradiance on a surface facing the light:
+                                       # W/m² for a map in W/(m²·sr))
+     "width": int, "height": int,      # the map sampled
+     "map": {"name": str, "sha256": str},   # which map (pipeline.envmap.content_hash), if known
+     "labels": {"runs": [label, count, label, count, ...]},  # the strata, if any: the (height,
+                                       # width) label map, row-major, run-length encoded;
+                                       # stratum k is light k
+     "timing_s": {stage: seconds}}
+
+Version 1 (files without ``schema``) had no ``units``, ``map`` or ``labels`` and is read as
+well. The ``.npz`` form (:func:`write_npz`) holds the same fields, labels as an array.
 """
 
 from __future__ import annotations
@@ -51,6 +64,8 @@ class LightSet:
     timing_s: dict[str, float] = field(default_factory=dict)
     width: int = 0
     height: int = 0
+    #: The map sampled, when known: {"name": ..., "sha256": content hash}.
+    source: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
         self.directions = torch.as_tensor(self.directions, dtype=torch.float64)
@@ -78,21 +93,31 @@ class LightSet:
     def to(self, device) -> "LightSet":
         labels = None if self.labels is None else self.labels.to(device)
         return LightSet(self.directions.to(device), self.power.to(device), labels, self.method,
-                        dict(self.params), dict(self.timing_s), self.width, self.height)
+                        dict(self.params), dict(self.timing_s), self.width, self.height, dict(self.source))
 
     # ------------------------------------------------------------------ JSON
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        """The lights as the JSON schema above (version :data:`SCHEMA_VERSION`)."""
+        data = {
+            "schema": SCHEMA,
+            "version": SCHEMA_VERSION,
+            "units": UNITS,
             "method": self.method,
+            "params": self.params,
             "n": len(self),
-            "width": int(self.width),
-            "height": int(self.height),
             "directions": self.directions.cpu().tolist(),
             "power": self.power.cpu().tolist(),
-            "params": self.params,
-            "timing_s": self.timing_s,
+            "width": int(self.width),
+            "height": int(self.height),
         }
+        if self.source:
+            data["map"] = dict(self.source)
+        if self.labels is not None:
+            values, counts = torch.unique_consecutive(self.labels.cpu().reshape(-1), return_counts=True)
+            data["labels"] = {"runs": torch.stack([values.long(), counts]).T.reshape(-1).tolist()}
+        data["timing_s"] = self.timing_s
+        return data
 
     def to_json(self, path: str | os.PathLike) -> None:
         """Write the JSON schema above atomically (temp file + rename)."""
@@ -103,6 +128,13 @@ class LightSet:
         """Validate a parsed JSON object against the schema and build a LightSet."""
         if not isinstance(data, dict):
             raise EnvstrataError(f"{source}: expected a JSON object, got {type(data).__name__}")
+        if "schema" in data or "version" in data:
+            if data.get("schema") != SCHEMA:
+                raise EnvstrataError(f"{source}: not an envstrata lights file (schema {_short(data.get('schema'))})")
+            version = data.get("version")
+            if version not in range(1, SCHEMA_VERSION + 1) or isinstance(version, bool):
+                raise EnvstrataError(f"{source}: lights schema version {_short(version)}; this envstrata reads "
+                                     f"versions 1 to {SCHEMA_VERSION} (a newer envstrata wrote it?)")
         missing = [k for k in ("directions", "power") if k not in data]
         if missing:
             raise EnvstrataError(f"{source}: missing key(s) {', '.join(missing)}")
@@ -110,7 +142,9 @@ class LightSet:
         power = _triples(data["power"], source, "power")
         if len(dirs) != len(power):
             raise EnvstrataError(f"{source}: {len(dirs)} directions but {len(power)} power entries")
-        if "n" in data and data["n"] != len(dirs):
+        if not dirs:
+            raise EnvstrataError(f"{source}: holds no lights")
+        if "n" in data and _count(data["n"], source, "n") != len(dirs):
             raise EnvstrataError(f"{source}: n = {data['n']} but {len(dirs)} lights are listed")
         for i, d in enumerate(dirs):
             norm = math.sqrt(sum(c * c for c in d))
@@ -121,32 +155,81 @@ class LightSet:
                 raise EnvstrataError(f"{source}: power {i} is negative ({p})")
         params = data.get("params", {})
         timing = data.get("timing_s", {})
-        if not isinstance(params, dict) or not isinstance(timing, dict):
-            raise EnvstrataError(f"{source}: 'params' and 'timing_s' must be JSON objects")
+        mapped = data.get("map", {})
+        if not all(isinstance(v, dict) for v in (params, timing, mapped)):
+            raise EnvstrataError(f"{source}: 'params', 'timing_s' and 'map' must be JSON objects")
+        width, height = (_count(data.get(key, 0) or 0, source, key) for key in ("width", "height"))
+        labels = _labels(data["labels"], source, width, height, len(dirs)) if data.get("labels") is not None else None
         return cls(
             torch.tensor(dirs, dtype=torch.float64).reshape(-1, 3),
             torch.tensor(power, dtype=torch.float64).reshape(-1, 3),
+            labels,
             method=str(data.get("method", "")),
             params=params,
             timing_s=timing,
-            width=int(data.get("width", 0) or 0),
-            height=int(data.get("height", 0) or 0),
+            width=width,
+            height=height,
+            source={str(k): str(v) for k, v in mapped.items()},
         )
 
     @classmethod
     def from_json(cls, path: str | os.PathLike) -> "LightSet":
         path = Path(path)
         try:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
             raise EnvstrataError(f"{path}: no such lights file") from None
+        except UnicodeDecodeError as exc:
+            raise EnvstrataError(f"{path}: not a JSON lights file (not UTF-8 text: byte {exc.start})") from None
         except OSError as exc:
             raise EnvstrataError(f"{path}: cannot read lights file ({exc.strerror})") from None
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise EnvstrataError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        except RecursionError:
+            raise EnvstrataError(f"{path}: JSON nested too deeply to be a lights file") from None
+        except ValueError as exc:  # e.g. an integer of more digits than Python converts
+            raise EnvstrataError(f"{path}: not a usable JSON lights file ({first_line(exc)})") from None
         return cls.from_dict(data, source=str(path))
+
+
+#: The ``schema`` and ``version`` a lights file carries (see the module docstring).
+SCHEMA = "envstrata.lights"
+SCHEMA_VERSION = 2
+UNITS = {
+    "directions": "unit vectors from the scene towards each light, world frame, +Y up (Mitsuba 3's envmap frame)",
+    "power": "RGB, sum of radiance x solid angle over the light's stratum: the irradiance the light gives a "
+             "surface facing it (W/m^2 for a map in W/(m^2 sr))",
+    "labels": "row-major (height, width) strata map, run-length encoded as label, count pairs; stratum k is light k",
+}
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _count(value: Any, source: str, key: str) -> int:
+    """A non-negative integer field of a lights file, below 2^31."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**31:
+        raise EnvstrataError(f"{source}: '{key}' must be a whole number from 0 to 2^31 - 1, got {_short(value)}")
+    return value
+
+
+def _labels(value: Any, source: str, width: int, height: int, n: int) -> torch.Tensor:
+    """Decode ``{"runs": [label, count, ...]}`` into an (height, width) int32 strata map."""
+    runs = value.get("runs") if isinstance(value, dict) else None
+    if not isinstance(runs, list) or len(runs) % 2 or not all(type(v) is int for v in runs):
+        raise EnvstrataError(f"{source}: 'labels' must be {{\"runs\": [label, count, ...]}} with whole numbers")
+    values, counts = runs[0::2], runs[1::2]
+    if any(not 0 <= v < n for v in values) or any(c < 1 for c in counts):
+        raise EnvstrataError(f"{source}: 'labels' holds a label outside 0..{n - 1} or a run shorter than 1")
+    if sum(counts) != width * height or width * height == 0:
+        raise EnvstrataError(f"{source}: 'labels' covers {sum(counts)} pixels, the {width}x{height} map has "
+                             f"{width * height}")
+    flat = torch.repeat_interleave(torch.tensor(values, dtype=torch.int32), torch.tensor(counts, dtype=torch.int64))
+    return flat.reshape(height, width)
 
 
 def _triples(value: Any, source: str, key: str) -> list[list[float]]:
@@ -156,13 +239,33 @@ def _triples(value: Any, source: str, key: str) -> list[list[float]]:
     out = []
     for i, item in enumerate(value):
         if not isinstance(item, list) or len(item) != 3:
-            raise EnvstrataError(f"{source}: '{key}'[{i}] must be a list of 3 numbers, got {item!r}")
+            raise EnvstrataError(f"{source}: '{key}'[{i}] must be a list of 3 numbers, got {_short(item)}")
         if not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in item):
-            raise EnvstrataError(f"{source}: '{key}'[{i}] holds a non-number: {item!r}")
-        if not all(math.isfinite(c) for c in item):
-            raise EnvstrataError(f"{source}: '{key}'[{i}] is not finite: {item!r}")
-        out.append([float(c) for c in item])
+            raise EnvstrataError(f"{source}: '{key}'[{i}] holds a non-number: {_short(item)}")
+        try:
+            triple = [float(c) for c in item]
+        except OverflowError:
+            triple = [math.inf]
+        if not all(math.isfinite(c) for c in triple):
+            raise EnvstrataError(f"{source}: '{key}'[{i}] is not finite: {_short(item)}")
+        out.append(triple)
     return out
+
+
+def read_lights(path: str | os.PathLike) -> LightSet:
+    """A lights file as ``envstrata sample`` writes it: ``.json`` or ``.npz`` (by content)."""
+    path = Path(path)
+    if path.suffix.lower() in (".xml", ".pbrt"):
+        raise EnvstrataError(f"{path}: an export for {'Mitsuba 3' if path.suffix.lower() == '.xml' else 'pbrt'}; "
+                             "read lights from the .json or .npz that `envstrata sample` writes")
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+    except FileNotFoundError:
+        raise EnvstrataError(f"{path}: no such lights file") from None
+    except OSError as exc:
+        raise EnvstrataError(f"{path}: cannot read lights file ({exc.strerror})") from None
+    return read_npz(path) if magic == b"PK\x03\x04" else LightSet.from_json(path)
 
 
 def pixel_lights(radiance: torch.Tensor, method: str = "ground_truth") -> LightSet:
@@ -259,12 +362,15 @@ def write_npz(lights: LightSet, path: str | os.PathLike) -> None:
     from .atomic import atomic_path
 
     arrays = {
+        "schema": np.array(SCHEMA),
+        "version": np.array(SCHEMA_VERSION, np.int64),
         "directions": lights.directions.cpu().numpy(),
         "power": lights.power.cpu().numpy(),
         "method": np.array(lights.method),
         "size": np.array([lights.width, lights.height], np.int64),
         "params": np.array(json.dumps(lights.params)),
         "timing_s": np.array(json.dumps(lights.timing_s)),
+        "map": np.array(json.dumps(lights.source)),
     }
     if lights.labels is not None:
         arrays["labels"] = lights.labels.cpu().numpy()
@@ -290,33 +396,50 @@ def read_npz(path: str | os.PathLike) -> LightSet:
                 "power": data["power"].tolist(),
                 "params": json.loads(str(data["params"])) if "params" in data else {},
                 "timing_s": json.loads(str(data["timing_s"])) if "timing_s" in data else {},
-                "width": size[0],
-                "height": size[1],
+                "map": json.loads(str(data["map"])) if "map" in data else {},
+                "width": size[0] if len(size) == 2 else None,
+                "height": size[1] if len(size) == 2 else None,
             }
+            if "schema" in data:
+                payload.update(schema=str(data["schema"]), version=data["version"].tolist())
             labels = torch.from_numpy(data["labels"].astype("int32")) if "labels" in data else None
     except FileNotFoundError:
         raise EnvstrataError(f"{path}: no such lights file") from None
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, KeyError, RecursionError, zipfile.BadZipFile) as exc:
         raise EnvstrataError(f"{path}: not a readable lights .npz ({first_line(exc)})") from None
     lights = LightSet.from_dict(payload, source=str(path))
-    lights.labels = labels
+    if labels is not None:
+        if tuple(labels.shape) != (lights.height, lights.width) or labels.min() < 0 or labels.max() >= len(lights):
+            raise EnvstrataError(f"{path}: 'labels' is not a {lights.width}x{lights.height} map of light indices")
+        lights.labels = labels
     return lights
 
 
 def to_mitsuba_xml(lights: LightSet) -> str:
-    """Mitsuba 3 scene snippet: one ``directional`` emitter per light.
+    """A Mitsuba 3 scene file holding one ``directional`` emitter per light, and nothing else.
 
-    Mitsuba's ``direction`` is the direction the light travels (−d for a light seen in
-    direction d) and ``irradiance`` is the light's power (W/m² on a facing surface), in
-    this project's world frame (+Y up, the same as Mitsuba's ``envmap``).
+    ``mitsuba.load_file`` loads it as it is, and a full scene takes it in with
+    ``<include filename="lights.xml"/>``. Mitsuba's ``direction`` is the direction the light
+    travels (−d for a light seen in direction d) and ``irradiance`` is the light's power (W/m²
+    on a facing surface), in this project's world frame (+Y up, the same as Mitsuba's
+    ``envmap``). Render with the ``path`` integrator (``max_depth`` 2 for direct light only):
+    the ``direct`` integrator with several emitter samples counts delta lights once per sample.
     """
-    lines = ["<!-- envstrata: %d directional lights (%s) -->" % (len(lights), lights.method or "unknown")]
+    lines = ['<scene version="3.0.0">',
+             "    <!-- envstrata: %d directional lights (%s); +Y up; use <include filename=\"...\"/> from a scene "
+             "and the path integrator -->" % (len(lights), _xml_comment(lights.method or "unknown"))]
     for d, p in zip(lights.directions.cpu().tolist(), lights.power.cpu().tolist()):
-        lines.append('<emitter type="directional">')
-        lines.append('    <vector name="direction" x="%r" y="%r" z="%r"/>' % (-d[0], -d[1], -d[2]))
-        lines.append('    <rgb name="irradiance" value="%r, %r, %r"/>' % tuple(p))
-        lines.append("</emitter>")
+        lines.append('    <emitter type="directional">')
+        lines.append('        <vector name="direction" x="%r" y="%r" z="%r"/>' % (-d[0], -d[1], -d[2]))
+        lines.append('        <rgb name="irradiance" value="%r, %r, %r"/>' % tuple(p))
+        lines.append("    </emitter>")
+    lines.append("</scene>")
     return "\n".join(lines) + "\n"
+
+
+def _xml_comment(text: str) -> str:
+    """``text`` safe inside an XML comment (no ``--``) and on one line."""
+    return " ".join(text.replace("--", "- -").split())
 
 
 def to_pbrt(lights: LightSet) -> str:
@@ -324,9 +447,16 @@ def to_pbrt(lights: LightSet) -> str:
 
     ``from`` is the light direction d and ``to`` the origin, so light travels along −d;
     ``L`` is the light's power (pbrt-v4's distant light delivers irradiance L·scale on a
-    facing surface), in this project's world frame (+Y up).
+    facing surface). Directions are in this project's world frame, +Y up; the header says so
+    and gives the transform that puts them into a +Z-up scene.
     """
-    lines = ["# envstrata: %d distant lights (%s)" % (len(lights), lights.method or "unknown")]
+    lines = ["# envstrata: %d distant lights (%s)" % (len(lights), " ".join((lights.method or "unknown").split())),
+             "# Frame: +Y up (Mitsuba 3's envmap frame). For a +Z-up scene, wrap these lines in",
+             "#   AttributeBegin",
+             "#   Rotate 90 1 0 0    # (x, y, z) -> (x, -z, y): this frame's +Y up becomes +Z up",
+             "#   ...the LightSource lines...",
+             "#   AttributeEnd",
+             "# L is each light's irradiance on a facing surface (radiance x solid angle of its stratum)."]
     for d, p in zip(lights.directions.cpu().tolist(), lights.power.cpu().tolist()):
         lines.append('LightSource "distant" "point3 from" [ %r %r %r ] "point3 to" [ 0 0 0 ] "rgb L" [ %r %r %r ]'
                      % (d[0], d[1], d[2], p[0], p[1], p[2]))

@@ -162,7 +162,9 @@ def write_bad_files(folder: str | Path, seed: int = 0, height: int = 8) -> dict[
     (a valid 3:1 EXR), ``nonfinite_exr`` (a valid EXR holding NaN/Inf/negative pixels),
     ``text_as_hdr``, and lights files ``lights_*.json`` with a wrong shape, NaN entries,
     missing keys, a non-unit direction, a negative power, a count mismatch, a non-object
-    top level, invalid JSON; ``pickle_npz`` (an .npz holding a pickled object array) and
+    top level, invalid JSON, a 400-digit integer, ``n`` infinite, 100 000 nested brackets,
+    no lights, a string or a list for a size, a future schema version, labels that do not
+    cover the map or name a missing light, bytes that are not UTF-8; ``pickle_npz`` (an .npz holding a pickled object array) and
     ``truncated_npz``.
     """
     folder = Path(folder)
@@ -215,6 +217,25 @@ def write_bad_files(folder: str | Path, seed: int = 0, height: int = 8) -> dict[
         files[name].write_text(json.dumps(payload, allow_nan=True))
     files["lights_invalid_json"] = folder / "lights_invalid_json.json"
     files["lights_invalid_json"].write_text('{"directions": [[0, 1, 0]], "power": [[1, 1, 1]')
+    hostile = {  # written as raw text: no JSON writer produces them
+        "lights_huge_integer": '{"directions": [[%s, 0, 0]], "power": [[1, 1, 1]]}' % ("1" + "0" * 400),
+        "lights_infinite_n": '{"n": Infinity, "directions": [[0, 1, 0]], "power": [[1, 1, 1]]}',
+        "lights_deep_nesting": "[" * 100_000 + "]" * 100_000,
+        "lights_no_lights": '{"n": 0, "directions": [], "power": []}',
+    }
+    odd_fields = {
+        "lights_string_width": {**valid, "width": "wide"},
+        "lights_list_height": {**valid, "height": [2]},
+        "lights_future_version": {**valid, "schema": "envstrata.lights", "version": 99},
+        "lights_short_labels": {**valid, "labels": {"runs": [0, 7]}},  # 7 of the 4x2 map's 8 pixels
+        "lights_label_out_of_range": {**valid, "labels": {"runs": [0, 4, 2, 4]}},  # light 2 of 2
+    }
+    hostile.update({name: json.dumps(payload) for name, payload in odd_fields.items()})
+    for name, text in hostile.items():
+        files[name] = folder / f"{name}.json"
+        files[name].write_text(text)
+    files["lights_not_utf8"] = folder / "lights_not_utf8.json"
+    files["lights_not_utf8"].write_bytes(b'{"method": "\xff\xfe", "directions": [[0, 1, 0]], "power": [[1, 1, 1]]}')
 
     files["pickle_npz"] = folder / "pickle_npz.npz"
     with open(files["pickle_npz"], "wb") as fh:

@@ -72,24 +72,31 @@ def orbit_views(scene, count: int, seed: int = 0) -> list[Camera]:
     """
     if count < 0:
         raise EnvstrataError(f"orbit view count must be >= 0, got {count}")
+    return [orbit_view(scene, k, seed) for k in range(count)]
+
+
+#: The largest orbit view index ``--view`` takes (view k costs the same for every k).
+MAX_ORBIT_VIEW = 1_000_000
+
+
+def orbit_view(scene, k: int, seed: int = 0) -> Camera:
+    """The ``k``-th (from 0) of :func:`orbit_views`, computed alone: it depends only on (seed, k)."""
     base = scene.camera
     distance = float(np.linalg.norm(np.subtract(base.eye, base.target)))
     lo, hi = scene.orbit_elevation
-    views = []
-    for k in range(count):
-        rng = np.random.default_rng([seed, k])
-        azimuth = rng.uniform(0.0, 360.0)
-        elevation = rng.uniform(lo, hi)
-        views.append(orbit_camera(base.target, distance, azimuth, elevation, base.fov_deg))
-    return views
+    rng = np.random.default_rng([seed, k])
+    azimuth = rng.uniform(0.0, 360.0)
+    elevation = rng.uniform(lo, hi)
+    return orbit_camera(base.target, distance, azimuth, elevation, base.fov_deg)
 
 
 def view_camera(scene, view) -> Camera:
     """``view`` 0 is the scene's default camera, k ≥ 1 the k-th orbit view (seed 0), or a Camera."""
     if isinstance(view, Camera):
         return view
-    if isinstance(view, bool) or not isinstance(view, (int, np.integer)) or view < 0:
-        raise EnvstrataError(f"view must be 0 (default camera), a positive orbit index or a Camera, got {view!r}")
+    if isinstance(view, bool) or not isinstance(view, (int, np.integer)) or not 0 <= view <= MAX_ORBIT_VIEW:
+        raise EnvstrataError(f"view must be 0 (default camera), an orbit index from 1 to {MAX_ORBIT_VIEW} or a "
+                             f"Camera, got {view!r}")
     if view == 0:
         return scene.camera
-    return orbit_views(scene, int(view))[int(view) - 1]
+    return orbit_view(scene, int(view) - 1)

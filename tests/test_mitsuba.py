@@ -175,3 +175,62 @@ def test_ball_ground_truth_matches_mitsuba_direct(variant, tmp_path):
     assert err_m < 1.2 * rel_noise
     # ... and the constant-pixel ground truth is within a few per cent (the interpretation gap).
     assert abs(agg_c) < 0.05 and err_c < 2.0 * rel_noise
+
+
+def test_exported_lights_load_in_mitsuba_and_render_like_ours(variant, tmp_path):
+    """``sample --out lights.xml`` is a scene file Mitsuba 3 loads alone and ``<include>``s from a
+    scene; the ball lit by it (path integrator, direct light only) matches our render of the
+    same lights within Mitsuba's noise. Built-in map: no data needed."""
+    from pipeline.lights import to_mitsuba_xml
+    from pipeline.samplers import sample
+    from pipeline.synthetic import sky_with_sun
+
+    lights = sample(sky_with_sun(16), 6, method="median_cut")[0]
+    (tmp_path / "lights.xml").write_text(to_mitsuba_xml(lights))
+    alone = mi.load_file(str(tmp_path / "lights.xml"))
+    assert len(alone.emitters()) == 6
+
+    ball = get_scene("ball")
+    normals = np.zeros_like(ball.vertices)
+    for c in range(3):
+        normals[ball.faces[:, c]] = ball.corner_normals[:, c]
+    _write_ply(tmp_path / "ball.ply", ball.vertices, ball.faces, normals)
+    cam, w = ball.camera, 40
+    fmt = lambda v: ", ".join(repr(float(c)) for c in v)  # noqa: E731
+    (tmp_path / "scene.xml").write_text(f"""<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="2"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="{cam.fov_deg!r}"/><string name="fov_axis" value="y"/>
+        <transform name="to_world"><lookat origin="{fmt(cam.eye)}" target="{fmt(cam.target)}" up="{fmt(cam.up)}"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="{w}"/><integer name="height" value="{w}"/>
+            <rfilter type="box"/><string name="pixel_format" value="rgb"/></film>
+    </sensor>
+    <shape type="ply"><string name="filename" value="ball.ply"/><boolean name="face_normals" value="false"/>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf></shape>
+    <include filename="lights.xml"/>
+</scene>
+""")
+    scene = mi.load_file(str(tmp_path / "scene.xml"))
+    assert len(scene.emitters()) == 6
+    runs = np.stack([np.array(mi.render(scene, seed=k)) for k in range(8)]).astype(np.float64)
+    theirs, sem = runs.mean(axis=0), runs.std(axis=0, ddof=1) / math.sqrt(len(runs))
+
+    ours, mask = renderers.render(ball, lights, w, w, material=renderers.Material(ka=0.0, kd=0.5))
+    m = mask.numpy().copy()
+    for _ in range(2):  # interior pixels: at the silhouette the box filter mixes in the background
+        m[1:-1, 1:-1] = m[1:-1, 1:-1] & m[:-2, 1:-1] & m[2:, 1:-1] & m[1:-1, :-2] & m[1:-1, 2:]
+    m[[0, -1], :] = m[:, [0, -1]] = False
+    ours, theirs, sem = ours.double().numpy()[m], theirs[m], sem[m]
+    assert theirs.mean() > 0
+    aggregate = ours.sum() / theirs.sum() - 1.0
+    agg_noise = math.sqrt((sem ** 2).sum()) / theirs.sum()
+    print(f"\nMitsuba path integrator vs ours, ball under 6 exported lights, {m.sum()} interior pixels: "
+          f"aggregate {aggregate:+.3%} (noise {agg_noise:.3%}), mean |diff|/mean "
+          f"{np.abs(ours - theirs).mean() / theirs.mean():.2%}")
+    assert abs(aggregate) < 4 * agg_noise + 2e-3
+    # Pixel by pixel within Mitsuba's noise, and 1 % of the mean where a pixel has none
+    # (lit by one light only, a pixel's samples all agree).
+    z = np.abs(ours - theirs) / np.maximum(sem, 0.01 * theirs.mean())
+    print(f"rms z {float(np.sqrt((z ** 2).mean())):.2f}")
+    assert float(np.sqrt((z ** 2).mean())) < 2.0

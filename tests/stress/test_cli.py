@@ -33,7 +33,9 @@ BAD_MAP_CASES = ("truncated_exr", "truncated_hdr", "png_as_exr", "empty_exr", "w
                  "text_as_hdr")
 BAD_LIGHTS_CASES = ("lights_wrong_shape", "lights_nan", "lights_inf", "lights_missing_power", "lights_not_unit",
                     "lights_negative_power", "lights_count_mismatch", "lights_length_mismatch", "lights_strings",
-                    "lights_top_level_list", "lights_invalid_json")
+                    "lights_top_level_list", "lights_invalid_json", "lights_huge_integer", "lights_infinite_n",
+                    "lights_deep_nesting", "lights_no_lights", "lights_string_width", "lights_list_height",
+                    "lights_future_version", "lights_short_labels", "lights_label_out_of_range", "lights_not_utf8")
 
 
 @pytest.fixture(scope="module")
@@ -274,6 +276,53 @@ def test_render_rejects_bad_scene_and_outputs(capsys, tmp_path, bad):
                           "--width", "0", "--height", "4"], "0x4", out)
     expect_error(capsys, ["render", "--scene", "ball", "--ground-truth", str(bad["truncated_hdr"]),
                           "--out", str(out / "a.exr"), *small, "--no-cache"], "truncated_hdr.hdr", out)
+
+
+def test_render_rejects_bad_numbers_before_any_work(capsys, tmp_path, bad):
+    out = tmp_path / "out"
+    out.mkdir()
+    base = ["render", "--scene", "ball", "--lights", str(bad["lights_valid"]), "--out", str(out / "a.exr")]
+    expect_error(capsys, [*base, "--width", "100000", "--height", "100000"], "100000x100000", out,
+                 match="at most 67108864 pixels")
+    expect_error(capsys, [*base, "--width", "8", "--height", "20000"], "8x20000", out)
+    expect_error(capsys, ["render", "--scene", "ball", "--ground-truth", "synthetic:sky:8", "--out",
+                          str(out / "a.exr"), "--rotation", "nan", "--width", "4", "--height", "4"], "--rotation", out,
+                 match="finite")
+    expect_error(capsys, [*base, "--view", "1000000000", "--width", "4", "--height", "4"], "--view", out,
+                 match="from 1 to 1000000")
+    expect_error(capsys, [*base, "--view", "-1", "--width", "4", "--height", "4"], "--view", out)
+    expect_error(capsys, ["render", "--scene", "ball", "--lights", str(bad["lights_valid"]), "--out",
+                          str(out / "a.txt"), "--width", "4", "--height", "4"], "a.txt", out, match="unknown image type")
+
+
+def test_render_reads_the_npz_that_sample_writes(capsys, tmp_path, good_map):
+    """render --lights takes every lights format sample writes, and the same lights give the same image."""
+    for suffix in (".json", ".npz"):
+        CASES[LABEL] += 1
+        assert main(["sample", str(good_map), "-n", "5", "--method", "median_cut", "--out",
+                     str(tmp_path / f"l{suffix}")]) == 0
+        assert main(["render", "--scene", "ball", "--lights", str(tmp_path / f"l{suffix}"), "--out",
+                     str(tmp_path / f"{suffix[1:]}.exr"), "--width", "16", "--height", "8"]) == 0
+    assert torch.equal(io.load(tmp_path / "json.exr"), io.load(tmp_path / "npz.exr"))
+    (tmp_path / "l.xml").write_text("<scene/>")
+    expect_error(capsys, ["render", "--scene", "ball", "--lights", str(tmp_path / "l.xml"), "--out",
+                          str(tmp_path / "x.exr")], "l.xml", match="an export for Mitsuba 3")
+
+
+def test_a_far_orbit_view_is_computed_directly():
+    import time
+
+    from renderers.camera import MAX_ORBIT_VIEW, orbit_view, orbit_views, view_camera
+    from renderers.scenes import get_scene
+
+    CASES[LABEL] += 1
+    ball = get_scene("ball")
+    assert [orbit_view(ball, k) for k in range(5)] == orbit_views(ball, 5)
+    assert view_camera(ball, 3) == orbit_views(ball, 3)[2]
+    start = time.perf_counter()
+    far = view_camera(ball, MAX_ORBIT_VIEW)
+    assert time.perf_counter() - start < 0.5  # one view, not a million
+    assert far == orbit_view(ball, MAX_ORBIT_VIEW - 1)
 
 
 def test_render_valid_lights_still_works(capsys, tmp_path, bad):
