@@ -26,6 +26,20 @@ def test_resolution_downsamples_preserving_power():
     assert torch.allclose(lights.total_power(), total_power(x), rtol=1e-6)
 
 
+def test_downsampled_ground_truth_conserves_power_to_1e_9():
+    """The README's promise for every stratifying sampler; the sum is checked against the map's
+    power computed here in float64 from the definition (radiance × exact pixel solid angle)."""
+    g = torch.Generator().manual_seed(5)
+    x = torch.exp(3 * torch.randn(3, 128, 256, generator=g)).float()  # a wide dynamic range
+    h, w = x.shape[1:]
+    theta = torch.arange(h + 1, dtype=torch.float64) * torch.pi / h
+    omega = (torch.cos(theta[:-1]) - torch.cos(theta[1:])) * (2 * torch.pi / w)
+    reference = (x.double() * omega[:, None]).sum(dim=(1, 2))
+    lights = sample(x, 2048, method="ground_truth", resolution=(64, 32))[0]
+    error = float(((lights.total_power() - reference).abs() / reference).max())
+    assert error < 1e-9, error
+
+
 @pytest.mark.parametrize("resolution", [(20, 10), (16, 16), "big", (0, 0)])
 def test_bad_resolution_is_a_clear_error(resolution):
     with pytest.raises(EnvstrataError, match="resolution"):

@@ -6,8 +6,9 @@ directional light at its centre with power radiance × Δω (:func:`pipeline.lig
 
 Parameters:
     resolution: optional (W, H) to light with a power-preserving downsampled copy
-        (:func:`pipeline.envmap.downsample`) for CPU budgets; W/width and H/height of the
-        map must be one and the same integer factor.
+        (:func:`pipeline.envmap.downsample`, accumulated in float64, so the lights hold the
+        map's power to 1e-9 relative) for CPU budgets; W/width and H/height of the map must
+        be one and the same integer factor.
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ def sample_ground_truth(batch: EnvMapBatch, n: int, seed: int = 0, resolution=No
     params = {}
     if resolution is not None:
         factor = downsample_factor(batch.width, batch.height, resolution)
-        radiance = downsample(radiance, factor) if factor > 1 else radiance
+        # In float64: a float32 downsampled map would hold the power to ~1e-8 only (README: 1e-9).
+        radiance = downsample(radiance.double(), factor) if factor > 1 else radiance
         params["resolution"] = [radiance.shape[-1], radiance.shape[-2]]
     out = []
     for frame in radiance:
