@@ -1,0 +1,181 @@
+"""The exact ground truth: every pixel of the map a light, with shadows, without a ray it can skip.
+
+``exact_render`` gives what the ray caster (:mod:`renderers.raycaster`) gives with every
+pixel of ``light_map`` as a light — the same shadow rays, bit for bit, the same terms,
+summed in float64 — while casting only the rays a triangle could block: per pixel, the
+lights of the map's blocks (:mod:`renderers.map_blocks`) whose cone meets an occluder
+sphere's (:mod:`renderers.occluder_spheres`), above both horizons and not on their way
+to the ground square. Blocks wholly below a horizon are skipped, open blocks of a
+diffuse point are one 3×3 product each (see :mod:`renderers.exact_kernels`). The rays'
+answers are kept per view (:mod:`renderers.visibility_store`): a later ground truth of
+the view — another map, a rotation, another material — casts none.
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+import warp as wp
+
+from . import exact_kernels as ek
+from . import visibility_store
+from .bvh import build_bvh
+from .camera import Camera
+from .kernels import launch_tiled
+from .map_blocks import BLOCK, GROUP, map_blocks
+from .materials import Material
+from .occluder_spheres import MAX_SPHERES, occluder_spheres
+from .raycaster import background, scene_mesh, shadow_bvh, trace_primary_groups, warp_device
+from .scenes import Scene
+
+
+@dataclass
+class ExactStats:
+    """What one exact ground truth did: shadow rays cast (0 when the view's visibility was
+    kept), the rays a ray per (pixel, light above both horizons) would cast, and where
+    the visibility came from: ``"traced"``, ``"memory"`` or ``"disk"``."""
+
+    rays: int
+    brute_rays: int
+    visibility: str
+
+
+_SPHERES: "weakref.WeakKeyDictionary[Scene, dict]" = weakref.WeakKeyDictionary()
+_LOCK = threading.Lock()
+
+
+def _vec3(t: torch.Tensor) -> wp.array:
+    return wp.from_torch(t.contiguous(), dtype=wp.vec3)
+
+
+def scene_spheres(scene: Scene, device: str) -> tuple[wp.array, wp.array, int]:
+    """The scene's occluder spheres and their groups on a warp device (built once), and their count."""
+    with _LOCK:
+        per_device = _SPHERES.setdefault(scene, {})
+        if device not in per_device:
+            if scene.occluders:
+                flat = build_bvh(scene.vertices, scene.faces, scene_mesh(scene, device).groups)
+                spheres, groups = occluder_spheres(flat)
+            else:
+                spheres, groups = torch.zeros(0, 4).numpy(), torch.zeros(0, dtype=torch.int32).numpy()
+            count = len(groups)
+            per_device[device] = (wp.array(spheres if count else [[0.0] * 4], dtype=wp.vec4, device=device),
+                                  wp.array(groups if count else [0], dtype=wp.int32, device=device), count)
+        return per_device[device]
+
+
+def visibility_key(scene: Scene, camera: Camera, width: int, height: int, grid: tuple[int, int],
+                   device: torch.device, block: int, group: int) -> dict:
+    """What a view's visibility depends on (see :mod:`renderers.visibility_store`)."""
+    cam = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(camera).items()}
+    return {"scene": scene.key, "camera": cam, "image": [int(width), int(height)], "grid": list(grid),
+            "block": block, "group": group, "spheres": MAX_SPHERES, "device": torch.device(device).type}
+
+
+#: Views whose shadow rays were traced (tests check that kept visibility traces none).
+TRACES = 0
+
+
+def exact_render(scene: Scene, light_map: torch.Tensor, camera: Camera, width: int, height: int,
+                 material: Material, ambient: torch.Tensor, background_map: torch.Tensor | None, device,
+                 cache_dir: str | Path | None = None, block: int = BLOCK, group: int = GROUP,
+                 lit: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, ExactStats]:
+    """``scene`` lit by every pixel of ``light_map`` (3, H, W) as a directional light.
+
+    Args:
+        ambient: (3,) ambient radiance A (multiplied by ka).
+        background_map: the map background pixels show (usually the full-resolution one).
+        cache_dir: folder of the on-disk visibility (``cache_dir/visibility``); None: memory only.
+        block, group: block and superblock sizes (tests use small ones on small maps).
+        lit: for tests, a (P·H·W,) uint8 zero tensor on ``device`` (P: scene pixels, row-major):
+            set to 1 for each (scene pixel, map pixel i·W + j) whose light is visible and
+            above both horizons (slow: every light is visited).
+
+    Returns:
+        image (height, width, 3) float32, mask (height, width) bool, and :class:`ExactStats`.
+    """
+    device = torch.device(device)
+    wdev = warp_device(device)
+    dirs, hit, pos, ns, ng, own = trace_primary_groups(scene, camera, width, height, device, convex_groups=True)
+    mask = hit.bool()
+    image = background(background_map, dirs)
+    idx = mask.nonzero().squeeze(1)
+    _, map_h, map_w = light_map.shape
+    key = visibility_key(scene, camera, width, height, (map_w, map_h), device, block, group)
+    folder = Path(cache_dir) / "visibility" if cache_dir is not None else None
+    stats = ExactStats(0, 0, "traced")
+    if idx.numel():
+        pix = [t[idx].contiguous() for t in (pos, ns, ng, own)] + [(-dirs[idx]).contiguous()]
+        radiance, stats = _shade(scene, light_map.to(device), material, device, wdev, key, folder, block, group,
+                                 lit, *pix)
+        ka_ambient = material.ka * ambient.to(device=device, dtype=torch.float64)
+        image[idx] = (radiance + ka_ambient).float()
+    return image.reshape(height, width, 3), mask.reshape(height, width), stats
+
+
+def _shade(scene, light_map, material, device, wdev, key, folder, block, group, lit, pos, ns, ng, own, view):
+    """(P, 3) float64 radiance of the shaded points without the ambient term, and the stats."""
+    global TRACES
+    n_pix = pos.shape[0]
+    _, map_h, map_w = light_map.shape
+    blocks = map_blocks(map_h, map_w, device, block, group)
+    shadows = bool(scene.occluders)
+    geo = shadow_bvh(scene, wdev) if shadows else scene_mesh(scene, wdev)
+    spheres, sphere_group, n_spheres = scene_spheres(scene, wdev)
+    cones = wp.empty(max(1, n_pix * n_spheres), dtype=wp.vec4, device=wdev)
+    point_args = [_vec3(pos), _vec3(ng), wp.from_torch(own)]
+    launch_tiled(ek.sphere_cones, n_pix, point_args + [spheres, sphere_group, n_spheres, float(geo.offset)],
+                 [cones], wdev)
+    power = blocks.power(light_map)
+    sums = blocks.block_sums(power)
+    dummy = wp.zeros(16, dtype=float, device=wdev)
+    order = torch.arange(blocks.directions.shape[0], dtype=torch.int32, device=device)
+    nodes, triangles = (geo.bvh_nodes, geo.bvh_triangles) if shadows else (dummy, dummy)
+    # The walk's arguments before [start, count]: everything but the job, the rows' first row and the outputs.
+    shared = [nodes, triangles, wp.vec3(*geo.box_lo.tolist()), wp.vec3(*geo.box_hi.tolist()), _vec3(pos),
+              _vec3(ns), _vec3(ng), _vec3(view), wp.from_torch(own), cones, n_spheres, _vec3(blocks.directions),
+              _vec3(power.float()), wp.from_torch(order), wp.from_torch(blocks.block_first),
+              wp.from_torch(blocks.super_first), wp.from_torch(blocks.block_cone, dtype=wp.vec4),
+              wp.from_torch(blocks.block_cos), wp.from_torch(blocks.super_cone, dtype=wp.vec4),
+              wp.from_torch(blocks.super_cos), wp.from_torch(sums, dtype=wp.mat33d), 1 if scene.ground else 0,
+              float(scene.ground_extent), 1 if shadows else 0, float(material.kd), float(material.ks),
+              float(material.ns), float(geo.offset)]
+    counts = [torch.zeros(n_pix, dtype=torch.int32, device=device) for _ in range(3)]
+    out = torch.zeros(n_pix, 3, dtype=torch.float64, device=device)
+    stored_lit = torch.zeros(max(1, lit.numel() if lit is not None else 1), dtype=torch.uint8, device=device)
+    outputs = lambda bits: ([bits] + [wp.from_torch(c) for c in counts]  # noqa: E731
+                            + [wp.from_torch(out, dtype=wp.vec3d), wp.from_torch(stored_lit)])
+
+    def launch(job, row_first, bits):
+        launch_tiled(ek.walk, n_pix, [job] + shared + [wp.from_torch(row_first, dtype=wp.int64)], outputs(bits),
+                     wdev)
+
+    vis, source = visibility_store.recall(key, folder, device, wdev)
+    stats = ExactStats(0, 0, source)
+    if vis is None:
+        TRACES += 1
+        no_rows = torch.zeros(n_pix, dtype=torch.int64, device=device)
+        launch(ek.COUNT, no_rows, wp.zeros(2, dtype=wp.uint32, device=wdev))
+        rows = counts[0].clone()
+        total = int(rows.long().sum())
+        bits = wp.zeros(max(2, 2 * total), dtype=wp.uint32, device=wdev)
+        launch(ek.TRACE, _row_first(rows), bits)
+        stats = ExactStats(int(counts[1].long().sum()), int(counts[2].long().sum()), "traced")
+        vis = visibility_store.Visibility(rows, bits)
+        visibility_store.keep(key, vis, folder)
+    launch(ek.SHADE if lit is None else ek.EXPAND, _row_first(vis.rows), vis.bits)
+    if lit is not None:  # stored light order -> map pixel order
+        n_lights = blocks.pixel.shape[0]
+        lit.view(n_pix, n_lights)[:, blocks.pixel] = stored_lit.view(n_pix, n_lights)
+    return out, stats
+
+
+def _row_first(rows: torch.Tensor) -> torch.Tensor:
+    """(P,) int64 first row of each pixel's occluded blocks."""
+    first = torch.cumsum(rows.long(), 0) - rows.long()
+    return first.contiguous()
+
