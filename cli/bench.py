@@ -23,7 +23,7 @@ from pipeline.errors import EnvstrataError
 from pipeline.report import write_report
 from pipeline.sequences import ALL_METHODS, SequenceRun, SequenceSettings
 
-from .common import add_executor_arguments, executor_from_args, parse_size, resolve_device
+from .common import add_executor_arguments, executor_from_args, parse_gt_resolution, resolve_device
 from .sweep import _maps, sweep_frames
 
 
@@ -34,9 +34,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--n", default="80,160,300,400", help="light counts, comma-separated (default 80,160,300,400)")
     p.add_argument("--methods", default=",".join(ALL_METHODS), help="comma-separated sampler names")
     p.add_argument("--scene", default="girl", help="scene (default girl)")
-    p.add_argument("--width", type=int, default=96, help="render width (default 96)")
-    p.add_argument("--height", type=int, default=96, help="render height (default 96)")
-    p.add_argument("--gt-resolution", default="128x64", help="ground-truth env resolution WxH (default 128x64)")
+    p.add_argument("--width", type=int, default=256, help="render width (default 256)")
+    p.add_argument("--height", type=int, default=256, help="render height (default 256)")
+    p.add_argument("--gt-resolution", default="full",
+                   help="ground-truth lights: full (every pixel of the map, exact; the default) or WxH")
     p.add_argument("--no-jod", action="store_true", help="skip ColorVideoVDP")
     p.add_argument("--device", help="cpu or cuda (default: cuda when available)")
     p.add_argument("--cache-dir", help="ground-truth cache folder")
@@ -79,7 +80,7 @@ def run(args) -> int:
         frames += sweep_frames("samples", maps, unit_args)[0]
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     settings = SequenceSettings(scene=args.scene, n=counts[0], methods=methods, width=args.width, height=args.height,
-                                gt_resolution=parse_size(args.gt_resolution, "--gt-resolution"),
+                                gt_resolution=parse_gt_resolution(args.gt_resolution),
                                 jod=not args.no_jod, x_column="n", temporal=False,
                                 # Time the whole sampler at every N: no reuse of tmms's segmentation.
                                 sampler_params={"tmms": {"cache": False}})

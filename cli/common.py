@@ -103,6 +103,17 @@ def check_image_size(width: int, height: int) -> None:
                              f"most {MAX_IMAGE_PIXELS} pixels ({MAX_IMAGE_SIDE // 2}x{MAX_IMAGE_SIDE // 2})")
 
 
+def parse_gt_resolution(text: str) -> "str | tuple[int, int]":
+    """``--gt-resolution``: ``full`` (every pixel of the map a light, exact) or ``WxH`` (a downsampled map)."""
+    if text.strip().lower() == "full":
+        return "full"
+    try:
+        return parse_size(text, "--gt-resolution")
+    except EnvstrataError:
+        raise EnvstrataError(f"--gt-resolution must be full or look like WIDTHxHEIGHT (e.g. 256x128), "
+                             f"got {text!r}") from None
+
+
 def resolve_device(name: str | None) -> torch.device:
     """``cpu``, ``cuda`` or None (CUDA when available, else CPU), with a clear error."""
     if name in (None, "auto"):

@@ -18,7 +18,7 @@ from pipeline.errors import EnvstrataError
 from pipeline.lights import read_lights
 from renderers.camera import MAX_ORBIT_VIEW
 
-from .common import INPUT_HELP, check_image_size, load_input, parse_size, resolve_device
+from .common import INPUT_HELP, check_image_size, load_input, parse_gt_resolution, resolve_device
 
 log = logging.getLogger("envstrata")
 
@@ -39,8 +39,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--view", type=int, default=0,
                    help=f"0: the scene's camera; K from 1 to {MAX_ORBIT_VIEW}: the K-th orbit view")
     p.add_argument("--envmap", metavar="MAP", help="with --lights: the map for the background and the ambient term")
-    p.add_argument("--gt-resolution", metavar="WxH", default=None,
-                   help="ground-truth light resolution (default: 256x128, or the map's size if smaller)")
+    p.add_argument("--gt-resolution", metavar="WxH|full", default=None,
+                   help="ground-truth light resolution: full (every pixel of the map a light, exact) or WxH "
+                        "(default: 256x128, or the map's size if smaller)")
     p.add_argument("--rotation", type=float, default=0.0, help="with --ground-truth: rotate the map by degrees about +Y")
     p.add_argument("--convergence", action="store_true", help="with --ground-truth: print the GT convergence report")
     p.add_argument("--no-cache", action="store_true", help="with --ground-truth: neither read nor write the GT cache")
@@ -72,7 +73,7 @@ def _write(image, out: Path, png: bool) -> None:
 
 def run(args) -> int:
     import renderers
-    from renderers.ground_truth import convergence_report, format_convergence
+    from renderers.ground_truth import convergence_report, format_convergence, resolution_label
 
     device = resolve_device(args.device)
     out = Path(args.out)
@@ -99,12 +100,12 @@ def run(args) -> int:
     else:
         name, radiance = _one_map(args.ground_truth)
         w = radiance.shape[-1]
-        resolution = parse_size(args.gt_resolution, "--gt-resolution") if args.gt_resolution else (min(256, w), min(256, w) // 2)
+        resolution = parse_gt_resolution(args.gt_resolution) if args.gt_resolution else (min(256, w), min(256, w) // 2)
         gt = dict(common, rotation=args.rotation, cache=not args.no_cache, cache_dir=args.cache_dir)
         if args.convergence:
             print(format_convergence(convergence_report(scene, radiance, **gt)))
         image, mask = renderers.ground_truth(scene, radiance, resolution=resolution, **gt)
-        log.info("%s: %s ground truth of %s at %dx%d lights, %dx%d", out, scene.name, name, *resolution,
-                 args.width, args.height)
+        log.info("%s: %s ground truth of %s at %s lights, %dx%d", out, scene.name, name,
+                 resolution_label(resolution, radiance.shape), args.width, args.height)
     _write(image, out, args.png)
     return 0

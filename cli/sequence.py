@@ -8,7 +8,7 @@ from pipeline.errors import EnvstrataError
 from pipeline.report import write_report
 from pipeline.sequences import SEQUENCE_METHODS, SequenceRun, SequenceSettings
 
-from .common import INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_size, resolve_device
+from .common import INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_gt_resolution, resolve_device
 
 log = logging.getLogger("envstrata")
 
@@ -27,7 +27,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--width", type=int, default=128, help="render width (default 128)")
     p.add_argument("--height", type=int, default=128, help="render height (default 128)")
     p.add_argument("--frames", dest="max_frames", type=int, metavar="K", help="only the first K frames")
-    p.add_argument("--gt-resolution", default="128x64", help="env resolution of the ground truth, WxH (default 128x64)")
+    p.add_argument("--gt-resolution", default="128x64",
+                   help="ground-truth lights: full (every pixel of the map, exact) or WxH of a downsampled map "
+                        "(default 128x64)")
     p.add_argument("--material", default="diffuse", help="diffuse or phong (default diffuse)")
     p.add_argument("--ks", type=float, help="phong specular coefficient")
     p.add_argument("--ns", type=float, help="phong shininess")
@@ -57,7 +59,7 @@ def run(args) -> int:
         raise EnvstrataError("--methods names no method")
     settings = SequenceSettings(
         scene=args.scene, n=args.n, methods=methods, width=args.width, height=args.height,
-        gt_resolution=parse_size(args.gt_resolution, "--gt-resolution"), material=args.material, ks=args.ks,
+        gt_resolution=parse_gt_resolution(args.gt_resolution), material=args.material, ks=args.ks,
         ns=args.ns, view=args.view, seed=args.seed, jod=not args.no_jod, save_images=args.save_images,
         unchanged_tolerance=args.unchanged_tolerance,
     )

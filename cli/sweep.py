@@ -28,7 +28,8 @@ from pipeline.errors import EnvstrataError
 from pipeline.report import write_report
 from pipeline.sequences import ALL_METHODS, Frame, SequenceRun, SequenceSettings
 
-from .common import INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_size, resolve_device
+from .common import (INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_gt_resolution,
+                     resolve_device)
 
 SWEEPS = ("rotation", "viewpoint", "samples", "materials")
 
@@ -45,9 +46,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--views", type=int, default=20, help="viewpoint: number of random views (default 20)")
     p.add_argument("--n-range", default="80:400:20", help="samples: START:STOP:STEP, inclusive (default 80:400:20)")
     p.add_argument("--runs", type=int, default=10, help="samples: seeds averaged for randomised methods (default 10)")
-    p.add_argument("--width", type=int, default=96, help="render width (default 96)")
-    p.add_argument("--height", type=int, default=96, help="render height (default 96)")
-    p.add_argument("--gt-resolution", default="64x32", help="ground-truth env resolution WxH (default 64x32)")
+    p.add_argument("--width", type=int, default=256, help="render width (default 256)")
+    p.add_argument("--height", type=int, default=256, help="render height (default 256)")
+    p.add_argument("--gt-resolution", default="full",
+                   help="ground-truth lights: full (every pixel of the map, exact; the default) or WxH")
     p.add_argument("--material", default="diffuse", help="material of the non-material sweeps (default diffuse)")
     p.add_argument("--ks", type=float, help="phong specular coefficient")
     p.add_argument("--ns", type=float, help="phong shininess")
@@ -129,7 +131,7 @@ def run(args) -> int:
     frames, x_column = sweep_frames(args.kind, maps, args)
     settings = SequenceSettings(
         scene=scene, n=args.n, methods=methods, width=args.width, height=args.height,
-        gt_resolution=parse_size(args.gt_resolution, "--gt-resolution"), material=args.material, ks=args.ks,
+        gt_resolution=parse_gt_resolution(args.gt_resolution), material=args.material, ks=args.ks,
         ns=args.ns, view=0, seed=args.seed, jod=not args.no_jod,
         runs=args.runs if args.kind == "samples" else 1, x_column=x_column, temporal=False,
     )

@@ -2,8 +2,8 @@
 
 Reads ``metrics.csv`` (and, when present, the per-frame renders in ``frames/*.npz``)
 and writes plots of every metric over frames (the paper's Fig. 12), a temporal-flicker
-figure, a table of mean and variance per method with the best and second best marked,
-and a grid of renderings and SSIM maps. Images are embedded as base64 PNG, so the file
+figure (time sequences only), a table of mean ± standard deviation per method with the best
+and second best marked, and a grid of renderings and SSIM maps. Images are embedded as base64 PNG, so the file
 can be mailed or opened anywhere.
 """
 
@@ -60,13 +60,14 @@ def _img(data: str, alt: str) -> str:
 
 
 def summary_table(rows: list[dict], methods: list[str]) -> str:
-    """Mean ± variance of each metric per method; best in bold, second best in italics."""
+    """Mean ± sample standard deviation of each metric per method; best in bold, second best in italics."""
     head = "".join(f"<th>{label}</th>" for key, label, _ in METRICS)
     stats = {}
     for key, _, _ in METRICS:
         for method in methods:
             values = [v for r in rows if r["method"] == method and (v := _value(r, key)) is not None]
-            stats[key, method] = (float(np.mean(values)), float(np.var(values))) if values else None
+            spread = float(np.std(values, ddof=1)) if len(values) > 1 else None
+            stats[key, method] = (float(np.mean(values)), spread) if values else None
     ranks = {}
     for key, _, larger in METRICS:
         present = [m for m in methods if stats[key, m] is not None]
@@ -81,7 +82,8 @@ def summary_table(rows: list[dict], methods: list[str]) -> str:
             if stat is None:
                 cells.append("<td>–</td>")
                 continue
-            text = f"{stat[0]:.4g} <small>± {stat[1]:.2g}</small>"
+            # Six significant digits: enough to tell 9.99997 from 10 and SSIMs apart.
+            text = f"{stat[0]:.6g}" + ("" if stat[1] is None else f" <small>± {stat[1]:.2g}</small>")
             place = ranks.get((key, method))
             cls = ' class="best"' if place == 0 else ' class="second"' if place == 1 else ""
             cells.append(f"<td{cls}>{text}</td>")
@@ -122,7 +124,9 @@ def metric_plots(rows: list[dict], methods: list[str], frames: list[str], x_colu
                     buckets[x].append(v)
             if buckets:
                 xs = sorted(buckets)
-                ax.plot(xs, [float(np.mean(buckets[x])) for x in xs], marker="o", markersize=2.5, label=method)
+                # Categories (materials) are not a continuum: markers only, no joining lines.
+                ax.plot(xs, [float(np.mean(buckets[x])) for x in xs], marker="o", markersize=2.5 if not labels else 4,
+                        linestyle="none" if labels else "-", label=method)
                 drawn = True
         if not drawn:
             plt.close(fig)
@@ -154,15 +158,18 @@ def rankings_table(rows: list[dict], methods: list[str]) -> str:
                     means[method] = float(np.mean(values))
             for place, method in enumerate(sorted(means, key=means.get, reverse=larger), start=1):
                 ranks[key, method] = place
+        # One mark per map: the method of the best (lowest) mean rank over the metrics it has.
+        mean_rank = {m: float(np.mean(r)) for m in methods
+                     if (r := [ranks[key, m] for key, _ in keys if (key, m) in ranks])}
+        best = min(mean_rank.values()) if mean_rank else None
         cells = []
         for method in methods:
             parts = [str(ranks.get((key, method), "–")) for key, _ in keys]
-            best = sum(1 for key, _ in keys if ranks.get((key, method)) == 1)
-            cls = ' class="best"' if best else ""
+            cls = ' class="best"' if best is not None and mean_rank.get(method) == best else ""
             cells.append(f"<td{cls}>{' / '.join(parts)}</td>")
         body.append(f"<tr><th>{html.escape(map_name)}</th>{''.join(cells)}</tr>")
     caption = " / ".join(k.upper() for k, _ in keys)
-    return (f'<table id="rankings"><caption>rank by {caption} (1 = best)</caption>'
+    return (f'<table id="rankings"><caption>rank by {caption} (1 = best); bold: the best mean rank</caption>'
             f"<tr><th>map</th>{head}</tr>{''.join(body)}</table>")
 
 
@@ -250,7 +257,8 @@ def flicker_plot(series: dict) -> str | None:
         ax.plot(xs, ys, label=name, **style)
     ax.set_xlabel("frame")
     ax.set_ylabel("mean |frame-to-frame change|")
-    ax.set_yscale("log")
+    if any(y > 0 for points in series.values() for _, y in points):  # frames that never change: linear
+        ax.set_yscale("log")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=3)
     return _img(_png(fig), "temporal change of renderings vs ground truth")
@@ -289,10 +297,13 @@ def image_grid(renders: dict, frames: list[str], picks: int = 3) -> str:
         ssim = metrics.ssim(ours, reference, mask_t)
         for m, method in enumerate(names):
             show(axes[2 * r, m + 1], images[m], method)
-            axes[2 * r + 1, m + 1].imshow(ssim.ssim_map[m].numpy(), cmap="jet_r", vmin=0.5, vmax=1.0)
+            shown = axes[2 * r + 1, m + 1].imshow(ssim.ssim_map[m].numpy(), cmap="jet_r", vmin=0.5, vmax=1.0)
             axes[2 * r + 1, m + 1].set_title(f"SSIM {float(ssim.score[m]):.4f}", fontsize=7)
     for ax in axes.flat:
         ax.axis("off")
+    bar = fig.colorbar(shown, ax=[axes[2 * r + 1, -1] for r in range(len(chosen))], fraction=0.05, pad=0.02)
+    bar.set_label("SSIM", fontsize=7)
+    bar.ax.tick_params(labelsize=6)
     return _img(_png(fig), "renderings and SSIM maps")
 
 
@@ -320,15 +331,18 @@ def write_report(folder: str | Path, title: str | None = None) -> Path:
     if errors.is_file() and errors.read_text().strip():
         parts.append("<h2>Frames that failed</h2><pre>" + html.escape(errors.read_text()) + "</pre>")
     parts.append("<h2>Summary</h2>" + (summary_table(rows, methods) if rows else "<p>No results yet.</p>"))
-    parts.append('<p class="note"><b>bold</b>: best, <i>italics</i>: second best per metric. '
+    parts.append('<p class="note">Each cell: the mean over the rows ± their sample standard deviation. '
+                 "<b>bold</b>: best, <i>italics</i>: second best per metric. "
                  "SSIM and JOD: higher is better; RMSE: lower is better.</p>")
-    x_column = _run_settings(folder).get("x_column", "")
+    settings = _run_settings(folder)
+    x_column = settings.get("x_column", "")
     if rows:
         parts.append("<h2>Rankings</h2>" + rankings_table(rows, methods))
     if len(frames) > 1:
         heading = f"Metrics against {x_column}" if x_column else "Metrics over frames"
         parts.append(f"<h2>{heading}</h2>" + "".join(metric_plots(rows, methods, frames, x_column)))
-        flicker = flicker_plot(temporal_change(renders, frames))
+        # Frame-to-frame change means something only in a time sequence (not across sweep cells).
+        flicker = flicker_plot(temporal_change(renders, frames)) if settings.get("temporal", True) else None
         if flicker:
             parts.append("<h2>Temporal change</h2><p>Frame-to-frame change of each method's rendering; the "
                          "thick black line is the ground truth's. Lines far above it flicker.</p>" + flicker)

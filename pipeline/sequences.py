@@ -78,7 +78,7 @@ class SequenceSettings:
     methods: list[str] = field(default_factory=lambda: list(ALL_METHODS))
     width: int = 128
     height: int = 128
-    gt_resolution: tuple[int, int] = (128, 64)
+    gt_resolution: "tuple[int, int] | str" = (128, 64)  # or "full": every pixel of the map a light
     material: str = "diffuse"
     ks: float | None = None
     ns: float | None = None
@@ -101,7 +101,7 @@ class SequenceSettings:
 
     def to_json(self) -> dict:
         data = asdict(self)
-        data["gt_resolution"] = list(self.gt_resolution)
+        data["gt_resolution"] = self.gt_resolution if isinstance(self.gt_resolution, str) else list(self.gt_resolution)
         return data
 
 
@@ -483,7 +483,7 @@ class SequenceRun:
         skipped = len(frames) - len(pending)
         if skipped:
             log.info("%s: %d of %d frame(s) already complete, resuming", self.out, skipped, len(frames))
-        bar = self._bar = _progress(len(frames), skipped, enabled=progress)
+        bar = self._bar = _progress(len(frames), skipped, enabled=progress, x_column=self.settings.x_column)
         self.failed = []
         self.timings = Timings()
         spec = self._spec(executor)
@@ -783,9 +783,14 @@ class _NoBar:
         pass
 
 
-def _progress(total: int, done: int, enabled: bool):
+#: What the progress bar counts, by the column a sweep varies ("": the frames of a sequence).
+_UNITS = {"": "frame", "angle": "angle", "view": "view", "n": "light count", "material": "material"}
+
+
+def _progress(total: int, done: int, enabled: bool, x_column: str = ""):
     if not enabled:
         return _NoBar()
     from tqdm import tqdm
 
-    return tqdm(total=total, initial=done, unit="frame", desc="frames", dynamic_ncols=True)
+    unit = _UNITS.get(x_column, "unit")
+    return tqdm(total=total, initial=done, unit=" " + unit, desc=unit + "s", dynamic_ncols=True)
