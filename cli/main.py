@@ -16,6 +16,22 @@ from pipeline.errors import EnvstrataError
 
 #: Subcommand modules under ``cli/``, in the order ``--help`` lists them.
 SUBCOMMANDS = ("info", "methods", "sample", "render", "sequence", "sweep", "bench", "report")
+#: Subcommands that run warp kernels: warp is initialised quietly before they start.
+WARP_COMMANDS = ("sample", "render", "sequence", "sweep", "bench")
+
+
+def version() -> str:
+    """The installed envstrata's version (pyproject.toml's, when run from a checkout)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("envstrata")
+    except metadata.PackageNotFoundError:
+        import tomllib
+        from pathlib import Path
+
+        with open(Path(__file__).resolve().parent.parent / "pyproject.toml", "rb") as fh:
+            return tomllib.load(fh)["project"]["version"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -24,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Environment maps to directional lights (tone-mapped mean-shift sampling and its baselines).",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="print debug messages")
+    parser.add_argument("--version", action="version", version=f"envstrata {version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in SUBCOMMANDS:
         importlib.import_module(f"cli.{name}").add_parser(subparsers)
@@ -35,6 +52,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="envstrata: %(message)s", stream=sys.stderr)
+    if args.command in WARP_COMMANDS:
+        from pipeline.quiet import quiet_libraries
+
+        quiet_libraries()
     try:
         return int(args.func(args) or 0)
     except EnvstrataError as exc:

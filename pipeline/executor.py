@@ -65,8 +65,11 @@ def prepare_worker() -> str:
     if worker != IN_PROCESS:
         import torch
 
+        from .quiet import quiet_libraries
+
         if torch.get_num_threads() != 1:
             torch.set_num_threads(1)
+        quiet_libraries()  # a worker's stderr is the user's terminal too (local cluster)
     return worker
 
 
@@ -87,9 +90,9 @@ def make_executor(scheduler: str | None = None, workers: int | None = None):
     if workers is not None:
         raise EnvstrataError(f"--workers sizes a local cluster only; the workers of {scheduler} are the ones "
                              "started there with `dask worker`")
-    if not _ADDRESS.fullmatch(scheduler):
+    if not _ADDRESS.fullmatch(scheduler) or not 1 <= int(scheduler.rsplit(":", 1)[1]) <= 65535:
         raise EnvstrataError(f"--scheduler {scheduler!r}: use 'local' or a Dask scheduler address such as "
-                             "tcp://host:8786")
+                             "tcp://host:8786 (port 1 to 65535)")
     return DaskExecutor(scheduler)
 
 
@@ -216,6 +219,7 @@ class DaskExecutor:
         self._saved_logging = (dask_log.level, dask_log.propagate, list(dask_log.handlers))
         handler = logging.StreamHandler(sys.stderr)
         handler.setFormatter(_OneLine())
+        handler.addFilter(_shutdown_noise)
         dask_log.handlers, dask_log.propagate = [handler], False
         dask_log.setLevel(logging.WARNING)
 
@@ -273,6 +277,14 @@ class DaskExecutor:
         if self.scheduler == "local" and self.client is not None:
             return f"dask local cluster {self.client.scheduler.address}, {self.workers} worker(s)"
         return f"dask {self.scheduler}"
+
+
+#: What a local cluster says while it stops as asked: the nanny kills workers slow to exit.
+_SHUTDOWN_NOISE = ("Worker process still alive after",)
+
+
+def _shutdown_noise(record: logging.LogRecord) -> bool:
+    return not record.getMessage().startswith(_SHUTDOWN_NOISE)
 
 
 class _OneLine(logging.Formatter):

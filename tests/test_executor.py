@@ -214,6 +214,8 @@ def _one_error_line(capsys, argv):
     (["--workers", "2"], "--workers needs --scheduler local"),
     (["--scheduler", "tcp://127.0.0.1:8786", "--workers", "2"], "--workers sizes a local cluster only"),
     (["--scheduler", "somewhere"], "use 'local' or a Dask scheduler address"),
+    (["--scheduler", "tcp://127.0.0.1:99999"], "port 1 to 65535"),
+    (["--scheduler", "tcp://127.0.0.1:0"], "port 1 to 65535"),
 ])
 def test_bad_executor_flags_are_one_line_errors(tmp_path, capsys, flags, message):
     line = _one_error_line(capsys, [*SWEEP, "--out", str(tmp_path / "o"), *flags])
@@ -246,3 +248,17 @@ def test_a_repeated_frame_hands_its_reused_lights_to_the_next(tmp_path, seen):
         rows = list(csv.DictReader(fh))
     assert [r["reused_from"] for r in rows] == ["", "", "frame_0000", "frame_0000", "", ""]
     assert all(r["flicker"] != "" for r in rows if r["frame"] == "frame_0002")  # against frame 1's renders
+
+
+def test_a_local_cluster_stopping_as_asked_is_not_reported_but_other_warnings_are(capsys):
+    import logging
+
+    executor = executor_module.DaskExecutor("local", 1)
+    executor._quiet_dask()
+    try:
+        nanny = logging.getLogger("distributed.nanny")
+        nanny.warning("Worker process still alive after 4.0 seconds, killing")
+        nanny.warning("Restarting worker")
+    finally:
+        executor.__exit__(None, None, None)
+    assert capsys.readouterr().err.splitlines() == ["envstrata: dask: Restarting worker"]

@@ -375,6 +375,28 @@ def test_subprocess_bad_inputs_exit_2_without_traceback(tmp_path, bad, good_map)
     assert snapshot(out) == set()
 
 
+def test_subprocess_a_cpu_user_sees_only_envstrata_lines_on_stderr(tmp_path):
+    """No warp CUDA-driver warning, no torch 'No CUDA runtime' line: every stderr line is ours
+    (a machine with CUDA prints neither of them anyway)."""
+    with_jod = [a for a in SEQ_ARGS if a != "--no-jod"]  # ColorVideoVDP brings in torch's C++-extension helper
+    runs = [_cli("render", "--scene", "ball", "--ground-truth", "synthetic:sky:8", "--out", str(tmp_path / "gt.exr"),
+                 "--width", "8", "--height", "8", "--no-cache"),
+            _cli("sequence", "synthetic:flame:8", *with_jod, "--frames", "2", "--out", str(tmp_path / "seq"),
+                 "--cache-dir", str(tmp_path / "gt"))]
+    for proc in runs:
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        strange = [line for line in proc.stderr.splitlines() if not line.startswith("envstrata: ")]
+        assert not strange, strange
+
+
+def test_version():
+    from cli.main import version
+
+    CASES[LABEL] += 1
+    proc = _cli("--version")
+    assert proc.returncode == 0 and proc.stdout.strip() == f"envstrata {version()}" and version() == "0.1.0"
+
+
 def test_subprocess_sequence_skips_a_corrupt_middle_frame(tmp_path):
     frames = write_sequence(tmp_path / "frames", frames=5, corrupt=2, height=8, seed=0)
     out = tmp_path / "out"
