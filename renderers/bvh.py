@@ -406,6 +406,21 @@ _PACKET_SNIPPET = r"""
                 const float* b = nd + 6 * c;
                 const float lx = b[0] - ox, ly = b[1] - oy, lz = b[2] - oz;
                 const float hx = b[3] - ox, hy = b[4] - oy, hz = b[5] - oz;
+                if (cone_cos >= -1.0f) {
+                    // Every ray lies in the cone: a box whose bounding sphere is outside it is missed by all.
+                    const float cx = 0.5f * (lx + hx), cy = 0.5f * (ly + hy), cz = 0.5f * (lz + hz);
+                    const float ex = hx - lx, ey = hy - ly, ez = hz - lz;
+                    const float r2 = 0.25f * (ex * ex + ey * ey + ez * ez);
+                    const float d2 = cx * cx + cy * cy + cz * cz;
+                    if (d2 > 1.001f * r2) {
+                        const float d = sqrtf(d2);
+                        const float sin_b = sqrtf(r2) / d;
+                        const float cos_b = sqrtf(ES_MAX(1.0f - sin_b * sin_b, 0.0f));
+                        const float along = (cone[0] * cx + cone[1] * cy + cone[2] * cz) / d;
+                        if (along < cone_cos * cos_b - cone[3] * sin_b)
+                            continue;
+                    }
+                }
                 lanes_t todo = mask, h = 0u;
                 if (lx <= 0.0f && ly <= 0.0f && lz <= 0.0f && hx >= 0.0f && hy >= 0.0f && hz >= 0.0f) {
                     h = mask;  // the origin is in the box: each lane's test would pass (t0 = 0 <= t1)
@@ -484,13 +499,16 @@ _PACKET_SNIPPET = (_PACKET_SNIPPET.replace("@PACKET_CPU@", str(PACKET_CPU)).repl
 def occlusion_bits(nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), light_dir: wp.array(dtype=wp.vec3),
                    light_pow: wp.array(dtype=wp.vec3), order: wp.array(dtype=wp.int32), j0: int, j1: int, k0: int,
                    start: wp.vec3, ns: wp.vec3, ng: wp.vec3, own: int, cull: int, box_lo: wp.vec3, box_hi: wp.vec3,
-                   bits: wp.array(dtype=wp.uint32), row_index: int, words: int):
+                   cone: wp.vec4, cone_cos: float, bits: wp.array(dtype=wp.uint32), row_index: int, words: int):
     """Which shadow rays from ``start`` a triangle blocks, as bits (see :func:`renderers.kernels.visibility`).
 
     The lights are ``order[j0:j1]`` (indices into ``light_dir``, all in k0 .. k0 + 32·words);
     a ray is cast for light k when n_g·ω > 0, and also n_s·ω > 0 when ``cull & 1`` and
     power > 0 when ``cull & 2`` (visibility kept for lights of other powers leaves that off),
     and bit k − k0 of row ``row_index`` of ``bits`` is set when a triangle blocks it (all
-    other bits are cleared). ``own`` ≥ 0 is a convex group the rays cannot hit.
+    other bits are cleared). ``own`` ≥ 0 is a convex group the rays cannot hit. With
+    ``cone_cos`` ≥ −1, every ray's direction lies in the cone of axis ``cone[:3]``,
+    sine ``cone[3]`` and cosine ``cone_cos`` of its half-angle, and a child whose box's
+    bounding sphere lies outside it is skipped without a per-ray test (−2: no cone).
     """
     ...

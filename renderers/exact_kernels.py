@@ -194,7 +194,7 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
             if job == TRACE:
                 if occluded:
                     bvh.occlusion_bits(nodes, triangles, light_dir, light_pow, order, k0, k1, k0, o, n, g, own, 1,
-                                       box_lo, box_hi, bits, row, 2)
+                                       box_lo, box_hi, bc, block_cos[b], bits, row, 2)
                     row += 1
                 continue
             # SHADE
