@@ -1,10 +1,12 @@
 """``envstrata bench [MAP...]``: sampling time against error for every method and N.
 
-For N ∈ {80, 160, 300, 400} (``--n``) every method samples every map (default: the
+For N ∈ {80, 160, 300, 400} (``-n``, also spelt ``--n``) every method samples every map (default: the
 eight 1024×512 Poly Haven maps of the manifest) and the girl scene is rendered and
 scored against its ground truth; the report plots error against time, one curve per
 method with MCIS as the reference line, and the table is printed. Timings are of the
-sampling only, on this machine (printed with the table).
+sampling only, on this machine (printed with the table). Run in this process, every method
+first samples the first map once untimed, so that no unit's time includes warm-up (kernel
+compilation and loading, first allocations); a Dask worker warms up on its first unit.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ import torch
 from pipeline import data
 from pipeline.errors import EnvstrataError
 from pipeline.report import write_report
+from pipeline.samplers import get as get_sampler
+from pipeline.samplers import sample
 from pipeline.sequences import ALL_METHODS, SequenceRun, SequenceSettings
 
 from .common import add_executor_arguments, executor_from_args, parse_gt_resolution, resolve_device
@@ -31,8 +35,10 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("bench", help="sampling time against rendering error for every method and N")
     p.add_argument("maps", metavar="MAP", nargs="*", help="maps (default: the 1024x512 maps of data_manifest.yaml)")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
-    p.add_argument("--n", default="80,160,300,400", help="light counts, comma-separated (default 80,160,300,400)")
-    p.add_argument("--methods", default=",".join(ALL_METHODS), help="comma-separated sampler names")
+    p.add_argument("-n", "--n", dest="n", default="80,160,300,400",
+                   help="light counts, comma-separated (default 80,160,300,400)")
+    p.add_argument("--methods", default=",".join(ALL_METHODS),
+                   help=f"comma-separated sampler names (default: all of {', '.join(ALL_METHODS)})")
     p.add_argument("--scene", default="girl", help="scene (default girl)")
     p.add_argument("--width", type=int, default=256, help="render width (default 256)")
     p.add_argument("--height", type=int, default=256, help="render height (default 256)")
@@ -64,6 +70,12 @@ def summary(csv_path) -> str:
     return "\n".join(lines)
 
 
+def warm_up(radiance: torch.Tensor, n: int, methods: list[str], sampler_params: dict, device) -> None:
+    """Sample ``radiance`` once, untimed, with every method: the timed units start warm."""
+    for method in methods:
+        sample(radiance.to(device), n, method=method, **sampler_params.get(method, {}))
+
+
 def run(args) -> int:
     try:
         counts = [int(v) for v in args.n.split(",") if v.strip()]
@@ -71,6 +83,9 @@ def run(args) -> int:
         raise EnvstrataError(f"--n must be comma-separated integers, got {args.n!r}") from None
     if not counts or min(counts) < 1:
         raise EnvstrataError(f"--n needs positive light counts, got {args.n!r}")
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    for method in methods:
+        get_sampler(method)  # an unknown name fails before any map is loaded
     executor = executor_from_args(args)
     specs = args.maps or data.names((1024, 512))
     maps = _maps(specs, sanitize=False)
@@ -78,13 +93,14 @@ def run(args) -> int:
     for n in counts:
         unit_args = SimpleNamespace(n_range=f"{n}:{n}:1")
         frames += sweep_frames("samples", maps, unit_args)[0]
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     settings = SequenceSettings(scene=args.scene, n=counts[0], methods=methods, width=args.width, height=args.height,
                                 gt_resolution=parse_gt_resolution(args.gt_resolution),
                                 jod=not args.no_jod, x_column="n", temporal=False,
                                 # Time the whole sampler at every N: no reuse of tmms's segmentation.
                                 sampler_params={"tmms": {"cache": False}})
     job = SequenceRun(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
+    if not executor.distributed:
+        warm_up(maps[0][1], min(counts), methods, settings.sampler_params, job.device)
     with executor:
         csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
     report = write_report(args.out, title=f"run time against error — {args.scene}")

@@ -14,3 +14,32 @@ def test_bench_prints_table_and_writes_pareto_plot(tmp_path, capsys):
     assert sorted((row[0], row[1]) for row in table) == [("mcis", "4"), ("mcis", "8"), ("median_cut", "4"),
                                                          ("median_cut", "8")]
     assert 'alt="error against sampling time"' in (tmp_path / "b" / "report.html").read_text()
+
+
+def test_every_method_warms_up_before_the_first_timed_unit(tmp_path, monkeypatch):
+    import cli.bench
+    import pipeline.sequences
+
+    calls = []
+
+    def recorder(kind, real):
+        def sample(batch, n, method="tmms", **kwargs):
+            calls.append((kind, method))
+            return real(batch, n, method=method, **kwargs)
+        return sample
+
+    monkeypatch.setattr(cli.bench, "sample", recorder("warm-up", cli.bench.sample))
+    monkeypatch.setattr(pipeline.sequences, "sample", recorder("unit", pipeline.sequences.sample))
+    assert main(["bench", "synthetic:sky:16", "-n", "4,8", "--methods", "median_cut,mcis", "--scene", "ball",
+                 "--width", "8", "--height", "8", "--gt-resolution", "16x8", "--no-jod", "--no-progress",
+                 "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")]) == 0
+    assert calls[:2] == [("warm-up", "median_cut"), ("warm-up", "mcis")]
+    assert [c for c in calls[2:] if c[0] == "warm-up"] == [] and len(calls) > 2
+
+
+def test_an_unknown_method_fails_before_any_map_is_loaded(tmp_path, capsys):
+    code = main(["bench", str(tmp_path / "missing.exr"), "-n", "4", "--methods", "median_cut,nosuch",
+                 "--out", str(tmp_path / "b")])
+    err = capsys.readouterr().err
+    assert code == 2 and "nosuch" in err and "missing.exr" not in err
+    assert not (tmp_path / "b").exists()
