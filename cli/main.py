@@ -34,6 +34,19 @@ def version() -> str:
             return tomllib.load(fh)["project"]["version"]
 
 
+#: One example per subcommand, shown at the end of its --help.
+EXAMPLES = {
+    "info": "envstrata info grace --preview grace.png",
+    "methods": "envstrata methods",
+    "sample": "envstrata sample grace -n 300 --method median_cut --out lights.json --strata strata.png",
+    "render": "envstrata render --scene girl --lights lights.json --envmap grace --out girl.exr --png",
+    "sequence": "envstrata sequence frames/ --scene girl -n 300 --out results/",
+    "sweep": "envstrata sweep rotation grace --out rot/",
+    "bench": "envstrata bench synthetic:sky:128 -n 80,160 --methods tmms,median_cut --out bench/",
+    "report": "envstrata report results/",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="envstrata",
@@ -44,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in SUBCOMMANDS:
         importlib.import_module(f"cli.{name}").add_parser(subparsers)
+        sub = subparsers.choices[name]
+        sub.epilog = f"example:\n  {EXAMPLES[name]}"
+        sub.formatter_class = argparse.RawDescriptionHelpFormatter  # keeps the example's line as it is
     return parser
 
 

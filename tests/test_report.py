@@ -87,7 +87,7 @@ def test_rankings_mark_one_best_cell_per_map():
     assert [text for cls, text in cells if "best" in cls] == ["2 / 1 / 1"]
 
 
-def _folder(tmp_path, temporal: bool, x_column: str = ""):
+def _folder(tmp_path, temporal: bool, x_column: str = "", identical: bool = False):
     import csv
     import json
 
@@ -102,7 +102,7 @@ def _folder(tmp_path, temporal: bool, x_column: str = ""):
         frame = f"m__{k}"
         for method in ("a", "b"):
             rows.append(_row(method, frame, ssim=0.9 + 0.01 * k, rmse=0.1, rel_rmse=0.1, material=labels[k]))
-        gt = g.random((8, 8, 3)).astype(np.float32)
+        gt = (np.ones((8, 8, 3)) if identical else g.random((8, 8, 3))).astype(np.float32)
         np.savez(folder / "frames" / f"{frame}.npz", methods=np.array(["a", "b"]),
                  renders=np.stack([gt, gt * 0.9]), gt=gt, mask=np.ones((8, 8), bool))
     with open(folder / "metrics.csv", "w", newline="") as fh:
@@ -138,3 +138,12 @@ def test_progress_bar_names_what_it_counts(capsys):
         bar = _progress(3, 1, enabled=True, x_column=x_column)
         bar.close()
         assert bar.desc == word and not (x_column and "frame" in str(bar))
+
+
+def test_a_sequence_of_identical_frames_reports_without_warnings(tmp_path):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # matplotlib's "no positive values to log-scale" would fail here
+        page = write_report(_folder(tmp_path, temporal=True, identical=True)).read_text()
+    assert "<h2>Temporal change</h2>" in page

@@ -424,3 +424,14 @@ def test_subprocess_sequence_fail_fast_stops_at_the_corrupt_frame(tmp_path):
     assert frames[2].name in error_line(proc.stderr)
     done = sorted(p.stem for p in (out / "frames").glob("*.csv"))
     assert "frame_0002" not in done and "frame_0003" not in done and "frame_0004" not in done
+
+
+def test_every_subcommand_help_ends_with_an_example(capsys):
+    from cli.main import SUBCOMMANDS
+
+    for name in SUBCOMMANDS:
+        CASES[LABEL] += 1
+        with pytest.raises(SystemExit):
+            main([name, "--help"])
+        text = capsys.readouterr().out
+        assert f"example:\n  envstrata {name}" in text, text[-300:]
