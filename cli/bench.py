@@ -20,7 +20,7 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
-from pipeline import data
+from pipeline import data, gt_adequacy
 from pipeline.errors import EnvstrataError
 from pipeline.report import write_report
 from pipeline.samplers import get as get_sampler
@@ -103,6 +103,7 @@ def run(args) -> int:
         warm_up(maps[0][1], min(counts), methods, settings.sampler_params, job.device)
     with executor:
         csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
+    gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
     report = write_report(args.out, title=f"run time against error — {args.scene}")
     print(summary(csv_path))
     print(f"metrics: {csv_path}\nreport: {report}")

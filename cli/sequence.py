@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 
 from pipeline.errors import EnvstrataError
+from pipeline import gt_adequacy
 from pipeline.report import write_report
 from pipeline.sequences import SEQUENCE_METHODS, SequenceRun, SequenceSettings
 
@@ -74,6 +75,7 @@ def run(args) -> int:
                       fail_fast=args.fail_fast)
     with executor:
         csv_path = job.run(frames, batch_size=args.batch, progress=not args.no_progress, executor=executor)
+    gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
     report = write_report(args.out, title=f"{args.frames} — {args.scene}, n = {args.n}")
     print(f"metrics: {csv_path}\nreport: {report}")
     if job.failed:

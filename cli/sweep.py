@@ -25,6 +25,7 @@ import torch
 
 from pipeline.envmap import degrees_for_roll, roll_pixels_for_degrees
 from pipeline.errors import EnvstrataError
+from pipeline import gt_adequacy
 from pipeline.report import write_report
 from pipeline.sequences import ALL_METHODS, Frame, SequenceRun, SequenceSettings
 
@@ -138,6 +139,7 @@ def run(args) -> int:
     job = SequenceRun(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
     with executor:
         csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
+    gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
     report = write_report(args.out, title=f"{args.kind} sweep — {', '.join(n for n, _ in maps)} — {scene}")
     print(f"metrics: {csv_path}\nreport: {report}")
     if job.failed:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import metrics
+from . import gt_adequacy, metrics
 from .atomic import write_text_atomic
 from .errors import EnvstrataError
 
@@ -330,6 +330,9 @@ def write_report(folder: str | Path, title: str | None = None) -> Path:
     errors = folder / "errors.log"
     if errors.is_file() and errors.read_text().strip():
         parts.append("<h2>Frames that failed</h2><pre>" + html.escape(errors.read_text()) + "</pre>")
+    adequacy = gt_adequacy.read(folder)
+    if adequacy:
+        parts.append(gt_adequacy.html_note(adequacy))
     parts.append("<h2>Summary</h2>" + (summary_table(rows, methods) if rows else "<p>No results yet.</p>"))
     parts.append('<p class="note">Each cell: the mean over the rows ± their sample standard deviation. '
                  "<b>bold</b>: best, <i>italics</i>: second best per metric. "
