@@ -395,7 +395,7 @@ class SequenceRun:
                 raise EnvstrataError(f"{run_file}: not valid JSON; this is not a result folder of envstrata "
                                      "(or it was damaged): use a new --out folder") from None
             if stored != wanted:
-                changed = sorted(k for k in wanted if stored.get(k) != wanted[k])
+                changed = sorted(k for k in {*wanted, *stored} if stored.get(k) != wanted.get(k))
                 raise EnvstrataError(
                     f"{self.out}: holds a run with other settings ({', '.join(changed)}); use a new --out folder"
                 )

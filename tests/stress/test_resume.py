@@ -103,3 +103,14 @@ def test_a_refused_sequence_leaves_no_output_and_a_correct_rerun_works(tmp_path,
     _refused(capsys, [*args, *extra], needle)
     assert not (tmp_path / "o").exists()
     assert main(args) == 0
+
+
+def test_a_setting_only_the_stored_run_has_is_named(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "o"
+    args = ["sequence", "synthetic:flame:8", *TINY, "--frames", "1", "--out", str(out), "--cache-dir", str(tmp_path / "gt")]
+    assert main(args) == 0
+    stored = json.loads((out / "run.json").read_text())
+    (out / "run.json").write_text(json.dumps({**stored, "a_newer_setting": True}))  # written by another version
+    _refused(capsys, args, "other settings (a_newer_setting)")
