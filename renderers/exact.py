@@ -18,6 +18,7 @@ import weakref
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 import warp as wp
 
@@ -61,10 +62,17 @@ def scene_spheres(scene: Scene, device: str) -> tuple[wp.array, wp.array, int]:
                 flat = build_bvh(scene.vertices, scene.faces, scene_mesh(scene, device).groups)
                 spheres, groups = occluder_spheres(flat)
             else:
-                spheres, groups = torch.zeros(0, 4).numpy(), torch.zeros(0, dtype=torch.int32).numpy()
+                spheres, groups = np.zeros((0, 4), np.float32), np.zeros(0, np.int32)
             count = len(groups)
-            per_device[device] = (wp.array(spheres if count else [[0.0] * 4], dtype=wp.vec4, device=device),
-                                  wp.array(groups if count else [0], dtype=wp.int32, device=device), count)
+            # One more sphere, of no group, enclosing all the others.
+            lo = (spheres[:, :3] - spheres[:, 3:]).min(0) if count else np.zeros(3)
+            hi = (spheres[:, :3] + spheres[:, 3:]).max(0) if count else np.zeros(3)
+            centre = 0.5 * (lo + hi)
+            radius = float((np.linalg.norm(spheres[:, :3] - centre, axis=1) + spheres[:, 3]).max()) if count else 0.0
+            enclosing = np.array([[*centre, radius * (1 + 1e-5)]], np.float32)
+            per_device[device] = (wp.array(np.concatenate([spheres, enclosing]), dtype=wp.vec4, device=device),
+                                  wp.array(np.append(groups, -1).astype(np.int32), dtype=wp.int32, device=device),
+                                  count)
         return per_device[device]
 
 
@@ -126,10 +134,11 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
     shadows = bool(scene.occluders)
     geo = shadow_bvh(scene, wdev) if shadows else scene_mesh(scene, wdev)
     spheres, sphere_group, n_spheres = scene_spheres(scene, wdev)
-    cones = wp.empty(max(1, n_pix * n_spheres), dtype=wp.vec4, device=wdev)
+    cones = wp.empty(n_pix * (n_spheres + 1), dtype=wp.vec4, device=wdev)
+    cones_cos = wp.empty(n_pix * (n_spheres + 1), dtype=float, device=wdev)
     point_args = [_vec3(pos), _vec3(ng), wp.from_torch(own)]
     launch_tiled(ek.sphere_cones, n_pix, point_args + [spheres, sphere_group, n_spheres, float(geo.offset)],
-                 [cones], wdev)
+                 [cones, cones_cos], wdev)
     power = blocks.power(light_map)
     sums = blocks.block_sums(power)
     dummy = wp.zeros(16, dtype=float, device=wdev)
@@ -137,13 +146,13 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
     nodes, triangles = (geo.bvh_nodes, geo.bvh_triangles) if shadows else (dummy, dummy)
     # The walk's arguments before [start, count]: everything but the job, the rows' first row and the outputs.
     shared = [nodes, triangles, wp.vec3(*geo.box_lo.tolist()), wp.vec3(*geo.box_hi.tolist()), _vec3(pos),
-              _vec3(ns), _vec3(ng), _vec3(view), wp.from_torch(own), cones, n_spheres, _vec3(blocks.directions),
-              _vec3(power.float()), wp.from_torch(order), wp.from_torch(blocks.block_first),
+              _vec3(ns), _vec3(ng), _vec3(view), wp.from_torch(own), cones, cones_cos, n_spheres,
+              _vec3(blocks.directions), _vec3(power.float()), wp.from_torch(order), wp.from_torch(blocks.block_first),
               wp.from_torch(blocks.super_first), wp.from_torch(blocks.block_cone, dtype=wp.vec4),
               wp.from_torch(blocks.block_cos), wp.from_torch(blocks.super_cone, dtype=wp.vec4),
               wp.from_torch(blocks.super_cos), wp.from_torch(sums, dtype=wp.mat33d), 1 if scene.ground else 0,
               float(scene.ground_extent), 1 if shadows else 0, float(material.kd), float(material.ks),
-              float(material.ns), float(geo.offset)]
+              float(material.ns), _whole(material.ns), float(geo.offset)]
     counts = [torch.zeros(n_pix, dtype=torch.int32, device=device) for _ in range(3)]
     out = torch.zeros(n_pix, 3, dtype=torch.float64, device=device)
     stored_lit = torch.zeros(max(1, lit.numel() if lit is not None else 1), dtype=torch.uint8, device=device)
@@ -172,6 +181,11 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
         n_lights = blocks.pixel.shape[0]
         lit.view(n_pix, n_lights)[:, blocks.pixel] = stored_lit.view(n_pix, n_lights)
     return out, stats
+
+
+def _whole(shininess: float) -> int:
+    """The Phong shininess as a whole number for exponentiation by squaring, or 0 (use pow)."""
+    return int(shininess) if shininess == int(shininess) and 1 <= shininess <= 1 << 20 else 0
 
 
 def _row_first(rows: torch.Tensor) -> torch.Tensor:

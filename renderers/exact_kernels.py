@@ -35,16 +35,21 @@ EXPAND = 3
 @wp.kernel
 def sphere_cones(pos: wp.array(dtype=wp.vec3), ng: wp.array(dtype=wp.vec3), own_group: wp.array(dtype=wp.int32),
                  spheres: wp.array(dtype=wp.vec4), sphere_group: wp.array(dtype=wp.int32), n_spheres: int,
-                 offset: float, start: int, count: int, cones: wp.array(dtype=wp.vec4)):
-    """Cone of every occluder sphere seen from pixel p's shadow-ray origin: axis xyz and sin β,
-    with sin β = −1 for a sphere of the pixel's own convex group (never met) and 2 when
-    the origin is inside the sphere (always met)."""
+                 offset: float, start: int, count: int, cones: wp.array(dtype=wp.vec4),
+                 cones_cos: wp.array(dtype=float)):
+    """Cone of every occluder sphere seen from pixel p's shadow-ray origin — axis xyz and sin β
+    in ``cones``, cos β in ``cones_cos`` — with sin β = −1 for a sphere of the pixel's own
+    convex group (never met) and 2 when the origin is inside the sphere (always met).
+
+    ``spheres`` holds n_spheres + 1 entries: the last one encloses all the others, so a
+    direction outside its cone is outside every sphere's (one test instead of n_spheres).
+    """
     i = wp.tid() + start
     if i >= count:
         return
     o = pos[i] + offset * ng[i]
     own = own_group[i]
-    for s in range(n_spheres):
+    for s in range(n_spheres + 1):
         sp = spheres[s]
         u = wp.vec3(sp[0], sp[1], sp[2]) - o
         d = wp.length(u)
@@ -54,18 +59,18 @@ def sphere_cones(pos: wp.array(dtype=wp.vec3), ng: wp.array(dtype=wp.vec3), own_
         elif d > sp[3] * 1.001:
             u = u / d
             out = wp.vec4(u[0], u[1], u[2], sp[3] / d)
-        cones[i * n_spheres + s] = out
+        cones[i * (n_spheres + 1) + s] = out
+        cones_cos[i * (n_spheres + 1) + s] = wp.sqrt(wp.max(1.0 - out[3] * out[3], 0.0))
 
 
 @wp.func
-def cones_meet(cone: wp.vec4, cos_a: float, sphere: wp.vec4):
-    """Whether a block's cone (axis, sin α; cos α) meets a sphere's cone (axis, sin β)."""
+def cones_meet(cone: wp.vec4, cos_a: float, sphere: wp.vec4, cos_b: float):
+    """Whether a block's cone (axis, sin α; cos α) meets a sphere's cone (axis, sin β; cos β)."""
     sin_b = sphere[3]
     result = bool(False)
     if sin_b > 1.0 or cos_a < -1.0:
         result = True
     elif sin_b >= 0.0:
-        cos_b = wp.sqrt(1.0 - sin_b * sin_b)
         along = cone[0] * sphere[0] + cone[1] * sphere[1] + cone[2] * sphere[2]
         result = along >= cos_a * cos_b - cone[3] * sin_b  # angle between axes <= α + β
     return result
@@ -99,16 +104,55 @@ def all_meet_ground(cone: wp.vec4, cos_a: float, o: wp.vec3, extent: float):
     return result
 
 
+@wp.func
+def power(x: wp.float64, shininess: float, whole: int):
+    """x^shininess in float64: by squaring for a whole shininess (``whole`` > 0), else ``pow``."""
+    result = wp.float64(0.0)
+    if whole <= 0:
+        result = wp.pow(x, wp.float64(shininess))
+    else:
+        base = x
+        result = wp.float64(1.0)
+        e = int(whole)
+        while e > 0:
+            if (e & 1) != 0:
+                result = result * base
+            base = base * base
+            e = e >> 1
+    return result
+
+
+@wp.func
+def lobe_negligible(cone: wp.vec4, cos_a: float, mirror: wp.vec3, diffuse: float, spec_norm: float,
+                    shininess: float):
+    """Whether the Phong term of every light in the cone is below 2e-8 of the diffuse term
+    (under half a float32 ulp: the ray caster's float32 sum diffuse + Phong would drop it)."""
+    result = bool(False)
+    if cos_a >= -1.0 and diffuse > 0.0:
+        along = wp.clamp(cone[0] * mirror[0] + cone[1] * mirror[1] + cone[2] * mirror[2], -1.0, 1.0)
+        across = wp.sqrt(wp.max(1.0 - along * along, 0.0))
+        # Largest r·v over the cone: cos(angle to the lobe axis − α), padded for rounding.
+        top = 1.0
+        if along < cos_a:
+            top = wp.min(along * cos_a + across * cone[3] + 1.0e-5, 1.0)
+        if top <= 0.0:
+            result = True
+        else:
+            result = spec_norm * wp.pow(top, shininess) < diffuse * 2.0e-8
+    return result
+
+
 @wp.kernel
 def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), box_lo: wp.vec3,
          box_hi: wp.vec3, pos: wp.array(dtype=wp.vec3), ns: wp.array(dtype=wp.vec3), ng: wp.array(dtype=wp.vec3),
          view: wp.array(dtype=wp.vec3), own_group: wp.array(dtype=wp.int32), cones: wp.array(dtype=wp.vec4),
-         n_spheres: int, light_dir: wp.array(dtype=wp.vec3), light_pow: wp.array(dtype=wp.vec3),
+         cones_cos: wp.array(dtype=float), n_spheres: int, light_dir: wp.array(dtype=wp.vec3), light_pow: wp.array(dtype=wp.vec3),
          order: wp.array(dtype=wp.int32), block_first: wp.array(dtype=wp.int32),
          super_first: wp.array(dtype=wp.int32), block_cone: wp.array(dtype=wp.vec4),
          block_cos: wp.array(dtype=float), super_cone: wp.array(dtype=wp.vec4), super_cos: wp.array(dtype=float),
          block_sums: wp.array(dtype=wp.mat33d), has_ground: int, ground_extent: float, shadows: int,
-         kd: float, ks: float, shininess: float, offset: float, row_first: wp.array(dtype=wp.int64),
+         kd: float, ks: float, shininess: float, whole_shininess: int, offset: float,
+         row_first: wp.array(dtype=wp.int64),
          start: int, count: int, bits: wp.array(dtype=wp.uint32), rows: wp.array(dtype=wp.int32),
          rays: wp.array(dtype=wp.int32), brute: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.vec3d),
          lit: wp.array(dtype=wp.uint8)):
@@ -134,6 +178,8 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
     diffuse = kd / wp.pi
     spec_norm = ks * (shininess + 2.0) / (2.0 * wp.pi)
     nd = wp.vec3d(wp.float64(n[0]), wp.float64(n[1]), wp.float64(n[2]))
+    vd = wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(v[2]))
+    nv = wp.dot(nd, vd)
     row = int(0)
     if job != COUNT:
         row = int(row_first[i])
@@ -152,10 +198,12 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
         if s_dark and job != COUNT:
             continue
         mask = wp.uint64(0)
+        first_cone = i * (n_spheres + 1)
         if shadows != 0 and not s_dark:
-            for s in range(n_spheres):
-                if cones_meet(sc, super_cos[sb], cones[i * n_spheres + s]):
-                    mask = mask | (wp.uint64(1) << wp.uint64(s))
+            if cones_meet(sc, super_cos[sb], cones[first_cone + n_spheres], cones_cos[first_cone + n_spheres]):
+                for s in range(n_spheres):
+                    if cones_meet(sc, super_cos[sb], cones[first_cone + s], cones_cos[first_cone + s]):
+                        mask = mask | (wp.uint64(1) << wp.uint64(s))
         for b in range(super_first[sb], super_first[sb + 1]):
             bc = block_cone[b]
             if all_below(bc, g) or all_below(bc, n):
@@ -180,7 +228,7 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
             if mask != wp.uint64(0):
                 for s in range(n_spheres):
                     if (mask >> wp.uint64(s)) & wp.uint64(1) != wp.uint64(0):
-                        if cones_meet(bc, block_cos[b], cones[i * n_spheres + s]):
+                        if cones_meet(bc, block_cos[b], cones[first_cone + s], cones_cos[first_cone + s]):
                             occluded = True
                             break
             if job == COUNT:
@@ -199,9 +247,16 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
                 continue
             # SHADE
             lobe = specular and not all_below(bc, mirror)
+            if lobe:
+                lobe = not lobe_negligible(bc, block_cos[b], mirror, diffuse, spec_norm, shininess)
             may_hit_ground = ground and o[1] > 0.0 and not all_above(bc, wp.vec3(0.0, 1.0, 0.0))
-            if above and not occluded and not lobe and not may_hit_ground and job == SHADE:
+            none_blocked = not occluded
+            if occluded:  # rays were cast; none blocked: the block is open after all
+                none_blocked = bits[2 * row] == wp.uint32(0) and bits[2 * row + 1] == wp.uint32(0)
+            if above and none_blocked and not lobe and not may_hit_ground and job == SHADE:
                 acc = acc + wp.float64(diffuse) * (block_sums[b] * nd)
+                if occluded:
+                    row += 1
                 continue
             for k in range(k0, k1):
                 w = light_dir[k]
@@ -216,14 +271,18 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
                         continue
                 if job == EXPAND:
                     lit[i * light_dir.shape[0] + k] = wp.uint8(1)
-                f = float(diffuse)
-                if lobe:
-                    r = 2.0 * cos_n * n - w
-                    rv = wp.dot(r, v)
-                    if rv > 0.0:
-                        f = f + spec_norm * wp.pow(rv, shininess)
-                e = light_pow[k] * (f * cos_n)
-                acc = acc + wp.vec3d(wp.float64(e[0]), wp.float64(e[1]), wp.float64(e[2]))
+                e = light_pow[k]
+                ed = wp.vec3d(wp.float64(e[0]), wp.float64(e[1]), wp.float64(e[2]))
+                if lobe:  # in float64: r·v^ns magnifies rounding in r·v ns times
+                    wd = wp.vec3d(wp.float64(w[0]), wp.float64(w[1]), wp.float64(w[2]))
+                    cos_nd = wp.dot(nd, wd)
+                    rv = wp.float64(2.0) * cos_nd * nv - wp.dot(wd, vd)
+                    fd = wp.float64(diffuse)
+                    if rv > wp.float64(0.0):
+                        fd = fd + wp.float64(spec_norm) * power(rv, shininess, whole_shininess)
+                    acc = acc + ed * (fd * cos_nd)
+                else:
+                    acc = acc + ed * wp.float64(diffuse * cos_n)
             if occluded:
                 row += 1
     if job == COUNT:

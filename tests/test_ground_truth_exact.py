@@ -82,6 +82,8 @@ CASES = [  # scene, view, material, map, image size, block, group
     ("tableset", 0, "phong", "studio", 18, 4, 2),
     ("tree", 0, "diffuse", "studio", 18, 2, 4),
     ("ball", 0, "phong", "sky", 16, 4, 2),
+    ("girl", 0, Material(ks=0.3, ns=100.0), "sky", 20, 8, 8),  # Table 1: negligible lobes are skipped
+    ("tableset", 1, Material(ks=0.9, ns=7.5), "studio", 18, 4, 2),  # not a whole shininess: pow
 ]
 
 
@@ -89,7 +91,7 @@ CASES = [  # scene, view, material, map, image size, block, group
 def test_exact_ground_truth_matches_brute_force(name, view, mat_name, map_name, size, block, group):
     scene = get_scene(name)
     env = sky_with_sun(32, sun_elevation=35.0) if map_name == "sky" else studio(32)
-    mat = material(mat_name)
+    mat = material(mat_name) if isinstance(mat_name, str) else mat_name
     camera = view_camera(scene, view)
     visibility_store.forget()
     hit = raycaster.trace_primary(scene, camera, size, size, torch.device("cpu"))[1]
