@@ -136,6 +136,18 @@ def add_input_arguments(parser, many: bool = False) -> None:
                              "top-level R, G, B, or the only layer that has them")
 
 
+def parse_methods(text: str) -> list[str]:
+    """``--methods a,b``: the sampler names, every one known (checked before any input is read)."""
+    from pipeline.samplers import get as get_sampler
+
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    if not methods:
+        raise EnvstrataError("--methods names no method")
+    for method in methods:
+        get_sampler(method)
+    return methods
+
+
 def add_executor_arguments(parser) -> None:
     """--scheduler and --workers: where the work units run (pipeline.executor)."""
     parser.add_argument("--scheduler", metavar="WHERE",

@@ -9,7 +9,8 @@ from pipeline import gt_adequacy
 from pipeline.report import write_report
 from pipeline.sequences import SEQUENCE_METHODS, SequenceRun, SequenceSettings
 
-from .common import INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_gt_resolution, resolve_device
+from .common import (INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_gt_resolution,
+                     parse_methods, resolve_device)
 
 log = logging.getLogger("envstrata")
 
@@ -55,9 +56,7 @@ def run(args) -> int:
     if args.n < 1:
         raise EnvstrataError(f"-n must be at least 1, got {args.n}")
     executor = executor_from_args(args)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    if not methods:
-        raise EnvstrataError("--methods names no method")
+    methods = parse_methods(args.methods)
     settings = SequenceSettings(
         scene=args.scene, n=args.n, methods=methods, width=args.width, height=args.height,
         gt_resolution=parse_gt_resolution(args.gt_resolution), material=args.material, ks=args.ks,

@@ -30,7 +30,7 @@ from pipeline.report import write_report
 from pipeline.sequences import ALL_METHODS, Frame, SequenceRun, SequenceSettings
 
 from .common import (INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_gt_resolution,
-                     resolve_device)
+                     parse_methods, resolve_device)
 
 SWEEPS = ("rotation", "viewpoint", "samples", "materials")
 
@@ -121,9 +121,7 @@ def sweep_frames(kind: str, maps: list[tuple[str, torch.Tensor]], args) -> tuple
 
 
 def run(args) -> int:
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    if not methods:
-        raise EnvstrataError("--methods names no method")
+    methods = parse_methods(args.methods)
     if args.runs < 1:
         raise EnvstrataError("--runs must be at least 1")
     executor = executor_from_args(args)

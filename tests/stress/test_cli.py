@@ -435,3 +435,10 @@ def test_every_subcommand_help_ends_with_an_example(capsys):
             main([name, "--help"])
         text = capsys.readouterr().out
         assert f"example:\n  envstrata {name}" in text, text[-300:]
+
+
+@pytest.mark.parametrize("command", [["sweep", "rotation"], ["sequence"]])
+def test_an_unknown_method_is_refused_before_the_input_is_read(capsys, tmp_path, bad, command):
+    line = expect_error(capsys, [*command, str(bad["truncated_exr"]), "--methods", "median_cut,nosuch",
+                                 "--out", str(tmp_path / "o")], "nosuch", match="unknown")
+    assert "truncated_exr" not in line and not (tmp_path / "o").exists()
