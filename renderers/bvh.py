@@ -337,6 +337,58 @@ _PACKET_SNIPPET = r"""
         const float tri_t = T * (1.0f / det);
         return tri_t < 1.0e30f && tri_t >= 0.0f;
     };
+    // Whether a box (corners relative to the origin) lies outside the rays' cone: its bounding
+    // sphere does (the cone is padded far beyond float rounding).
+    auto outside_cone = [&](float lx, float ly, float lz, float hx, float hy, float hz) -> bool {
+        const float cx = 0.5f * (lx + hx), cy = 0.5f * (ly + hy), cz = 0.5f * (lz + hz);
+        const float ex = hx - lx, ey = hy - ly, ez = hz - lz;
+        const float r2 = 0.25f * (ex * ex + ey * ey + ez * ez);
+        const float d2 = cx * cx + cy * cy + cz * cz;
+        if (d2 <= 1.001f * r2)
+            return false;  // the origin is (nearly) inside the sphere
+        const float d = sqrtf(d2);
+        const float sin_b = sqrtf(r2) / d;
+        const float cos_b = sqrtf(ES_MAX(1.0f - sin_b * sin_b, 0.0f));
+        const float along = (cone[0] * cx + cone[1] * cy + cone[2] * cz) / d;
+        return along < cone_cos * cos_b - cone[3] * sin_b;
+    };
+    if (cone_cos >= -1.0f) {
+        // No ray at all when the cone reaches no leaf that holds a triangle.
+        bool reach = false;
+        int sp = 0;
+        int node = 0;
+        while (true) {
+            const float* nd = node_data + node * 16;
+            int next[2];
+            int count = 0;
+            for (int c = 0; c < 2 && !reach; ++c) {
+                if (__float_as_int(nd[14 + c]) == skip)
+                    continue;
+                const float* b = nd + 6 * c;
+                if (outside_cone(b[0] - ox, b[1] - oy, b[2] - oz, b[3] - ox, b[4] - oy, b[5] - oz))
+                    continue;
+                const int ref = __float_as_int(nd[12 + c]);
+                if (ref < 0)
+                    reach = ((-1 - ref) & 15) > 0;
+                else
+                    next[count++] = ref;
+            }
+            if (reach)
+                break;
+            if (count == 2) {
+                stack_node[sp++] = next[1];
+                node = next[0];
+            } else if (count == 1) {
+                node = next[0];
+            } else if (sp > 0) {
+                node = stack_node[--sp];
+            } else {
+                break;
+            }
+        }
+        if (!reach)
+            return;
+    }
     int j = j0;
     while (true) {
         // Gather the next rays that need the BVH, under the shade kernel's own conditions.
@@ -389,6 +441,8 @@ _PACKET_SNIPPET = r"""
         }
         if (m == 0)
             break;
+        if (count_index >= 0)
+            ray_count.data[count_index] += m;
         lanes_t alive = (m == 32) ? ~0u : ((1u << m) - 1u);
         int sp = 0;
         int node = 0;
@@ -406,21 +460,8 @@ _PACKET_SNIPPET = r"""
                 const float* b = nd + 6 * c;
                 const float lx = b[0] - ox, ly = b[1] - oy, lz = b[2] - oz;
                 const float hx = b[3] - ox, hy = b[4] - oy, hz = b[5] - oz;
-                if (cone_cos >= -1.0f) {
-                    // Every ray lies in the cone: a box whose bounding sphere is outside it is missed by all.
-                    const float cx = 0.5f * (lx + hx), cy = 0.5f * (ly + hy), cz = 0.5f * (lz + hz);
-                    const float ex = hx - lx, ey = hy - ly, ez = hz - lz;
-                    const float r2 = 0.25f * (ex * ex + ey * ey + ez * ez);
-                    const float d2 = cx * cx + cy * cy + cz * cz;
-                    if (d2 > 1.001f * r2) {
-                        const float d = sqrtf(d2);
-                        const float sin_b = sqrtf(r2) / d;
-                        const float cos_b = sqrtf(ES_MAX(1.0f - sin_b * sin_b, 0.0f));
-                        const float along = (cone[0] * cx + cone[1] * cy + cone[2] * cz) / d;
-                        if (along < cone_cos * cos_b - cone[3] * sin_b)
-                            continue;
-                    }
-                }
+                if (cone_cos >= -1.0f && outside_cone(lx, ly, lz, hx, hy, hz))
+                    continue;  // every ray lies in the cone: all of them miss this box
                 lanes_t todo = mask, h = 0u;
                 if (lx <= 0.0f && ly <= 0.0f && lz <= 0.0f && hx >= 0.0f && hy >= 0.0f && hz >= 0.0f) {
                     h = mask;  // the origin is in the box: each lane's test would pass (t0 = 0 <= t1)
@@ -499,7 +540,8 @@ _PACKET_SNIPPET = (_PACKET_SNIPPET.replace("@PACKET_CPU@", str(PACKET_CPU)).repl
 def occlusion_bits(nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), light_dir: wp.array(dtype=wp.vec3),
                    light_pow: wp.array(dtype=wp.vec3), order: wp.array(dtype=wp.int32), j0: int, j1: int, k0: int,
                    start: wp.vec3, ns: wp.vec3, ng: wp.vec3, own: int, cull: int, box_lo: wp.vec3, box_hi: wp.vec3,
-                   cone: wp.vec4, cone_cos: float, bits: wp.array(dtype=wp.uint32), row_index: int, words: int):
+                   cone: wp.vec4, cone_cos: float, bits: wp.array(dtype=wp.uint32), row_index: int, words: int,
+                   ray_count: wp.array(dtype=wp.int32), count_index: int):
     """Which shadow rays from ``start`` a triangle blocks, as bits (see :func:`renderers.kernels.visibility`).
 
     The lights are ``order[j0:j1]`` (indices into ``light_dir``, all in k0 .. k0 + 32·words);
@@ -509,6 +551,8 @@ def occlusion_bits(nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
     other bits are cleared). ``own`` ≥ 0 is a convex group the rays cannot hit. With
     ``cone_cos`` ≥ −1, every ray's direction lies in the cone of axis ``cone[:3]``,
     sine ``cone[3]`` and cosine ``cone_cos`` of its half-angle, and a child whose box's
-    bounding sphere lies outside it is skipped without a per-ray test (−2: no cone).
+    bounding sphere lies outside it is skipped without a per-ray test, and no ray is cast
+    when the cone reaches no leaf (−2: no cone). With ``count_index`` ≥ 0, the rays cast
+    (those that passed the culls and the mesh's box) are added to ``ray_count[count_index]``.
     """
     ...

@@ -6,8 +6,9 @@ over superblocks, then their blocks (:mod:`renderers.map_blocks`) decides per bl
 * **dark** — every light is below the horizon of n or of g, or (with a ground) every ray
   from o meets the ground square: the block adds nothing, no light is visited;
 * **occluded** — its cone meets the cone of an occluder sphere seen from o
-  (:mod:`renderers.occluder_spheres`): its shadow rays are cast, in one packet walk of
-  the BVH (:func:`renderers.bvh.occlusion_bits`), into one row of 64 bits;
+  (:mod:`renderers.occluder_spheres`): it gets one row of 64 bits, and its shadow rays
+  are cast in one packet walk of the BVH (:func:`renderers.bvh.occlusion_bits`) — none
+  when the cone reaches no leaf of the BVH;
 * **open** — otherwise no triangle can block any of its lights.
 
 :func:`walk` does one of three jobs over the same decisions, so that the rows of bits
@@ -158,9 +159,9 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
          lit: wp.array(dtype=wp.uint8)):
     """One job (COUNT, TRACE, SHADE or EXPAND) for pixel i; see the module docstring.
 
-    COUNT writes rows[i] (occluded blocks), rays[i] (shadow rays they need: lights above
-    both horizons) and brute[i] (the rays a ray per light above both horizons would
-    cast). TRACE writes those blocks' bits from row row_first[i] on; SHADE reads them and
+    COUNT writes rows[i] (occluded blocks) and brute[i] (the rays a ray per light above
+    both horizons would cast). TRACE writes those blocks' bits from row row_first[i] on
+    and adds the shadow rays it casts to rays[i]; SHADE reads the bits and
     writes out[i], the pixel's radiance without the ambient term. EXPAND also sets
     lit[i·L + k] = 1 for every stored light k that is visible and above both horizons.
     """
@@ -184,7 +185,6 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
     if job != COUNT:
         row = int(row_first[i])
     n_rows = int(0)
-    n_rays = int(0)
     n_brute = int(0)
     acc = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
     ground = has_ground != 0 and shadows != 0
@@ -234,15 +234,11 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
             if job == COUNT:
                 if occluded:
                     n_rows += 1
-                    for k in range(k0, k1):
-                        w = light_dir[k]
-                        if wp.dot(n, w) > 0.0 and wp.dot(g, w) > 0.0:
-                            n_rays += 1
                 continue
             if job == TRACE:
                 if occluded:
                     bvh.occlusion_bits(nodes, triangles, light_dir, light_pow, order, k0, k1, k0, o, n, g, own, 1,
-                                       box_lo, box_hi, bc, block_cos[b], bits, row, 2)
+                                       box_lo, box_hi, bc, block_cos[b], bits, row, 2, rays, i)
                     row += 1
                 continue
             # SHADE
@@ -287,7 +283,6 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
                 row += 1
     if job == COUNT:
         rows[i] = n_rows
-        rays[i] = n_rays
         brute[i] = n_brute
     if job == SHADE or job == EXPAND:
         out[i] = acc

@@ -121,7 +121,8 @@ def visibility(nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), b
     k1 = wp.min(set_start[s + 1], k0 + chunk_len)
     g = ng[p]
     bvh.occlusion_bits(nodes, triangles, light_dir, light_pow, order, k0, k1, k0, pos[p] + offset * g, ns[p], g,
-                       own_group[p], cull, box_lo, box_hi, wp.vec4(0.0, 0.0, 0.0, 0.0), -2.0, bits, i, words)
+                       own_group[p], cull, box_lo, box_hi, wp.vec4(0.0, 0.0, 0.0, 0.0), -2.0, bits, i, words,
+                       set_start, -1)
 
 
 @wp.func

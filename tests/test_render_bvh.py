@@ -71,7 +71,8 @@ def _bits_of_rays(nodes: wp.array(dtype=float), triangles: wp.array(dtype=float)
     i = wp.tid()
     k0 = i * per_origin
     bvh.occlusion_bits(nodes, triangles, dirs, power, order, k0, k0 + per_origin, k0, origins[i], normals[i],
-                       normals[i], own[i], 0, box_lo, box_hi, wp.vec4(0.0, 0.0, 0.0, 0.0), -2.0, bits, i, words)
+                       normals[i], own[i], 0, box_lo, box_hi, wp.vec4(0.0, 0.0, 0.0, 0.0), -2.0, bits, i, words,
+                       own, -1)
 
 
 @wp.kernel
