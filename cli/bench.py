@@ -4,9 +4,10 @@ For N ∈ {80, 160, 300, 400} (``-n``, also spelt ``--n``) every method samples 
 eight 1024×512 Poly Haven maps of the manifest) and the girl scene is rendered and
 scored against its ground truth; the report plots error against time, one curve per
 method with MCIS as the reference line, and the table is printed. Timings are of the
-sampling only, on this machine (printed with the table). Run in this process, every method
-first samples the first map once untimed, so that no unit's time includes warm-up (kernel
-compilation and loading, first allocations); a Dask worker warms up on its first unit.
+sampling only, on this machine (printed with the table). Before the first unit, every method
+samples the first map once, untimed, in every process that runs units (this one, or each Dask
+worker), so that no unit's time includes warm-up (kernel compilation and loading, first
+allocations).
 """
 
 from __future__ import annotations
@@ -70,10 +71,17 @@ def summary(csv_path) -> str:
     return "\n".join(lines)
 
 
-def warm_up(radiance: torch.Tensor, n: int, methods: list[str], sampler_params: dict, device) -> None:
+#: (method, map size, N, device) already warmed up in this process (a Dask worker outlives a run).
+WARMED: set[tuple] = set()
+
+
+def warm_up(radiance: torch.Tensor, n: int, methods: list[str], sampler_params: dict, device: str) -> None:
     """Sample ``radiance`` once, untimed, with every method: the timed units start warm."""
     for method in methods:
-        sample(radiance.to(device), n, method=method, **sampler_params.get(method, {}))
+        key = (method, tuple(radiance.shape), n, device)
+        if key not in WARMED:
+            sample(radiance.to(device), n, method=method, **sampler_params.get(method, {}))
+            WARMED.add(key)
 
 
 def run(args) -> int:
@@ -99,9 +107,8 @@ def run(args) -> int:
                                 # Time the whole sampler at every N: no reuse of tmms's segmentation.
                                 sampler_params={"tmms": {"cache": False}})
     job = SequenceRun(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
-    if not executor.distributed:
-        warm_up(maps[0][1], min(counts), methods, settings.sampler_params, job.device)
     with executor:
+        executor.run_everywhere(warm_up, maps[0][1], min(counts), methods, settings.sampler_params, str(job.device))
         csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
     gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
     report = write_report(args.out, title=f"run time against error — {args.scene}")

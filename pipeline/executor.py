@@ -138,6 +138,10 @@ class InProcess:
     def result(self, handle, label: str = ""):
         return handle.value
 
+    def run_everywhere(self, fn, *args) -> None:
+        """Call ``fn(*args)`` in every process that runs units: here."""
+        fn(*args)
+
     def describe(self) -> str:
         return IN_PROCESS
 
@@ -228,6 +232,11 @@ class DaskExecutor:
         with self._talking():
             threads = sum(self.client.nthreads().values())
         return 2 * max(threads, 1)
+
+    def run_everywhere(self, fn, *args) -> None:
+        """Call ``fn(*args)`` on every worker connected now (e.g. an untimed warm-up)."""
+        with self._talking():
+            self.client.run(fn, *args)
 
     def submit(self, fn, *args, label: str = ""):
         key = f"{fn.__name__}-{label}-{uuid.uuid4().hex[:8]}"

@@ -262,3 +262,18 @@ def test_a_local_cluster_stopping_as_asked_is_not_reported_but_other_warnings_ar
     finally:
         executor.__exit__(None, None, None)
     assert capsys.readouterr().err.splitlines() == ["envstrata: dask: Restarting worker"]
+
+
+def _warmed():
+    import cli.bench
+
+    return sorted(cli.bench.WARMED)
+
+
+def test_bench_warms_up_every_worker_before_the_timed_units(tmp_path, cluster):
+    lc, client = cluster
+    assert main(["bench", "synthetic:sky:16", "-n", "4", "--methods", "median_cut", "--scene", "ball", "--width", "8",
+                 "--height", "8", "--gt-resolution", "16x8", "--no-jod", "--no-progress", "--scheduler",
+                 lc.scheduler_address, "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")]) == 0
+    warmed = client.run(_warmed)
+    assert len(warmed) == 2 and all(w == [("median_cut", (3, 16, 32), 4, "cpu")] for w in warmed.values()), warmed
