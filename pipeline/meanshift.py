@@ -14,7 +14,8 @@ and range Gaussians. (The constant C/(h_s² h_r²) cancels in Eq. 2.)
 Truncation: the kernel is cut to zero where either factor's normalised distance exceeds
 ``truncation`` (default 3, i.e. the usual 3σ window, where the Gaussian has fallen to
 1.1 %): the spatial window is a disc of radius ``truncation · h_s`` pixels around the
-current point and range neighbours farther than ``truncation · h_r`` are skipped.
+current point (4.5 px with the defaults) and range neighbours farther than
+``truncation · h_r`` are skipped.
 
 Sphere topology: columns wrap (a window near φ = 0 reads columns W−1, W−2, …, and a mode
 may sit across the seam); rows do not (the window is cut at the poles, as in the plane).
@@ -24,16 +25,36 @@ gives bit-identical modes.
 Convergence: a pixel stops when its shift, measured in bandwidth units
 (‖Δˢ/h_s‖² + ‖Δʳ/h_r‖²)^½, drops below ``tolerance`` or after ``max_iter`` iterations.
 
-Segments: two 4-neighbouring pixels (columns wrap, poles do not) are linked when their
-modes are within the bandwidths (‖Δˢ‖ ≤ h_s and ‖Δʳ‖ ≤ h_r); segments are the connected
-components of that graph (EDISON's mode fusion restricted to touching pixels), so every
-segment is 4-connected on the sphere.
+Segments (mode fusion): as in EDISON, touching pixels are fused by the range part of their
+modes only — adjacency already makes them spatially close, and the spatial part of a mode
+barely moves in a flat region, so a spatial test would depend on the pixel (or block) pitch
+(the first version's test, ‖Δˢ‖ ≤ h_s between modes of blocks 1 pitch apart, linked no
+two blocks at ``grid`` 2). Two rules (``fusion``):
+
+- ``"chain"`` (default): two 4-neighbours are linked when their mode colours are within
+  h_r, and segments are the connected components (EDISON's transitive closure over touching
+  pixels). A segment ends where the filtered colour jumps by more than h_r; a smooth
+  gradient chains into one segment.
+- ``"bounded"``: edges are taken in order of increasing mode-colour distance (Kruskal), and
+  two segments are joined only if the box bounding all their mode colours keeps a diagonal
+  ≤ h_r, so *every* pair of a segment is within h_r (Comaniciu and Meer's grouping without
+  chaining): a gradient gives about one segment per h_r of range.
+
+Either way a piecewise-constant map whose regions differ by more than h_r gives one
+segment per 4-connected region, and every segment is 4-connected on the sphere (columns
+wrap, poles do not). ``benchmarks/bench_accuracy.py`` measures which rule gives the better
+lights (the README has the figures).
+
+Block grid: with ``grid`` g > 1 the features are averaged over g×g blocks and clustered
+there with spatial bandwidth h_s/g (the same window on the sphere); the fusion rule does
+not involve the pitch, so the segments are those of the full-resolution clustering up to
+block-sized boundaries (measured in ``tests/test_meanshift.py``).
 
 The inner loop is a warp-lang kernel (one thread per pixel, all frames of a batch in one
 launch) that runs on the tensor's device, CPU or CUDA; the interface is torch. On the CPU
 the rows are split over ``torch.get_num_threads()`` parallel launches (:func:`launch_parts`);
-the result does not depend on the split. Segments come from a union-find kernel
-(:func:`components`).
+the result does not depend on the split. Connected components and the fusion are
+single-threaded union-find kernels on the CPU.
 """
 
 from __future__ import annotations
@@ -49,11 +70,13 @@ import warp as wp
 from .envmap import as_batch
 from .errors import EnvstrataError
 
-#: Defaults for a 1024×512 tone-mapped map: a 3σ window of radius 7.5 px (about
-#: EDISON's usual h_s = 7 radius) and a range σ of 0.03 on [0, 1], which over-segments a
-#: Poly Haven 1k map into a few thousand segments before pruning.
+#: Defaults for a 1024×512 tone-mapped map: a spatial σ of 1.5 px (a 3σ window of radius
+#: 4.5 px) and a range σ of 0.2 on [0, 1]. The range σ is the one that gave the lowest
+#: lighting error in ``benchmarks/bench_accuracy.py`` (the README has the sweep); with
+#: chained fusion it cuts a map where the tone-mapped colour jumps by more than 0.2 —
+#: around lights and strong edges — and leaves the rest to Algorithm 1.
 DEFAULT_H_S = 1.5
-DEFAULT_H_R = 0.03
+DEFAULT_H_R = 0.2
 DEFAULT_TRUNCATION = 3.0
 DEFAULT_TOLERANCE = 0.1
 DEFAULT_MAX_ITER = 20
@@ -286,6 +309,21 @@ def find_root(parent: wp.array(dtype=wp.int32), x: int):
     return x
 
 
+@wp.func
+def number_components(parent: wp.array(dtype=wp.int32), labels: wp.array(dtype=wp.int32)):
+    """Label every node by its component, numbered in order of each component's first node
+    (every root is its component's smallest node); returns the count."""
+    c = int(0)
+    for i in range(parent.shape[0]):
+        r = find_root(parent, i)
+        if r == i:
+            labels[i] = c
+            c += 1
+        else:
+            labels[i] = labels[r]
+    return c
+
+
 @wp.kernel
 def _components_kernel(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32), parent: wp.array(dtype=wp.int32),
                        labels: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)):
@@ -301,15 +339,7 @@ def _components_kernel(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int
             parent[rb] = ra
         elif rb < ra:
             parent[ra] = rb
-    c = int(0)
-    for i in range(n):
-        r = find_root(parent, i)
-        if r == i:
-            labels[i] = c
-            c += 1
-        else:
-            labels[i] = labels[r]
-    count[0] = c
+    count[0] = number_components(parent, labels)
 
 
 def components(src: np.ndarray, dst: np.ndarray, n: int) -> tuple[int, np.ndarray]:
@@ -340,26 +370,90 @@ def connected_labels(linked: np.ndarray, p: np.ndarray, q: np.ndarray, height: i
     return labels.reshape(height, width)
 
 
-def segment_modes(modes: Modes, h_s: float, h_r: float) -> torch.Tensor:
-    """Label map (B, H, W) int32: touching pixels whose modes are within the bandwidths."""
-    b, h, w, _ = modes.displacement.shape
-    p, q, vertical = grid_edges(h, w)
-    disp = modes.displacement.detach().double().cpu().numpy().reshape(b, h * w, 2)
+@wp.kernel
+def _fuse_kernel(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32), colour: wp.array(dtype=wp.vec3d),
+                 limit2: wp.float64, parent: wp.array(dtype=wp.int32), low: wp.array(dtype=wp.vec3d),
+                 high: wp.array(dtype=wp.vec3d), labels: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)):
+    # One thread. Edges come sorted by mode distance; a union keeps the smaller index as the
+    # root (as _components_kernel) and the root holds the box of its segment's mode colours.
+    n = parent.shape[0]
+    for i in range(n):
+        parent[i] = i
+        low[i] = colour[i]
+        high[i] = colour[i]
+    for e in range(src.shape[0]):
+        ra = find_root(parent, src[e])
+        rb = find_root(parent, dst[e])
+        if ra != rb:
+            lo = wp.min(low[ra], low[rb])
+            hi = wp.max(high[ra], high[rb])
+            extent = hi - lo
+            if wp.dot(extent, extent) <= limit2:
+                root = wp.min(ra, rb)
+                parent[wp.max(ra, rb)] = root
+                low[root] = lo
+                high[root] = hi
+    count[0] = number_components(parent, labels)
+
+
+def fuse_modes(colour: np.ndarray, h_r: float, height: int, width: int) -> np.ndarray:
+    """Segments of one frame from its (H·W, 3) mode colours by the "bounded" rule: (H, W) int32.
+
+    4-neighbour edges whose mode colours are within ``h_r`` are taken in order of increasing
+    distance (ties by edge index, so the result is deterministic); two segments are joined
+    when the box bounding all their mode colours keeps a diagonal ≤ ``h_r``. Labels are
+    numbered in row-major order of each segment's first pixel.
+    """
+    _init_warp()
+    p, q, _ = grid_edges(height, width)
+    colour = np.ascontiguousarray(colour, dtype=np.float64)
+    diff = colour[p] - colour[q]
+    dist2 = np.einsum("ij,ij->i", diff, diff)
+    near = np.nonzero(dist2 <= h_r * h_r)[0]
+    order = near[np.argsort(dist2[near], kind="stable")]
+    n = height * width
+    labels = wp.empty(n, dtype=wp.int32, device="cpu")
+    count = wp.zeros(1, dtype=wp.int32, device="cpu")
+    wp.launch(_fuse_kernel, dim=1, device="cpu",
+              inputs=[wp.array(p[order].astype(np.int32), dtype=wp.int32, device="cpu"),
+                      wp.array(q[order].astype(np.int32), dtype=wp.int32, device="cpu"),
+                      wp.array(colour, dtype=wp.vec3d, device="cpu"), float(h_r * h_r),
+                      wp.empty(n, dtype=wp.int32, device="cpu"), wp.empty(n, dtype=wp.vec3d, device="cpu"),
+                      wp.empty(n, dtype=wp.vec3d, device="cpu")],
+              outputs=[labels, count])
+    wp.synchronize_device("cpu")
+    return labels.numpy().reshape(height, width)
+
+
+#: Mode fusion rules of :func:`segment_modes` (module docstring).
+FUSION_RULES = ("chain", "bounded")
+DEFAULT_FUSION = "chain"
+
+
+def chain_modes(colour: np.ndarray, h_r: float, height: int, width: int) -> np.ndarray:
+    """Segments of one frame: 4-neighbours whose (H·W, 3) mode colours are within ``h_r``
+    are linked; (H, W) int32 connected components in row-major order of their first pixel."""
+    p, q, _ = grid_edges(height, width)
+    diff = colour[p] - colour[q]
+    return connected_labels(np.einsum("ij,ij->i", diff, diff) <= h_r * h_r, p, q, height, width)
+
+
+def segment_modes(modes: Modes, h_r: float, fusion: str = DEFAULT_FUSION) -> torch.Tensor:
+    """Label map (B, H, W) int32 of a batch's modes, fused per frame by ``fusion``
+    (:func:`chain_modes` or :func:`fuse_modes`)."""
+    if fusion not in FUSION_RULES:
+        raise EnvstrataError(f"mean-shift fusion must be one of {', '.join(FUSION_RULES)}, got {fusion!r}")
+    fuse = chain_modes if fusion == "chain" else fuse_modes
+    b, h, w, _ = modes.colour.shape
     colour = modes.colour.detach().double().cpu().numpy().reshape(b, h * w, 3)
-    # Mode position difference of p and q: their displacements minus the pixel step p → q.
-    step = np.where(vertical[:, None], [1.0, 0.0], [0.0, 1.0])
-    out = np.empty((b, h, w), np.int32)
-    for f in range(b):
-        ds = disp[f, p] - disp[f, q] - step
-        dr = colour[f, p] - colour[f, q]
-        linked = ((ds * ds).sum(1) <= h_s * h_s) & ((dr * dr).sum(1) <= h_r * h_r)
-        out[f] = connected_labels(linked, p, q, h, w)
-    return torch.from_numpy(out).to(modes.displacement.device)
+    out = np.stack([fuse(colour[f], h_r, h, w) for f in range(b)])
+    return torch.from_numpy(out).to(modes.colour.device)
 
 
 def mean_shift_segments(features: torch.Tensor, h_s: float = DEFAULT_H_S, h_r: float = DEFAULT_H_R,
                         truncation: float = DEFAULT_TRUNCATION, tolerance: float = DEFAULT_TOLERANCE,
-                        max_iter: int = DEFAULT_MAX_ITER, grid: int = DEFAULT_GRID) -> tuple[torch.Tensor, Modes]:
+                        max_iter: int = DEFAULT_MAX_ITER, grid: int = DEFAULT_GRID,
+                        fusion: str = DEFAULT_FUSION) -> tuple[torch.Tensor, Modes]:
     """Mean-shift segmentation of a (3, H, W) or (B, 3, H, W) batch.
 
     Args:
@@ -371,8 +465,10 @@ def mean_shift_segments(features: torch.Tensor, h_s: float = DEFAULT_H_S, h_r: f
         grid: clustering grid step. With ``grid`` = g > 1 (and H, W divisible by g) the
             features are averaged over g×g blocks, clustered there with spatial bandwidth
             h_s/g, and every pixel takes its block's segment, so segments stay 4-connected
-            and cover the map; this costs 1/g⁴ of the full-resolution search. ``grid=1``
-            clusters every pixel.
+            and cover the map; this costs about 1/g⁴ of the full-resolution search.
+            ``grid=1`` clusters every pixel.
+        fusion: how touching pixels' modes form segments, "chain" or "bounded" (module
+            docstring).
 
     Returns:
         labels: (B, H, W) int32 segment ids 0..S−1 per frame (or (H, W) for a single map).
@@ -386,7 +482,7 @@ def mean_shift_segments(features: torch.Tensor, h_s: float = DEFAULT_H_S, h_r: f
         grid = 1  # the block grid must tile the map; small odd sizes cluster every pixel
     coarse = torch.nn.functional.avg_pool2d(batch.float(), grid) if grid > 1 else batch
     modes = mean_shift_modes(coarse, h_s / grid, h_r, truncation, tolerance, max_iter)
-    labels = segment_modes(modes, h_s / grid, h_r)
+    labels = segment_modes(modes, h_r, fusion)
     if grid > 1:
         labels = labels.repeat_interleave(grid, dim=1).repeat_interleave(grid, dim=2)
     return (labels[0] if single else labels), modes

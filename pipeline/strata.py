@@ -158,12 +158,14 @@ def region_adjacency(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
 
 
 def prune(labels: np.ndarray, pix: PixelData, zeta: float = DEFAULT_ZETA, max_rounds: int = 100,
-          frozen: np.ndarray | None = None) -> np.ndarray:
+          frozen: np.ndarray | None = None, colour: np.ndarray | None = None) -> np.ndarray:
     """Merge regions with Δω < ζ into the neighbour sharing the longest boundary.
 
     Each round, every small region picks its neighbour with the longest shared boundary
     (ties: larger Δω, then smaller label); the chosen links are merged as connected
-    components. Rounds repeat until no region is below ζ or only one region is left.
+    components. With ``colour`` ((H·W, C) float64 per-pixel features, e.g. the tone-mapped
+    map) the neighbour whose Δω-weighted mean colour is closest comes first, and the
+    boundary length only breaks ties. Rounds repeat until no region is below ζ or only one region is left.
     The pixel grid is scanned once for the region adjacency; later rounds relabel and
     re-sum that region graph (a merged pair's boundary is the sum of its parts').
     Frozen regions are neither pruned nor chosen as a neighbour; a small free region with
@@ -186,6 +188,15 @@ def prune(labels: np.ndarray, pix: PixelData, zeta: float = DEFAULT_ZETA, max_ro
         src, dst, blen = src[keep], dst[keep], blen[keep]
         if len(src) == 0:
             break
+        if colour is not None:  # closest mean colour first
+            weight = np.bincount(flat, weights=pix.omega, minlength=r)
+            mean = np.stack([np.bincount(flat, weights=pix.omega * colour[:, c], minlength=r)
+                             for c in range(colour.shape[1])], axis=1) / np.maximum(weight, 1e-300)[:, None]
+            gap = ((mean[src] - mean[dst]) ** 2).sum(axis=1)
+            best_gap = np.full(r, np.inf)
+            np.minimum.at(best_gap, src, gap)
+            c = gap == best_gap[src]
+            src, dst, blen = src[c], dst[c], blen[c]
         # best neighbour per source: longest boundary, then larger Δω, then smaller label
         best_len = np.zeros(r, np.int64)
         np.maximum.at(best_len, src, blen)
@@ -593,20 +604,21 @@ def adaptive_merge(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAUL
 def build_strata(segments: np.ndarray, pix: PixelData, n: int, a: float = DEFAULT_A, b: float = DEFAULT_B,
                  zeta: float = DEFAULT_ZETA, alpha: float = DEFAULT_ALPHA, epsilon: float = DEFAULT_EPSILON,
                  timing: dict | None = None, frozen: np.ndarray | None = None,
-                 merge_frozen: bool = False) -> np.ndarray:
+                 merge_frozen: bool = False, prune_colour: np.ndarray | None = None) -> np.ndarray:
     """Segments → exactly n 4-connected strata: prune, Alg. 1, split to ≥ n, Alg. 2.
 
     ``timing`` (optional dict) receives seconds for "prune", "split" and "merge";
     ``frozen`` (H, W) bool marks pixels whose segments are kept as they are (module doc).
     ``merge_frozen`` lets Alg. 2 merge frozen regions too (they are still never pruned or
     split): the light count can then move from where importance fell to where it rose.
+    ``prune_colour`` ((H·W, C) features) makes pruning colour-aware (:func:`prune`).
     """
     import time
 
     clock = time.perf_counter
     t0 = clock()
     labels = split_disconnected(segments)
-    labels = prune(labels, pix, zeta, frozen=frozen)
+    labels = prune(labels, pix, zeta, frozen=frozen, colour=prune_colour)
     t1 = clock()
     labels = adaptive_split(labels, pix, a, b, alpha, epsilon, frozen=frozen)
     labels = split_to_count(labels, pix, n, a, b, frozen=frozen)

@@ -131,3 +131,88 @@ def test_modes_do_not_depend_on_the_cpu_thread_split():
     finally:
         torch.set_num_threads(threads)
     assert torch.equal(one.displacement, three.displacement) and torch.equal(one.colour, three.colour)
+
+
+# ------------------------------------------------------------ segmentation does its job
+
+
+def _piecewise_constant(h=32, w=64, noise=0.005, seed=1):
+    """A map of known 4-connected regions (block-aligned to 2 px, one across the seam),
+    colours ≥ 0.25 apart, plus small noise. Returns (map, region id per pixel, K)."""
+    g = torch.Generator().manual_seed(seed)
+    region = torch.zeros(h, w, dtype=torch.int64)
+    region[:, 20:44] = 1
+    region[8:16, 24:36] = 2  # an island inside region 1
+    region[20:28, 56:] = 3
+    region[20:28, :6] = 3  # region 3 straddles φ = 0
+    region[h - 4:, :] = 4  # a band around the lower pole
+    colours = torch.tensor([[0.1, 0.1, 0.1], [0.9, 0.8, 0.2], [0.2, 0.5, 0.9], [0.6, 0.1, 0.6], [0.5, 0.9, 0.5]])
+    img = colours[region].permute(2, 0, 1) + noise * torch.rand(3, h, w, generator=g)
+    return img, region, int(region.max()) + 1
+
+
+def _same_partition(a, b):
+    """True when two label maps partition the pixels identically (up to renumbering)."""
+    a, b = np.asarray(a).ravel(), np.asarray(b).ravel()
+    pairs = np.unique(np.stack([a, b]), axis=1)
+    return len(pairs[0]) == len(np.unique(a)) == len(np.unique(b))
+
+
+@pytest.mark.parametrize("grid", [1, 2])
+@pytest.mark.parametrize("fusion", ["chain", "bounded"])
+def test_a_piecewise_constant_map_gives_exactly_its_regions(grid, fusion):
+    img, region, k = _piecewise_constant()
+    labels, _ = mean_shift_segments(img, 1.5, 0.1, grid=grid, fusion=fusion)
+    assert int(labels.max()) + 1 == k  # the first version's grid 2 gave one segment per block
+    assert _same_partition(labels, region)
+
+
+def test_segments_are_exact_on_a_real_sized_map_at_the_defaults():
+    img, region, k = _piecewise_constant(128, 256)
+    labels, _ = mean_shift_segments(img)  # the defaults: grid 2, h_r 0.2
+    assert int(labels.max()) + 1 == k and _same_partition(labels, region)
+
+
+def _ramp(h=16, w=128, span=0.6):
+    """Colour rising linearly with the column from 0.2 to 0.2 + span (a seam-free ramp: up, then down)."""
+    t = torch.arange(w, dtype=torch.float32) / (w - 1)
+    tri = 1.0 - (2.0 * t - 1.0).abs()  # 0 at both ends, so the seam joins equal colours
+    return (0.2 + span * tri)[None, None, :].expand(3, h, w).contiguous()
+
+
+def test_a_smooth_gradient_chains_into_one_segment():
+    labels, _ = mean_shift_segments(_ramp(), 1.5, 0.05, grid=1, fusion="chain")
+    assert int(labels.max()) == 0
+
+
+@pytest.mark.parametrize("h_r", [0.05, 0.1])
+def test_bounded_fusion_gives_one_segment_per_h_r_of_a_gradient(h_r):
+    span = 0.6
+    labels, modes = mean_shift_segments(_ramp(span=span), 1.5, h_r, grid=1, fusion="bounded")
+    colour = modes.colour[0].double().numpy().reshape(-1, 3)
+    flat = labels.numpy().ravel()
+    count = int(flat.max()) + 1
+    # Grey, so a colour box of diagonal ≤ h_r spans e = h_r/√3 per channel. The ramp rises,
+    # then falls through the same colours, the top and bottom bands shared: each way ≥
+    # range/(e + step) bands (a band spans ≤ e, the step between touching pixels lies
+    # between two bands), and ≤ 2·range/e + 1 (two touching bands together span more than
+    # e, else they would have been joined).
+    e = h_r / 3 ** 0.5
+    rng = np.ptp(colour[:, 0])
+    step = np.abs(np.diff(modes.colour[0, 0, :, 0].double().numpy())).max()
+    assert 2 * np.ceil(rng / (e + step)) - 2 <= count <= 2 * (2 * rng / e + 1)
+    for s in range(count):  # every pair of a segment within h_r: its colour box has diagonal ≤ h_r
+        box = np.ptp(colour[flat == s], axis=0)
+        assert np.sqrt((box ** 2).sum()) <= h_r + 1e-9
+
+
+def test_the_block_grid_gives_the_pixel_grids_segments_up_to_block_boundaries():
+    img, region, _ = _piecewise_constant(noise=0.0)
+    one, _ = mean_shift_segments(img, 1.5, 0.1, grid=1)
+    two, _ = mean_shift_segments(img, 1.5, 0.1, grid=2)
+    assert _same_partition(one, two)
+
+
+def test_unknown_fusion_rule_is_refused():
+    with pytest.raises(EnvstrataError, match="fusion"):
+        mean_shift_segments(_tiny_image(), 1.0, 0.1, fusion="nearest")

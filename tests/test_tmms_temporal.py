@@ -38,7 +38,7 @@ def test_registered_as_a_temporal_power_conserving_method():
     assert not get("tmms").temporal
 
 
-def test_the_first_frame_is_tmms_with_its_lights_at_the_energy_centre():
+def test_the_first_frame_is_tmms_bit_for_bit_with_its_lights_at_the_energy_centre():
     x = studio(32)
     ours, theirs = sample(x, 60, "tmms_temporal")[0], sample(x, 60, "tmms")[0]
     assert torch.equal(ours.labels, theirs.labels) and torch.equal(ours.power, theirs.power)
@@ -50,8 +50,9 @@ def test_the_first_frame_is_tmms_with_its_lights_at_the_energy_centre():
         mean = (dirs[inside] * weights[inside, None]).sum(0)
         if weights[inside].sum() > 0:
             assert torch.allclose(ours.directions[k], mean / mean.norm(), atol=1e-9)
-    centred = sample(x, 60, "tmms_temporal", placement="centre")[0]  # tmms's own placement: tmms bit for bit
-    assert torch.equal(centred.directions, theirs.directions)
+    assert torch.equal(ours.directions, theirs.directions)  # the same placement as tmms, bit for bit
+    centred = sample(x, 60, "tmms_temporal", placement="centre")[0]
+    assert torch.equal(centred.directions, sample(x, 60, "tmms", placement="centre")[0].directions)
 
 
 @pytest.mark.parametrize("name", ["grace", "uffizi", "pisa"])

@@ -77,8 +77,13 @@ def _check_number(name: str, value, positive: bool = True) -> float:
     return float(value)
 
 
+#: Pruning rules: merge a fragment into the neighbour with the longest shared boundary (the
+#: paper's "merge them into their nearby regions"), or into the one of closest mean colour.
+PRUNE_RULES = ("boundary", "colour")
+
 #: Parameters of the segmentation (steps 1–2): they key the segmentation cache.
-SEGMENT_PARAMS = ("h_s", "h_r", "truncation", "tolerance", "max_iter", "grid", "tonemap", "rho", "canonical_seam")
+SEGMENT_PARAMS = ("h_s", "h_r", "truncation", "tolerance", "max_iter", "grid", "tonemap", "rho", "canonical_seam",
+                  "fusion")
 
 
 def checked_params(h_s: float = meanshift.DEFAULT_H_S, h_r: float = meanshift.DEFAULT_H_R,
@@ -87,7 +92,8 @@ def checked_params(h_s: float = meanshift.DEFAULT_H_S, h_r: float = meanshift.DE
                    tonemap: bool = True, rho: float = -2.0, a: float = strata.DEFAULT_A, b: float = strata.DEFAULT_B,
                    zeta: float = strata.DEFAULT_ZETA, alpha: float = strata.DEFAULT_ALPHA,
                    epsilon: float = strata.DEFAULT_EPSILON, canonical_seam: bool = True, cache: bool = True,
-                   placement: str = "centre", method: str = "tmms", **unknown) -> dict:
+                   fusion: str = meanshift.DEFAULT_FUSION, placement: str = "energy", prune: str = "boundary",
+                   method: str = "tmms", **unknown) -> dict:
     """Every tmms parameter with its default, checked; unknown names are an error."""
     if unknown:
         raise EnvstrataError(f"{method}: unknown parameter(s) {', '.join(sorted(unknown))}")
@@ -98,9 +104,14 @@ def checked_params(h_s: float = meanshift.DEFAULT_H_S, h_r: float = meanshift.DE
         _check_number(name, value, positive=False)
     if placement not in ("centre", "energy"):
         raise EnvstrataError(f"{method} parameter placement must be 'centre' or 'energy', got {placement!r}")
+    if fusion not in meanshift.FUSION_RULES:
+        raise EnvstrataError(f"{method} parameter fusion must be one of {', '.join(meanshift.FUSION_RULES)}, "
+                             f"got {fusion!r}")
+    if prune not in PRUNE_RULES:
+        raise EnvstrataError(f"{method} parameter prune must be one of {', '.join(PRUNE_RULES)}, got {prune!r}")
     return dict(h_s=h_s, h_r=h_r, truncation=truncation, tolerance=tolerance, max_iter=max_iter, grid=grid,
                 tonemap=tonemap, rho=rho, a=a, b=b, zeta=zeta, alpha=alpha, epsilon=epsilon,
-                canonical_seam=canonical_seam, cache=cache, placement=placement)
+                canonical_seam=canonical_seam, fusion=fusion, cache=cache, placement=placement, prune=prune)
 
 
 def segment(canon: torch.Tensor, params: dict) -> tuple[list[np.ndarray], dict]:
@@ -108,7 +119,7 @@ def segment(canon: torch.Tensor, params: dict) -> tuple[list[np.ndarray], dict]:
     per frame (cached), and the seconds per frame of "tonemap" and "meanshift" (0 when cached)."""
     seg_params = (float(params["h_s"]), float(params["h_r"]), float(params["truncation"]),
                   float(params["tolerance"]), int(params["max_iter"]), int(params["grid"]), bool(params["tonemap"]),
-                  float(params["rho"]), bool(params["canonical_seam"]))
+                  float(params["rho"]), bool(params["canonical_seam"]), str(params["fusion"]))
     cache = params["cache"]
     keys = [_frame_key(f, seg_params) for f in canon]
     todo = [i for i, k in enumerate(keys) if not (cache and k in _segment_cache)]
@@ -119,7 +130,7 @@ def segment(canon: torch.Tensor, params: dict) -> tuple[list[np.ndarray], dict]:
         t0 = clock()
         feats = tone_map(canon[todo], rho=params["rho"]) if params["tonemap"] else canon[todo]
         t1 = clock()
-        labels, _ = meanshift.mean_shift_segments(feats, *seg_params[:6])
+        labels, _ = meanshift.mean_shift_segments(feats, *seg_params[:6], fusion=params["fusion"])
         t2 = clock()
         timing = {"tonemap": (t1 - t0) / len(todo), "meanshift": (t2 - t1) / len(todo)}
         for slot, i in enumerate(todo):
@@ -161,9 +172,17 @@ def sample_tmms(batch: EnvMapBatch, n: int, seed: int = 0, **params) -> list[Lig
     bandwidth σ in pixels, ``h_r`` range bandwidth σ (tone-mapped units, or radiance units
     when ``tonemap=False``), ``truncation``, ``tolerance``, ``max_iter``, ``grid`` (mean-shift
     block grid), ``rho`` (tone-map exposure), ``a``, ``b`` (Eq. 5), ``zeta`` (pruning, sr),
-    ``alpha``, ``epsilon`` (Alg. 1), ``canonical_seam``, ``cache``, ``placement`` (a light at
-    its stratum's "centre", the paper's choice, or at its luminance-weighted mean direction,
-    "energy"; :func:`pipeline.lights.lights_from_labels`).
+    ``alpha``, ``epsilon`` (Alg. 1), ``canonical_seam``, ``cache``, ``fusion`` (mean-shift
+    mode fusion, "chain" or "bounded"), ``prune`` ("boundary": a fragment joins the neighbour
+    with the longest shared boundary; "colour": the one of closest mean colour) and
+    ``placement`` (:func:`pipeline.lights.lights_from_labels`).
+
+    Placement: the paper collapses a stratum "to a directional light source located at the
+    center, by integrating pixel intensities". That sentence allows the geometric centre
+    ("centre": the solid-angle-weighted mean direction, moved into the stratum when it falls
+    outside) and the intensity-weighted one ("energy", the default: the luminance × Δω
+    weighted mean direction, which makes a diffuse surface's irradiance from the stratum
+    exact to first order). "energy" measured far lower error (README, "tmms, measured").
     """
     params = checked_params(**params)
     clock = time.perf_counter
@@ -175,7 +194,8 @@ def sample_tmms(batch: EnvMapBatch, n: int, seed: int = 0, **params) -> list[Lig
     for i, frame in enumerate(canon):
         timing = dict(timings[i])
         pix = strata.PixelData.from_radiance(frame)
-        labels = strata.build_strata(segments[i], pix, n, *strata_args(params), timing=timing)
+        labels = strata.build_strata(segments[i], pix, n, *strata_args(params), timing=timing,
+                                     prune_colour=prune_features(frame, params))
         t0 = clock()
         lights = lights_at_seam(frame, labels, shifts[i], "tmms", params["placement"])
         timing["lights"] = clock() - t0
@@ -199,6 +219,15 @@ def lights_at_seam(canon: torch.Tensor, labels: np.ndarray, shift: int, method: 
     rot = rotation_matrix_y(degrees_for_roll(shift, w), device=canon.device)
     return LightSet(lights.directions @ rot.T, lights.power, torch.roll(lights.labels, shift, dims=-1),
                     method=method, width=w, height=h)
+
+
+def prune_features(frame: torch.Tensor, params: dict) -> np.ndarray | None:
+    """Per-pixel (H·W, 3) colours for colour-aware pruning (the clustering's own features:
+    tone-mapped, or raw with ``tonemap=False``), or None for the boundary rule."""
+    if params["prune"] != "colour":
+        return None
+    feats = tone_map(frame, rho=params["rho"]) if params["tonemap"] else frame
+    return feats.detach().double().cpu().numpy().reshape(3, -1).T.copy()
 
 
 def strata_args(params: dict) -> tuple:

@@ -32,10 +32,10 @@ brightness, which the shadows show.
    default splits the released strata by Algorithm 1's k-centre alone.
 4. **Lights.** One light per stratum with power Σ radiance × Δω of frame t, so power is
    conserved per frame as in tmms, at the stratum's luminance-weighted mean direction
-   (``placement="energy"``) rather than tmms's geometric centre: a carried stratum's light
-   then follows a source that moves inside it, where a centre stays put while the power
-   slides across. (``placement="centre"`` keeps tmms's placement; the carried lights then
-   keep their directions exactly.) A stratum carried unchanged keeps its light index:
+   (``placement="energy"``, tmms's default too): a carried stratum's light then follows a
+   source that moves inside it, where a geometric centre would stay put while the power
+   slides across. (With ``placement="centre"`` the carried lights keep their directions
+   exactly.) A stratum carried unchanged keeps its light index:
    light k of one frame is light k of the next.
 
 After the first frame there is no tone mapping or mean-shift at all (unless
@@ -57,7 +57,8 @@ from ..envmap import EnvMapBatch, degrees_for_roll, luminance, rotation_matrix_y
 from ..errors import EnvstrataError
 from ..lights import LightSet
 from . import register
-from .tmms import canonical_shift, checked_params, lights_at_seam, sample_tmms, segment_in_place, strata_args
+from .tmms import (canonical_shift, checked_params, lights_at_seam, prune_features, sample_tmms, segment_in_place,
+                   strata_args)
 
 METHOD = "tmms_temporal"
 #: Release a carried stratum at 1.5× Algorithm 1's split threshold, not at it: a stratum
@@ -81,9 +82,9 @@ def sample_tmms_temporal(batch: EnvMapBatch, n: int, seed: int = 0, *, previous=
     ``hysteresis``: a carried stratum is released when Γ_k > hysteresis · α · Γ_a (≥ 1).
     ``resegment``: released strata start from frame t's mean-shift segments (True) or are
     split by Algorithm 1's k-centre alone (False, the default: no mean-shift after frame 0).
-    Other parameters are tmms's; ``placement`` defaults to "energy" here (step 4).
+    Other parameters are tmms's.
     """
-    params = checked_params(method=METHOD, **{"placement": "energy", **params})
+    params = checked_params(method=METHOD, **params)
     if isinstance(hysteresis, bool) or not isinstance(hysteresis, (int, float)) or not hysteresis >= 1:
         raise EnvstrataError(f"{METHOD} parameter hysteresis must be a number >= 1, got {hysteresis!r}")
     results = []
@@ -129,7 +130,8 @@ def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int,
         else:
             seeded = old
         labels, unchanged = keep_numbering(strata.build_strata(seeded, pix, n, *strata_args(params), timing=timing,
-                                                               frozen=frozen, merge_frozen=True), old)
+                                                               frozen=frozen, merge_frozen=True,
+                                                               prune_colour=prune_features(frame, params)), old)
     t1 = clock()
     lights = lights_at_seam(torch.roll(frame, -seam, dims=-1), np.roll(labels, -seam, axis=1), seam, METHOD,
                             params["placement"])
