@@ -54,20 +54,24 @@ def add_parser(subparsers) -> None:
 
 
 def summary(csv_path) -> str:
-    """Mean sampling time and relative RMSE per (method, N), as a printed table."""
+    """Mean sampling time, relative RMSE, SSIM and the exact lighting errors per (method, N), as a table."""
     with open(csv_path, newline="") as fh:
         rows = list(csv.DictReader(fh))
-    cells = defaultdict(lambda: ([], [], []))
+    columns = ("sample_s", "rel_rmse", "ssim", "lighting_diffuse", "lighting_cos20")
+    cells = defaultdict(lambda: {key: [] for key in columns})
     for r in rows:
         bucket = cells[r["method"], int(r["n"])]
-        bucket[0].append(float(r["sample_s"]))
-        bucket[1].append(float(r["rel_rmse"]))
-        bucket[2].append(float(r["ssim"]))
+        for key in columns:
+            if r.get(key):
+                bucket[key].append(float(r[key]))
     lines = [f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, "
              f"torch {torch.__version__}, {'CUDA ' + torch.cuda.get_device_name() if torch.cuda.is_available() else 'CPU'}",
-             f"{'method':<13}{'N':>5}{'sample s':>11}{'rel RMSE':>11}{'SSIM':>9}"]
-    for (method, n), (t, e, s) in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1])):
-        lines.append(f"{method:<13}{n:>5}{np.mean(t):>11.4f}{np.mean(e):>11.4f}{np.mean(s):>9.4f}")
+             f"{'method':<13}{'N':>5}{'sample s':>11}{'rel RMSE':>11}{'SSIM':>9}{'light diff':>12}{'light cos20':>12}"]
+    for (method, n), c in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+        digits = {"sample_s": 4, "rel_rmse": 4, "ssim": 5, "lighting_diffuse": 5, "lighting_cos20": 5}
+        mean = {key: f"{np.mean(c[key]):.{digits[key]}f}" if c[key] else "-" for key in columns}
+        lines.append(f"{method:<13}{n:>5}{mean['sample_s']:>11}{mean['rel_rmse']:>11}{mean['ssim']:>9}"
+                     f"{mean['lighting_diffuse']:>12}{mean['lighting_cos20']:>12}")
     return "\n".join(lines)
 
 
@@ -103,7 +107,7 @@ def run(args) -> int:
         frames += sweep_frames("samples", maps, unit_args)[0]
     settings = SequenceSettings(scene=args.scene, n=counts[0], methods=methods, width=args.width, height=args.height,
                                 gt_resolution=parse_gt_resolution(args.gt_resolution),
-                                jod=not args.no_jod, x_column="n", temporal=False,
+                                jod=not args.no_jod, x_column="n", temporal=False, lighting_error=True,
                                 # Time the whole sampler at every N: no reuse of tmms's segmentation.
                                 sampler_params={"tmms": {"cache": False}})
     job = SequenceRun(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)

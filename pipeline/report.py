@@ -28,6 +28,8 @@ from .errors import EnvstrataError
 #: Metric columns, their labels, and whether larger is better.
 METRICS = (("ssim", "SSIM", True), ("rmse", "RMSE", False), ("rel_rmse", "relative RMSE", False),
            ("jod", "JOD (ColorVideoVDP)", True), ("flicker", "flicker (relative)", False),
+           ("lighting_diffuse", "lighting error, diffuse (exact)", False),
+           ("lighting_cos20", "lighting error, cos^20 (exact)", False),
            ("sample_s", "sampling time (s)", False))
 
 
@@ -60,16 +62,18 @@ def _img(data: str, alt: str) -> str:
 
 
 def summary_table(rows: list[dict], methods: list[str]) -> str:
-    """Mean ± sample standard deviation of each metric per method; best in bold, second best in italics."""
-    head = "".join(f"<th>{label}</th>" for key, label, _ in METRICS)
+    """Mean ± sample standard deviation of each metric per method; best in bold, second best in italics.
+    Metrics no row has (e.g. the lighting error outside ``bench``) get no column."""
+    shown = [m for m in METRICS if m[0] in ("ssim", "rmse", "rel_rmse") or any(_value(r, m[0]) is not None for r in rows)]
+    head = "".join(f"<th>{label}</th>" for key, label, _ in shown)
     stats = {}
-    for key, _, _ in METRICS:
+    for key, _, _ in shown:
         for method in methods:
             values = [v for r in rows if r["method"] == method and (v := _value(r, key)) is not None]
             spread = float(np.std(values, ddof=1)) if len(values) > 1 else None
             stats[key, method] = (float(np.mean(values)), spread) if values else None
     ranks = {}
-    for key, _, larger in METRICS:
+    for key, _, larger in shown:
         present = [m for m in methods if stats[key, m] is not None]
         ordered = sorted(present, key=lambda m: stats[key, m][0], reverse=larger)
         for place, method in enumerate(ordered[:2]):
@@ -77,7 +81,7 @@ def summary_table(rows: list[dict], methods: list[str]) -> str:
     body = []
     for method in methods:
         cells = []
-        for key, _, _ in METRICS:
+        for key, _, _ in shown:
             stat = stats[key, method]
             if stat is None:
                 cells.append("<td>–</td>")
@@ -354,6 +358,10 @@ def write_report(folder: str | Path, title: str | None = None) -> Path:
         if pareto:
             parts.append("<h2>Error against time</h2><p>Each point is one light count (labelled), averaged over "
                          "the maps; lower left is better. Dashed: Monte Carlo importance sampling.</p>" + pareto)
+        exact = pareto_plot(rows, methods, error="lighting_diffuse")
+        if exact:
+            parts.append("<p>The same against the exact, renderer-free lighting error (diffuse irradiance for 256 "
+                         "normals from every pixel of the map against the lights').</p>" + exact)
     grid = image_grid(renders, frames)
     if grid:
         parts.append("<h2>Renderings and SSIM maps</h2>" + grid)

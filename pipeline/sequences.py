@@ -98,6 +98,9 @@ class SequenceSettings:
     #: A frame whose max |difference| to the previous frame is at most this fraction of the
     #: previous frame's max radiance counts as unchanged (0: bit-identical only).
     unchanged_tolerance: float = 0.0
+    #: Also score every method's lights with the renderer-free, exact
+    #: :func:`pipeline.metrics.lighting_error` (columns ``lighting_diffuse``, ``lighting_cos20``).
+    lighting_error: bool = False
 
     def to_json(self) -> dict:
         data = asdict(self)
@@ -274,6 +277,11 @@ def _process(spec: UnitSpec, items: list, chained: dict) -> list[FrameResult]:
     return out
 
 
+#: Lobes of the lighting-error columns (diffuse, a Phong-like cos^20) and their names.
+LIGHTING_LOBES = (1, 20)
+LIGHTING_COLUMNS = ("lighting_diffuse", "lighting_cos20")
+
+
 def _runs(settings: SequenceSettings, method: str) -> int:
     return settings.runs if get_sampler(method).randomised else 1
 
@@ -301,12 +309,18 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
     }
     if s.jod:
         scores["jod"] = metrics.jod(ours, reference, mask)
+    if s.lighting_error:  # the exact reference: every pixel of the frame at its full resolution
+        lighting = metrics.lighting_reference(radiance, lobes=LIGHTING_LOBES)
+        scores.update({key: torch.tensor([metrics.lighting_error(lights[m][r], radiance, lobes=LIGHTING_LOBES,
+                                                                 reference=lighting)[e] for m, r in flat])
+                       for key, e in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)})
     rows = []
     firsts = [flat.index((m, 0)) for m in s.methods]  # the seed-`seed` run of each method
     for method in s.methods:
         picks = [k for k, (m, _) in enumerate(flat) if m == method]
         row = {"frame": frame.name, "method": method, "n": len(lights[method][0])}
-        for key, fmt in (("ssim", ".6f"), ("rmse", ".6g"), ("rel_rmse", ".6g"), ("jod", ".4f")):
+        for key, fmt in (("ssim", ".6f"), ("rmse", ".6g"), ("rel_rmse", ".6g"), ("jod", ".4f"),
+                         *((key, ".6g") for key in LIGHTING_COLUMNS if key in scores)):
             row[key] = format(float(scores[key][picks].mean()), fmt) if key in scores else ""
         row["sample_s"] = f"{sum(ls.timing_s.get('total', 0.0) for ls in lights[method]) / len(picks):.4f}"
         row["render_s"] = f"{render_s:.4f}"

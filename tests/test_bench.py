@@ -44,3 +44,28 @@ def test_an_unknown_method_fails_before_any_map_is_loaded(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "nosuch" in err and "missing.exr" not in err
     assert not (tmp_path / "b").exists()
+
+
+def test_bench_scores_every_row_with_the_exact_lighting_error(tmp_path, capsys):
+    import csv
+
+    from pipeline import lights as lights_io
+    from pipeline.metrics import lighting_error
+    from pipeline.synthetic import sky_with_sun
+
+    assert main(["bench", "synthetic:sky:16", "-n", "4,8", "--methods", "median_cut,mcis", "--scene", "ball",
+                 "--width", "8", "--height", "8", "--gt-resolution", "16x8", "--no-jod", "--no-progress",
+                 "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")]) == 0
+    assert "light diff" in capsys.readouterr().out
+    rows = list(csv.DictReader(open(tmp_path / "b" / "metrics.csv")))
+    means = {}
+    for row in rows:
+        means.setdefault(row["method"], []).append(float(row["lighting_diffuse"]))
+        assert float(row["lighting_cos20"]) > 0
+    assert all(e[1] < e[0] for e in means.values())  # 8 lights beat 4
+    # the column is lighting_error of the stored lights against the full-resolution map
+    row = next(r for r in rows if r["method"] == "median_cut")
+    stored = lights_io.LightSet.from_json(tmp_path / "b" / "lights" / "median_cut" / f"{row['frame']}.json")
+    ours = lighting_error(stored, sky_with_sun(16), lobes=(1,))[1]
+    assert abs(ours - float(row["lighting_diffuse"])) <= 1e-5 * ours
+    assert 'alt="error against sampling time"' in (tmp_path / "b" / "report.html").read_text()
