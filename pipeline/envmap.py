@@ -16,6 +16,7 @@ Functions take plain tensors and work on whatever device the tensor lives on.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 from dataclasses import dataclass, field
@@ -79,9 +80,24 @@ def directions_to_pixels(d: torch.Tensor, height: int, width: int) -> tuple[torc
 
 
 def directions(height: int, width: int, device=None, dtype=torch.float32) -> torch.Tensor:
-    """Unit direction of every pixel centre, shape (H, W, 3)."""
+    """Unit direction of every pixel centre, shape (H, W, 3) (a fresh tensor: callers may write to it)."""
+    if height * width <= _CACHED_DIRECTIONS_MAX:  # samplers ask for the same grid several times a frame
+        return _cached_directions(height, width, torch.device(device or "cpu"), dtype).clone()
+    return _directions(height, width, device, dtype)
+
+
+#: Largest map (pixels) whose direction grid is kept (4 grids of 1024×1024 float64: 100 MB).
+_CACHED_DIRECTIONS_MAX = 1 << 20
+
+
+def _directions(height: int, width: int, device, dtype) -> torch.Tensor:
     theta, phi = pixel_angles(height, width, device=device)
     return angles_to_directions(theta[:, None], phi[None, :]).to(dtype)
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_directions(height: int, width: int, device: torch.device, dtype) -> torch.Tensor:
+    return _directions(height, width, device, dtype)
 
 
 def row_solid_angles(height: int, width: int, device=None) -> torch.Tensor:

@@ -315,7 +315,7 @@ def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str
     """
     if placement not in ("centre", "energy"):
         raise EnvstrataError(f"light placement must be 'centre' or 'energy', got {placement!r}")
-    from .envmap import directions, directions_to_pixels, luminance, row_solid_angles
+    from .envmap import directions, luminance, row_solid_angles
 
     _, h, w = radiance.shape
     device = radiance.device
@@ -324,6 +324,27 @@ def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str
     omega = row_solid_angles(h, w, device=device)[:, None].expand(h, w).reshape(-1)
     power = stratum_power(radiance, flat, n)
     dirs = directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
+    if placement == "centre":
+        return LightSet(_geometric_centres(radiance, flat, dirs, omega, n), power, labels.to(torch.int32).reshape(h, w),
+                        method=method, width=w, height=h)
+    lum = luminance(radiance.double()).reshape(-1) * omega
+    weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
+    total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
+    length = weighted.norm(dim=1, keepdim=True)
+    usable = (length[:, 0] > 1e-9 * total) & (total > 0)
+    centre = weighted / length.clamp_min(1e-300)
+    if not usable.all():  # black strata (or a vanishing mean) fall back to the geometric centre
+        centre = torch.where(usable[:, None], centre, _geometric_centres(radiance, flat, dirs, omega, n))
+    return LightSet(centre, power, labels.to(torch.int32).reshape(h, w), method=method, width=w, height=h)
+
+
+def _geometric_centres(radiance: torch.Tensor, flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor,
+                       n: int) -> torch.Tensor:
+    """(n, 3) placement="centre" directions of the strata ``flat`` (H·W,) of a (3, H, W) map."""
+    from .envmap import directions_to_pixels, luminance
+
+    _, h, w = radiance.shape
+    device = radiance.device
     mean = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * omega[:, None])
     norm = mean.norm(dim=1, keepdim=True)
     degenerate = norm[:, 0] < 1e-9
@@ -345,14 +366,7 @@ def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str
         hit = torch.nonzero(score == best[flat])[:, 0]
         pick = torch.full((n,), h * w, dtype=torch.int64, device=device).scatter_reduce(0, flat[hit], hit, "amin")
         centre = torch.where(outside[:, None], dirs[pick.clamp_max(h * w - 1)], centre)
-    if placement == "energy":
-        lum = luminance(radiance.double()).reshape(-1) * omega
-        weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
-        total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
-        length = weighted.norm(dim=1, keepdim=True)
-        usable = (length[:, 0] > 1e-9 * total) & (total > 0)
-        centre = torch.where(usable[:, None], weighted / length.clamp_min(1e-300), centre)
-    return LightSet(centre, power, labels.to(torch.int32).reshape(h, w), method=method, width=w, height=h)
+    return centre
 
 
 def write_npz(lights: LightSet, path: str | os.PathLike) -> None:
