@@ -180,7 +180,7 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
     spec_norm = ks * (shininess + 2.0) / (2.0 * wp.pi)
     nd = wp.vec3d(wp.float64(n[0]), wp.float64(n[1]), wp.float64(n[2]))
     vd = wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(v[2]))
-    nv = wp.dot(nd, vd)
+    md = wp.float64(2.0) * wp.dot(nd, vd) * nd - vd  # the mirror direction, in float64
     row = int(0)
     if job != COUNT:
         row = int(row_first[i])
@@ -269,14 +269,12 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
                     lit[i * light_dir.shape[0] + k] = wp.uint8(1)
                 e = light_pow[k]
                 ed = wp.vec3d(wp.float64(e[0]), wp.float64(e[1]), wp.float64(e[2]))
-                if lobe:  # in float64: r·v^ns magnifies rounding in r·v ns times
-                    wd = wp.vec3d(wp.float64(w[0]), wp.float64(w[1]), wp.float64(w[2]))
-                    cos_nd = wp.dot(nd, wd)
-                    rv = wp.float64(2.0) * cos_nd * nv - wp.dot(wd, vd)
+                if lobe:  # r·v = ω·mirror in float64: r·v^ns magnifies its rounding ns times
+                    rv = wp.float64(w[0]) * md[0] + wp.float64(w[1]) * md[1] + wp.float64(w[2]) * md[2]
                     fd = wp.float64(diffuse)
                     if rv > wp.float64(0.0):
                         fd = fd + wp.float64(spec_norm) * power(rv, shininess, whole_shininess)
-                    acc = acc + ed * (fd * cos_nd)
+                    acc = acc + ed * (fd * wp.float64(cos_n))
                 else:
                     acc = acc + ed * wp.float64(diffuse * cos_n)
             if occluded:
