@@ -352,8 +352,30 @@ _PACKET_SNIPPET = r"""
         const float along = (cone[0] * cx + cone[1] * cy + cone[2] * cz) / d;
         return along < cone_cos * cos_b - cone[3] * sin_b;
     };
+    // Whether some ray of the cone might hit a triangle (vertices absolute): not when the origin
+    // lies clearly on one side of its plane and every ray of the cone moves away from it, nor
+    // when the triangle's box is outside the cone.
+    auto reachable = [&](const float* t) -> bool {
+        const vec3 a = vec3(t[0], t[1], t[2]) - start;
+        const vec3 b = vec3(t[3], t[4], t[5]) - start;
+        const vec3 c = vec3(t[6], t[7], t[8]) - start;
+        const vec3 n = wp::cross(b - a, c - a);
+        const float nn = wp::length(n);
+        if (nn > 0.0f) {
+            const float h = -wp::dot(n, a);  // |n| x the origin's height above the plane
+            const float guard = 1.0e-5f * nn * (wp::length(a) + wp::length(b - a) + wp::length(c - a));
+            const float along = (cone[0] * n[0] + cone[1] * n[1] + cone[2] * n[2]) / nn;
+            if (h > guard && along >= cone[3] + 1.0e-6f)
+                return false;
+            if (h < -guard && along <= -cone[3] - 1.0e-6f)
+                return false;
+        }
+        return !outside_cone(ES_MIN(ES_MIN(a[0], b[0]), c[0]), ES_MIN(ES_MIN(a[1], b[1]), c[1]),
+                             ES_MIN(ES_MIN(a[2], b[2]), c[2]), ES_MAX(ES_MAX(a[0], b[0]), c[0]),
+                             ES_MAX(ES_MAX(a[1], b[1]), c[1]), ES_MAX(ES_MAX(a[2], b[2]), c[2]));
+    };
     if (cone_cos >= -1.0f) {
-        // No ray at all when the cone reaches no leaf that holds a triangle.
+        // No ray at all when the cone reaches no triangle (see reachable) in the BVH.
         bool reach = false;
         int sp = 0;
         int node = 0;
@@ -368,10 +390,15 @@ _PACKET_SNIPPET = r"""
                 if (outside_cone(b[0] - ox, b[1] - oy, b[2] - oz, b[3] - ox, b[4] - oy, b[5] - oz))
                     continue;
                 const int ref = __float_as_int(nd[12 + c]);
-                if (ref < 0)
-                    reach = ((-1 - ref) & 15) > 0;
-                else
+                if (ref < 0) {
+                    const int code = -1 - ref;
+                    const float* tri = tri_data + (code >> 4) * 9;
+                    const float* tri_end = tri + (code & 15) * 9;
+                    for (; tri < tri_end && !reach; tri += 9)
+                        reach = reachable(tri);
+                } else {
                     next[count++] = ref;
+                }
             }
             if (reach)
                 break;
