@@ -38,7 +38,7 @@ and a free region), so a region's flag is "any of its pixels is frozen".
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -79,6 +79,14 @@ class PixelData:
     dirs: np.ndarray
     height: int
     width: int
+    #: (H·W,) int64 all −1 between uses: a pixel → local index table, kept so that each
+    #: split of a small region costs O(its pixels), not O(map) (see :func:`_pieces`).
+    _local: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    def local_index(self) -> np.ndarray:
+        if self._local is None:
+            self._local = np.full(self.height * self.width, -1, np.int64)
+        return self._local
 
     @classmethod
     def from_radiance(cls, radiance: torch.Tensor) -> "PixelData":
@@ -262,19 +270,22 @@ def _pieces(pixels: np.ndarray, cell: np.ndarray, pix: PixelData) -> np.ndarray:
     id of each. Returns a piece id 0..P−1 per pixel, in order of each piece's first
     pixel in ``pixels``."""
     h, w = pix.height, pix.width
-    local = np.full(h * w, -1, np.int64)
+    local = pix.local_index()
     local[pixels] = np.arange(len(pixels))
-    row, col = pixels // w, pixels % w
-    right = row * w + (col + 1) % w
-    down = np.where(row + 1 < h, pixels + w, -1)
-    src, dst = [], []
-    for nb in (right, down):
-        ok = nb >= 0
-        ln = np.where(ok, local[np.where(ok, nb, 0)], -1)
-        ok &= ln >= 0
-        ok[ok] = cell[ok] == cell[ln[ok]]
-        src.append(np.nonzero(ok)[0])
-        dst.append(ln[ok])
+    try:
+        row, col = pixels // w, pixels % w
+        right = row * w + (col + 1) % w
+        down = np.where(row + 1 < h, pixels + w, -1)
+        src, dst = [], []
+        for nb in (right, down):
+            ok = nb >= 0
+            ln = np.where(ok, local[np.where(ok, nb, 0)], -1)
+            ok &= ln >= 0
+            ok[ok] = cell[ok] == cell[ln[ok]]
+            src.append(np.nonzero(ok)[0])
+            dst.append(ln[ok])
+    finally:
+        local[pixels] = -1
     _, comp = components(np.concatenate(src), np.concatenate(dst), len(pixels))
     return comp.astype(np.int64)
 
