@@ -1,8 +1,9 @@
 """Benchmark of the paper's sampler (tmms) on the 1024×512 Poly Haven maps, N = 300.
 
-Prints per-stage times (tone map, mean-shift, prune, split, merge, lights) and the total
-per map, the scaling with resolution (512×256, 1024×512, 2048×1024: the 1k map
-power-preservingly downsampled ×2, as is, and nearest-neighbour upsampled ×2), and, as a
+Prints per-stage times (tone map, mean-shift, prune, split, merge, lights), the total and
+the mean-shift segment count before pruning per map, the scaling with resolution (512×256,
+1024×512, 2048×1024: the 1k map power-preservingly downsampled ×2, as is, and
+nearest-neighbour upsampled ×2), and, as a
 peer for the filtering stage, OpenCV's ``pyrMeanShiftFiltering`` on the same 8-bit
 tone-mapped input (opencv-python-headless, a benchmark-only dependency).
 
@@ -26,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline import data, io  # noqa: E402
 from pipeline.envmap import downsample  # noqa: E402
+from pipeline.meanshift import DEFAULT_H_R, DEFAULT_H_S, mean_shift_segments  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 from pipeline.samplers.tmms import clear_cache  # noqa: E402
 from pipeline.tonemap import tone_map  # noqa: E402
@@ -79,17 +81,19 @@ def main() -> int:
 
     sample(sky_with_sun(64), 40)  # compile / load every warp kernel before timing
     print(f"\ntmms, N = {args.n}, 1024x512 (seconds, best of {args.repeat})")
-    print(f"{'map':28s}" + "".join(f"{s:>10s}" for s in STAGES) + f"{'total':>10s}{'cpu':>10s}{'opencv':>10s}")
+    print(f"{'map':28s}" + "".join(f"{s:>10s}" for s in STAGES) + f"{'total':>10s}{'cpu':>10s}{'opencv':>10s}"
+          f"{'segments':>10s}")
     totals = []
     for name in names:
         x = io.load(data.resolve(name))
         t = best_of(x, args.n, args.repeat)
         # OpenCV's spatial/colour window radii on the 8-bit scale: 3σ of our h_s, h_r defaults
-        cv = opencv_peer(x, sp=3 * 3.0, sr=3 * 0.06 * 255, repeat=args.repeat)
+        cv = opencv_peer(x, sp=3 * DEFAULT_H_S, sr=3 * DEFAULT_H_R * 255, repeat=args.repeat)
+        segments = int(mean_shift_segments(tone_map(x))[0].max()) + 1  # before pruning (untimed)
         totals.append(t["total"])
         print(f"{name:28s}" + "".join(f"{t[s]:10.3f}" for s in STAGES) + f"{t['total']:10.3f}{t['cpu']:10.3f}"
-              + (f"{cv:10.3f}" if cv is not None else f"{'n/a':>10s}"))
-    print(f"median total {statistics.median(totals):.3f} s, max {max(totals):.3f} s (target <= 1.5 s); "
+              + (f"{cv:10.3f}" if cv is not None else f"{'n/a':>10s}") + f"{segments:10d}")
+    print(f"median total {statistics.median(totals):.3f} s, max {max(totals):.3f} s (target <= 0.8 s, goal 0.5 s); "
           f"load average now {os.getloadavg()[0]:.2f} (other processes inflate wall times)")
 
     print(f"\nscaling on {names[0]} (N = {args.n})")
