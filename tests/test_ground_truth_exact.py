@@ -84,13 +84,15 @@ CASES = [  # scene, view, material, map, image size, block, group
     ("ball", 0, "phong", "sky", 16, 4, 2),
     ("girl", 0, Material(ks=0.3, ns=100.0), "sky", 20, 8, 8),  # Table 1: negligible lobes are skipped
     ("tableset", 1, Material(ks=0.9, ns=7.5), "studio", 18, 4, 2),  # not a whole shininess: pow
+    ("girl", 0, "phong", "odd", 16, 8, 8),  # a 36x18 map: blocks cut short at the map's edges
 ]
 
 
 @pytest.mark.parametrize("name,view,mat_name,map_name,size,block,group", CASES)
 def test_exact_ground_truth_matches_brute_force(name, view, mat_name, map_name, size, block, group):
     scene = get_scene(name)
-    env = sky_with_sun(32, sun_elevation=35.0) if map_name == "sky" else studio(32)
+    env = {"sky": lambda: sky_with_sun(32, sun_elevation=35.0), "studio": lambda: studio(32),
+           "odd": lambda: torch.nn.functional.interpolate(sky_with_sun(32)[None], size=(18, 36))[0]}[map_name]()
     mat = material(mat_name) if isinstance(mat_name, str) else mat_name
     camera = view_camera(scene, view)
     visibility_store.forget()
