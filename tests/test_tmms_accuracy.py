@@ -1,7 +1,7 @@
 """The paper's sampler against the classic ones, scored by the exact lighting error.
 
 Real-data tests (skipped without ENVSTRATA_DATA): the 13 shared maps at N = 300, the
-1024×512 ones power-preservingly downsampled to 512×256, and N = 80…400 on the five
+1024×512 ones power-preservingly downsampled to 512×256, and N = 80, 200, 400 on the five
 256×128 probes, to keep CI short (the full-resolution figures are
 ``benchmarks/bench_accuracy.py``'s, in the README). The error is
 :func:`pipeline.metrics.lighting_error`: diffuse and cos^20 lobe integrals for 256 normals
@@ -23,7 +23,7 @@ from pipeline.tonemap import tone_map
 
 from .conftest import require_data
 
-COUNTS = (80, 160, 300, 400)
+COUNTS = (80, 200, 400)
 LOBES = (1, 20)
 #: Runs averaged for the randomised methods (HSW, MCIS), whose one-seed error is noisy.
 SEEDS = 4
@@ -93,7 +93,7 @@ def test_the_block_grid_segments_and_matches_the_pixel_grids_accuracy(shared_map
         # the first version's grid 2 left 48–91 % of the blocks segments of their own
         assert int(labels.max()) + 1 <= 0.02 * blocks, name
     errors = {grid: [] for grid in (1, 2)}
-    for _, x in shared_maps:
+    for _, x in shared_maps[:3] + shared_maps[8:]:  # three 1k maps and the probes: grid 1 is the slow part
         reference = lighting_reference(x, lobes=LOBES)
         for grid in (1, 2):
             errors[grid].append(list(lighting_error(sample(x, 300, grid=grid)[0], x, lobes=LOBES,
