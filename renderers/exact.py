@@ -141,6 +141,10 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
                  [cones, cones_cos], wdev)
     power = blocks.power(light_map)
     sums = blocks.block_sums(power)
+    super_of_block = torch.repeat_interleave(torch.arange(blocks.super_first.shape[0] - 1, device=device),
+                                             torch.diff(blocks.super_first.long()))
+    super_sums = torch.zeros(len(blocks.super_first) - 1, 3, 3, dtype=torch.float64, device=device)
+    super_sums = super_sums.index_add_(0, super_of_block, sums).contiguous()
     dummy = wp.zeros(16, dtype=float, device=wdev)
     order = torch.arange(blocks.directions.shape[0], dtype=torch.int32, device=device)
     nodes, triangles = (geo.bvh_nodes, geo.bvh_triangles) if shadows else (dummy, dummy)
@@ -150,7 +154,8 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
               _vec3(blocks.directions), _vec3(power.float()), wp.from_torch(order), wp.from_torch(blocks.block_first),
               wp.from_torch(blocks.super_first), wp.from_torch(blocks.block_cone, dtype=wp.vec4),
               wp.from_torch(blocks.block_cos), wp.from_torch(blocks.super_cone, dtype=wp.vec4),
-              wp.from_torch(blocks.super_cos), wp.from_torch(sums, dtype=wp.mat33d), 1 if scene.ground else 0,
+              wp.from_torch(blocks.super_cos), wp.from_torch(sums, dtype=wp.mat33d),
+              wp.from_torch(super_sums, dtype=wp.mat33d), 1 if scene.ground else 0,
               float(scene.ground_extent), 1 if shadows else 0, float(material.kd), float(material.ks),
               float(material.ns), _whole(material.ns), float(geo.offset)]
     counts = [torch.zeros(n_pix, dtype=torch.int32, device=device) for _ in range(3)]

@@ -13,9 +13,9 @@ over superblocks, then their blocks (:mod:`renderers.map_blocks`) decides per bl
 
 :func:`walk` does one of three jobs over the same decisions, so that the rows of bits
 line up: count the occluded blocks (and the rays they need), cast their rays, or shade.
-Shading adds each block's lights in float64: an open block wholly above both horizons of
-a diffuse point (no Phong lobe inside it) adds its precomputed Σ E_k ω_kᵀ · n at once;
-any other block adds its lights one by one with the terms of :func:`renderers.kernels.shade`
+Shading adds each block's lights in float64: an open block (or superblock) wholly above
+both horizons of a diffuse point (no Phong lobe inside it) adds its precomputed
+Σ E_k ω_kᵀ · n at once; any other block adds its lights one by one with the terms of :func:`renderers.kernels.shade`
 (same visibility: bit, geometric horizon, ground square).
 """
 
@@ -151,7 +151,7 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
          order: wp.array(dtype=wp.int32), block_first: wp.array(dtype=wp.int32),
          super_first: wp.array(dtype=wp.int32), block_cone: wp.array(dtype=wp.vec4),
          block_cos: wp.array(dtype=float), super_cone: wp.array(dtype=wp.vec4), super_cos: wp.array(dtype=float),
-         block_sums: wp.array(dtype=wp.mat33d), has_ground: int, ground_extent: float, shadows: int,
+         block_sums: wp.array(dtype=wp.mat33d), super_sums: wp.array(dtype=wp.mat33d), has_ground: int, ground_extent: float, shadows: int,
          kd: float, ks: float, shininess: float, whole_shininess: int, offset: float,
          row_first: wp.array(dtype=wp.int64),
          start: int, count: int, bits: wp.array(dtype=wp.uint32), rows: wp.array(dtype=wp.int32),
@@ -204,6 +204,20 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
                 for s in range(n_spheres):
                     if cones_meet(sc, super_cos[sb], cones[first_cone + s], cones_cos[first_cone + s]):
                         mask = mask | (wp.uint64(1) << wp.uint64(s))
+        if mask == wp.uint64(0) and not s_dark and job != EXPAND and all_above(sc, g) and all_above(sc, n):
+            # No occluder, both horizons below: the superblock is one open block.
+            if job == COUNT:
+                n_brute += block_first[super_first[sb + 1]] - block_first[super_first[sb]]
+                continue
+            if job == TRACE:
+                continue
+            s_lobe = specular and not all_below(sc, mirror)
+            if s_lobe:
+                s_lobe = not lobe_negligible(sc, super_cos[sb], mirror, diffuse, spec_norm, shininess)
+            s_ground = ground and o[1] > 0.0 and not all_above(sc, wp.vec3(0.0, 1.0, 0.0))
+            if not s_lobe and not s_ground:
+                acc = acc + wp.float64(diffuse) * (super_sums[sb] * nd)
+                continue
         for b in range(super_first[sb], super_first[sb + 1]):
             bc = block_cone[b]
             if all_below(bc, g) or all_below(bc, n):
