@@ -15,9 +15,9 @@ import sys
 from pipeline.errors import EnvstrataError
 
 #: Subcommand modules under ``cli/``, in the order ``--help`` lists them.
-SUBCOMMANDS = ("info", "methods", "sample", "render", "sequence", "sweep", "bench", "report")
+SUBCOMMANDS = ("info", "methods", "sample", "render", "sequence", "sweep", "bench", "paper", "report")
 #: Subcommands that run warp kernels: warp is initialised quietly before they start.
-WARP_COMMANDS = ("sample", "render", "sequence", "sweep", "bench")
+WARP_COMMANDS = ("sample", "render", "sequence", "sweep", "bench", "paper")
 
 
 def version() -> str:
@@ -43,6 +43,7 @@ EXAMPLES = {
     "sequence": "envstrata sequence frames/ --scene girl -n 300 --out results/",
     "sweep": "envstrata sweep rotation grace --out rot/",
     "bench": "envstrata bench synthetic:sky:128 -n 80,160 --methods tmms,median_cut --out bench/",
+    "paper": "envstrata paper --out paper/ --quick",
     "report": "envstrata report results/",
 }
 

@@ -1,0 +1,129 @@
+"""``envstrata paper --out DIR``: the paper's Section 4, every table and figure, and a verdict on each claim.
+
+Each experiment (``pipeline.paper``) runs in its own sub-folder of DIR on the sweep/sequence job
+(resumable: rerun the same command and finished units are skipped; ``--only`` runs some of
+them), all sharing one ground-truth cache (default ``DIR/gt_cache``). Then the tables
+(``DIR/tables/*.csv``), figures (``DIR/figures/*.png``) and ``DIR/report.html`` are rebuilt from
+whatever has finished. ``--quick`` is a smoke run of the whole suite (minutes, provisional).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+from pipeline import data
+from pipeline.errors import EnvstrataError
+from pipeline.paper import ABLATIONS, SWEEP_METHODS, PaperConfig, default_maps, experiments
+from pipeline.paper_direct import machine, run_ablation, run_timing
+from pipeline.paper_report import build
+from pipeline.sequences import SequenceRun
+
+from .common import (INPUT_HELP, add_executor_arguments, check_image_size, executor_from_args, frame_sources,
+                     parse_gt_resolution, resolve_device)
+from .sweep import _maps
+
+log = logging.getLogger("envstrata")
+
+#: Experiment names --only accepts (sub-folders of DIR).
+EXPERIMENTS = ("materials", "rotation", "maps", "viewpoint", "samples", "sequence", "timing", "ablation")
+#: --quick's maps when --maps gives none: built-in, so the smoke run needs no data.
+QUICK_MAPS = ["synthetic:sky:32", "synthetic:studio:32"]
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("paper", help="the paper's Section 4: every table and figure, and the claims' verdicts")
+    p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
+    p.add_argument("--quick", action="store_true",
+                   help="a smoke run: 2 maps, 4 rotations, 3 views, N in {80, 300}, 32x32 renders, 32x16 GT, no JOD")
+    p.add_argument("--maps", nargs="+", metavar="MAP",
+                   help=INPUT_HELP + " (default: the shared maps of data_manifest.yaml; with --quick two built-in ones)")
+    p.add_argument("--sequence", metavar="FRAMES", help="the sequence of Fig. 12-13 (default: the built-in flame)")
+    p.add_argument("--only", help=f"comma-separated experiments to run ({', '.join(EXPERIMENTS)}); default all")
+    p.add_argument("--width", type=int, help="render width (default 256; --quick 32)")
+    p.add_argument("--height", type=int, help="render height (default 256; --quick 32)")
+    p.add_argument("--gt-resolution", help="full (every map pixel a light, the default) or WxH (--quick: 32x16)")
+    p.add_argument("--no-jod", action="store_true", help="skip ColorVideoVDP (--quick always does)")
+    p.add_argument("--device", help="cpu or cuda (default: cuda when available)")
+    p.add_argument("--cache-dir", help="the ground-truth cache all experiments share (default DIR/gt_cache)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_executor_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _config(args) -> PaperConfig:
+    config = PaperConfig.for_mode(args.quick)
+    if args.width is not None:
+        config.width = args.width
+    if args.height is not None:
+        config.height = args.height
+    check_image_size(config.width, config.height)
+    if args.gt_resolution is not None:
+        config.gt_resolution = parse_gt_resolution(args.gt_resolution)
+    if args.no_jod:
+        config.jod = False
+    if args.sequence:
+        config.sequence, config.sequence_frames = args.sequence, None
+    return config
+
+
+def _only(text: str | None) -> list[str]:
+    if text is None:
+        return list(EXPERIMENTS)
+    chosen = [t.strip() for t in text.split(",") if t.strip()]
+    unknown = [t for t in chosen if t not in EXPERIMENTS]
+    if unknown or not chosen:
+        raise EnvstrataError(f"--only {text!r}: use some of {', '.join(EXPERIMENTS)}")
+    return chosen
+
+
+def _map_lists(args) -> dict[str, list[str]]:
+    if args.maps:
+        return {key: list(args.maps) for key in ("seven", "all", "fig8", "views", "timing")}
+    if args.quick:
+        return {key: list(QUICK_MAPS) for key in ("seven", "all", "fig8", "views", "timing")}
+    return default_maps(data.names())
+
+
+def run(args) -> int:
+    started = time.perf_counter()
+    only = _only(args.only)
+    config = _config(args)
+    executor = executor_from_args(args)
+    device = resolve_device(args.device)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise EnvstrataError(f"{out}: exists and is not a folder")
+    if not out.parent.is_dir():
+        raise EnvstrataError(f"{out}: parent folder {out.parent} does not exist")
+    lists = _map_lists(args)
+    specs = list(dict.fromkeys(s for v in lists.values() for s in v))
+    pairs = dict(zip(specs, _maps(specs, sanitize=False)))  # each map loaded once
+    maps = {key: [pairs[s] for s in v] for key, v in lists.items()}
+    sequence = frame_sources(config.sequence)[:config.sequence_frames]
+    cache_dir = args.cache_dir or str(out / "gt_cache")
+    out.mkdir(exist_ok=True)
+    runs = [(e, SequenceRun(out / e.name, e.settings, device=device, cache_dir=cache_dir))
+            for e in experiments(config, maps, sequence) if e.name.split("_")[0] in only]  # settings checked first
+    with executor:
+        for experiment, job in runs:
+            log.info("%s (%s): %d unit(s)", experiment.name, experiment.paper, len(experiment.frames))
+            job.run(experiment.frames, batch_size=4 if experiment.settings.temporal else 1,
+                    progress=not args.no_progress, executor=executor)
+            if job.failed:
+                raise EnvstrataError(f"{experiment.name}: {len(job.failed)} unit(s) failed (first: {job.failed[0]}); "
+                                     f"see {job.out / 'errors.log'}")
+    if "timing" in only:
+        log.info("timing (Table 5): %d map(s)", len(maps["timing"]))
+        run_timing(out / "timing", maps["timing"], list(SWEEP_METHODS), config.n, device)
+    if "ablation" in only:
+        log.info("ablation: %d tmms variant(s) x %d map(s)", len(ABLATIONS), len(maps["all"]))
+        run_ablation(out / "ablation", maps["all"], ABLATIONS, config.n, config.seed, device)
+    note = (f"{'--quick' if config.quick else 'the full protocol'}: renders {config.width}x{config.height}, GT "
+            f"{config.gt_resolution if isinstance(config.gt_resolution, str) else '%dx%d' % config.gt_resolution}, "
+            f"N = {config.n}, {config.angles} rotations, {config.views} views, N range {config.n_range} "
+            f"({config.runs} runs), sequence {config.sequence}; maps: {', '.join(n for n, _ in maps['all'])}.")
+    report = build(out, quick=config.quick, machine=machine(), fig8_map=maps["fig8"][0][0], settings_note=note)
+    print(f"report: {report}\ntables: {out / 'tables'}\n({time.perf_counter() - started:.0f} s)")
+    return 0
