@@ -141,10 +141,7 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
                  [cones, cones_cos], wdev)
     power = blocks.power(light_map)
     sums = blocks.block_sums(power)
-    super_of_block = torch.repeat_interleave(torch.arange(blocks.super_first.shape[0] - 1, device=device),
-                                             torch.diff(blocks.super_first.long()))
-    super_sums = torch.zeros(len(blocks.super_first) - 1, 3, 3, dtype=torch.float64, device=device)
-    super_sums = super_sums.index_add_(0, super_of_block, sums).contiguous()
+    super_sums = blocks.super_sums(sums)
     dummy = wp.zeros(16, dtype=float, device=wdev)
     order = torch.arange(blocks.directions.shape[0], dtype=torch.int32, device=device)
     nodes, triangles = (geo.bvh_nodes, geo.bvh_triangles) if shadows else (dummy, dummy)

@@ -15,8 +15,8 @@ over superblocks, then their blocks (:mod:`renderers.map_blocks`) decides per bl
 line up: count the occluded blocks (and the rays they need), cast their rays, or shade.
 Shading adds each block's lights in float64: an open block (or superblock) wholly above
 both horizons of a diffuse point (no Phong lobe inside it) adds its precomputed
-Σ E_k ω_kᵀ · n at once; any other block adds its lights one by one with the terms of :func:`renderers.kernels.shade`
-(same visibility: bit, geometric horizon, ground square).
+Σ E_k ω_kᵀ · n at once; any other block adds its lights one by one with the terms of
+:func:`renderers.kernels.shade` (same visibility: bit, geometric horizon, ground square).
 """
 
 from __future__ import annotations
@@ -147,11 +147,13 @@ def lobe_negligible(cone: wp.vec4, cos_a: float, mirror: wp.vec3, diffuse: float
 def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), box_lo: wp.vec3,
          box_hi: wp.vec3, pos: wp.array(dtype=wp.vec3), ns: wp.array(dtype=wp.vec3), ng: wp.array(dtype=wp.vec3),
          view: wp.array(dtype=wp.vec3), own_group: wp.array(dtype=wp.int32), cones: wp.array(dtype=wp.vec4),
-         cones_cos: wp.array(dtype=float), n_spheres: int, light_dir: wp.array(dtype=wp.vec3), light_pow: wp.array(dtype=wp.vec3),
+         cones_cos: wp.array(dtype=float), n_spheres: int, light_dir: wp.array(dtype=wp.vec3),
+         light_pow: wp.array(dtype=wp.vec3),
          order: wp.array(dtype=wp.int32), block_first: wp.array(dtype=wp.int32),
          super_first: wp.array(dtype=wp.int32), block_cone: wp.array(dtype=wp.vec4),
          block_cos: wp.array(dtype=float), super_cone: wp.array(dtype=wp.vec4), super_cos: wp.array(dtype=float),
-         block_sums: wp.array(dtype=wp.mat33d), super_sums: wp.array(dtype=wp.mat33d), has_ground: int, ground_extent: float, shadows: int,
+         block_sums: wp.array(dtype=wp.mat33d), super_sums: wp.array(dtype=wp.mat33d), has_ground: int,
+         ground_extent: float, shadows: int,
          kd: float, ks: float, shininess: float, whole_shininess: int, offset: float,
          row_first: wp.array(dtype=wp.int64),
          start: int, count: int, bits: wp.array(dtype=wp.uint32), rows: wp.array(dtype=wp.int32),

@@ -4,9 +4,9 @@
 map is a directional light, rendered exactly and fast by :mod:`renderers.exact`, whose
 shadow rays are kept per view, in memory and on disk beside these results. A
 resolution (W, H) instead downsamples the map power-preservingly and renders every pixel
-of that as a light (:func:`pipeline.lights.pixel_lights`) with the ordinary ray caster. The ambient term and the background always come
-from the full-resolution (rotated) map, so a ground truth and any sampler's render of
-the same map share the same A.
+of that as a light (:func:`pipeline.lights.pixel_lights`) with the ordinary ray caster.
+The ambient term and the background always come from the full-resolution (rotated) map,
+so a ground truth and any sampler's render of the same map share the same A.
 
 Results are cached as ``.npz`` files under ``cache_dir`` (default
 ``$ENVSTRATA_CACHE/gt`` or ``~/.cache/envstrata/gt``), keyed by scene geometry, view,

@@ -78,6 +78,14 @@ class MapBlocks:
         return out.index_add_(0, self.block_of.to(power.device), terms).contiguous()
 
 
+    def super_sums(self, block_sums: torch.Tensor) -> torch.Tensor:
+        """(S, 3, 3) float64: :meth:`block_sums` added up over each superblock."""
+        counts = torch.diff(self.super_first.long()).to(block_sums.device)
+        owner = torch.repeat_interleave(torch.arange(len(counts), device=block_sums.device), counts)
+        out = torch.zeros(len(counts), 3, 3, dtype=torch.float64, device=block_sums.device)
+        return out.index_add_(0, owner, block_sums).contiguous()
+
+
 def _cones(dirs: torch.Tensor, member: torch.Tensor, count: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Bounding cone of the unit ``dirs`` of each of ``count`` sets: (count, 4) axis + sin, (count,) cos."""
     d = dirs.double()
