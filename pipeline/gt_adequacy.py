@@ -56,11 +56,16 @@ def gt_error(scene, radiance: torch.Tensor, resolution, **kwargs) -> float | Non
     half = half_resolution(resolution, radiance.shape)
     if half is None:
         return None
+    from renderers.ground_truth import default_cache_dir
+
     gt, mask = renderers.ground_truth(scene, radiance, resolution=resolution, **kwargs)
+    # The coarser GTs are cached in a folder of their own: the run's GT cache keeps one entry per unit.
+    base = kwargs.get("cache_dir")
+    coarse_kw = dict(kwargs, cache_dir=(Path(base) if base is not None else default_cache_dir()) / "half")
     if resolution == "full":
-        coarse, _ = renderers.ground_truth(scene, downsample(radiance, 2), resolution="full", **kwargs)
+        coarse, _ = renderers.ground_truth(scene, downsample(radiance, 2), resolution="full", **coarse_kw)
     else:
-        coarse, _ = renderers.ground_truth(scene, radiance, resolution=half, **kwargs)
+        coarse, _ = renderers.ground_truth(scene, radiance, resolution=half, **coarse_kw)
     if not mask.any():
         return None
     return float(relative_rmse(coarse.permute(2, 0, 1)[None], gt.permute(2, 0, 1), mask)[0])
