@@ -31,12 +31,17 @@ TABLES = {
     "fig10_viewpoints": "Fig. 10: metrics per view, girl / tableset / tree",
     "fig11_samples": "Fig. 11: metrics against the sample number, three scenes",
     "fig12_sequence": "Fig. 12: metrics per frame of the sequence (girl)",
+    "fig12_summary": "Fig. 12: per method, mean and variance over the frames (flicker too), rank",
     "table5_timing": "Table 5: seconds to sample 300 lights, median over the maps, beside the paper's",
     "ablation_tmms": "Ablation: tmms variants, exact lighting error, mean over the Table 4 maps",
     "ablation_tmms_per_map": "Ablation: every (variant, map)",
     "noise": "Noise: the best-worst spread of each metric against its spread over rotations / views",
     "claims": "Claims: the verdicts",
 }
+
+
+#: Tables whose rows the page does not repeat (their figures or summaries show them).
+LINK_ONLY = ("fig8_rotation_curves", "fig10_viewpoints", "fig11_samples", "fig12_sequence", "ablation_tmms_per_map")
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
@@ -146,7 +151,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         for name in names:
             if name in tables:
                 write_csv(tables_dir / f"{name}.csv", tables[name])
-                parts.append(_link(name) + html_table(tables[name]))
+                parts.append(_link(name) + ("" if name in LINK_ONLY else html_table(tables[name])))
         sections.append("".join(parts + body) if any(n in tables for n in names) or body else
                         "".join(parts) + "<p><i>Not run yet.</i></p>")
 
@@ -211,6 +216,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
     body = []
     if rows:
         tables["fig12_sequence"] = T.curves(rows, ("frame",))
+        tables["fig12_summary"] = [{k: v for k, v in r.items() if k != "_all"} for r in T.aggregate(rows, "_all")]
         sources["sequence"] = ("fig12_sequence.csv: rank per frame averaged", T.cell_ranks(rows, ("frame",)))
         body += _figures(rows, "", figures_dir / "fig12", "Fig. 12")
         frames = list(dict.fromkeys(r["frame"] for r in rows))
@@ -218,7 +224,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         if grid:
             body.append("<h3>Fig. 13: three frames, renders and SSIM maps</h3>"
                         + _save_figure(grid, figures_dir / "fig13_sequence_frames.png"))
-    section("Fig. 12, Fig. 13 — the environment sequence (girl)", ["fig12_sequence"], body)
+    section("Fig. 12, Fig. 13 — the environment sequence (girl)", ["fig12_summary", "fig12_sequence"], body)
 
     # Table 5 and the ablation (renderer-free).
     timing = gather(out / "timing", _map_names(out / "timing"))

@@ -17,8 +17,9 @@ from .paper import PAPER_METHODS, PAPER_TABLE3, PAPER_TABLE4_AVERAGE_RANK, PAPER
 from .report import METRICS
 
 LARGER_IS_BETTER = {key: larger for key, _, larger in METRICS}
-#: The metrics of the tables: the paper's three (JOD stands in for HDR-VDP2's MOS) and the exact lighting error.
-TABLE_METRICS = ("ssim", "rmse", "rel_rmse", "jod", "lighting_diffuse", "lighting_cos20")
+#: The metrics of the tables: the paper's three (JOD stands in for HDR-VDP2's MOS), the exact lighting error
+#: and, in a time sequence, the flicker.
+TABLE_METRICS = ("ssim", "rmse", "rel_rmse", "jod", "lighting_diffuse", "lighting_cos20", "flicker")
 #: The metrics a verdict is taken on: the paper's image metrics, then the renderer-free one.
 IMAGE_METRICS = ("ssim", "rmse", "jod")
 LIGHTING_METRICS = ("lighting_diffuse", "lighting_cos20")
@@ -136,7 +137,7 @@ def side_by_side(ours: dict, paper: dict) -> list[dict]:
 
 def curves(rows: list[dict], columns: tuple[str, ...], extra: dict | None = None) -> list[dict]:
     """The rows of a figure: its x columns, the method and the metrics, plus ``extra`` columns."""
-    keys = present(rows, (*TABLE_METRICS, "flicker"))
+    keys = present(rows)
     return [{**(extra or {}), **{c: r.get(c, "") for c in columns}, "method": r["method"],
              "in_paper": "yes" if r["method"] in PAPER_METHODS else "no", **{k: r.get(k, "") for k in keys}}
             for r in rows]

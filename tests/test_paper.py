@@ -43,6 +43,10 @@ def test_every_table_is_written_with_the_rows_of_the_quick_protocol(quick):
     assert len(tables["fig12_sequence"]) == 6 * (SWEEP_METHODS + 1)  # + tmms_temporal
     assert {r["method"] for r in tables["fig12_sequence"] if r["in_paper"] == "no"} == {"median_cut", "mcis",
                                                                                        "tmms_temporal"}
+    summary = {r["method"]: r for r in tables["fig12_summary"]}
+    assert summary["tmms_temporal"]["flicker"] and summary["tmms_temporal"]["flicker_rank"] == ""
+    flicker = [float(r["flicker"]) for r in tables["fig12_sequence"] if r["method"] == "tmms" and r["flicker"]]
+    assert float(summary["tmms"]["flicker"]) == pytest.approx(np.mean(flicker), rel=1e-5)
     assert [r["variant"] for r in tables["ablation_tmms"]] == ["tmms", "placement=centre", "grid=1", "fusion=bounded",
                                                              "prune=colour", "tonemap=False h_r=1"]
     assert len(tables["ablation_tmms_per_map"]) == 6 * maps
@@ -171,3 +175,15 @@ def test_noise_spread_and_paired_t_on_known_rows():
     assert float(row["spread"]) == pytest.approx(0.1)
     assert float(row["noise_sd"]) == pytest.approx(sd, rel=1e-3)
     assert row["paired_t"] == ""  # a constant difference: no noise in it at all, t undefined
+
+
+def test_only_some_experiments_on_a_local_dask_cluster_gives_the_same_table(quick, tmp_path):
+    pytest.importorskip("distributed")
+    out = tmp_path / "dask"
+    assert main(["paper", "--quick", "--only", "maps", "--scheduler", "local", "--workers", "2", "--out", str(out),
+                 "--no-progress"]) == 0
+    assert (out / "tables" / "table4_maps.csv").read_text() == (quick / "tables" / "table4_maps.csv").read_text()
+    assert not (out / "rotation").exists() and not (out / "tables" / "table3_rotation.csv").exists()
+    page = (out / "report.html").read_text()
+    # Nine sections: all but Table 4 and the noise (shown, empty) are not run.
+    assert page.count("Not run yet") == 7
