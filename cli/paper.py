@@ -13,7 +13,7 @@ import logging
 import time
 from pathlib import Path
 
-from pipeline import data
+from pipeline import data, gt_adequacy
 from pipeline.errors import EnvstrataError
 from pipeline.paper import ABLATIONS, SWEEP_METHODS, PaperConfig, default_maps, experiments
 from pipeline.paper_direct import machine, run_ablation, run_timing
@@ -111,6 +111,7 @@ def run(args) -> int:
             log.info("%s (%s): %d unit(s)", experiment.name, experiment.paper, len(experiment.frames))
             job.run(experiment.frames, batch_size=4 if experiment.settings.temporal else 1,
                     progress=not args.no_progress, executor=executor)
+            gt_adequacy.record(job.out, experiment.settings, experiment.frames, job.device, cache_dir)
             if job.failed:
                 raise EnvstrataError(f"{experiment.name}: {len(job.failed)} unit(s) failed (first: {job.failed[0]}); "
                                      f"see {job.out / 'errors.log'}")

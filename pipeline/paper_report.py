@@ -14,6 +14,7 @@ import io as stdio
 import re
 from pathlib import Path
 
+from . import gt_adequacy
 from . import paper_tables as T
 from .atomic import write_bytes_atomic, write_text_atomic
 from .paper import FIG6_MATERIAL, PAPER_MACHINE, SCENES3
@@ -243,6 +244,10 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
             ['<p class="note">spread: best minus worst of the paper\'s methods (mean over the cells); noise_sd: the '
              "methods' median standard deviation over the cells (rotations × maps, views × scenes); paired_t: the "
              "best-minus-worst difference per cell over its standard error.</p>"])
+    notes = [f"<tr><th>{html.escape(p.parent.name)}</th><td style='text-align:left'>{gt_adequacy.html_note(d)}</td></tr>"
+             for p in sorted(out.glob(f"*/{gt_adequacy.FILE}")) if (d := gt_adequacy.read(p.parent))]
+    sections.insert(0, "<h2>Ground truth adequacy</h2>" + (f"<table>{''.join(notes)}</table>" if notes else
+                                                           "<p><i>Not run yet.</i></p>"))
     tables["claims"] = T.claims(sources)
     claims_html = _claims_html(tables["claims"], quick)
     write_csv(tables_dir / "claims.csv", tables["claims"])

@@ -91,7 +91,10 @@ def test_paper_numbers_beside_ours(quick):
 
 def test_report_has_every_section_claims_and_provisional_marks(quick):
     page = (quick / "report.html").read_text()
-    for heading in ("Claims — provisional (--quick)", "Table 2, Fig. 6", "Table 3, Fig. 7, Fig. 8", "Table 4",
+    assert {p.parent.name for p in quick.glob("*/gt_adequacy.json")} == {
+        "materials", "rotation", "maps", "sequence", *(f"{e}_{s}" for e in ("viewpoint", "samples")
+                                                        for s in ("girl", "tableset", "tree"))}
+    for heading in ("Claims — provisional (--quick)", "Ground truth adequacy", "Table 2, Fig. 6", "Table 3, Fig. 7, Fig. 8", "Table 4",
                     "Fig. 10", "Fig. 11", "Fig. 12, Fig. 13", "Table 5", "Ablation", "Noise"):
         assert f"<h2>{heading}" in page, heading
     assert "PROVISIONAL" in page and "Not run yet" not in page
@@ -185,5 +188,5 @@ def test_only_some_experiments_on_a_local_dask_cluster_gives_the_same_table(quic
     assert (out / "tables" / "table4_maps.csv").read_text() == (quick / "tables" / "table4_maps.csv").read_text()
     assert not (out / "rotation").exists() and not (out / "tables" / "table3_rotation.csv").exists()
     page = (out / "report.html").read_text()
-    # Nine sections: all but Table 4 and the noise (shown, empty) are not run.
+    # Ten sections: all but the GT adequacy and Table 4 (run) and the noise (shown, empty) are not run.
     assert page.count("Not run yet") == 7
