@@ -16,7 +16,7 @@ from pathlib import Path
 from pipeline import data, gt_adequacy
 from pipeline.errors import EnvstrataError
 from pipeline.paper import ABLATIONS, SWEEP_METHODS, PaperConfig, default_maps, experiments
-from pipeline.paper_direct import machine, run_ablation, run_timing
+from pipeline.paper_direct import ablation_settings, check, machine, run_ablation, run_timing, timing_settings
 from pipeline.paper_report import build
 from pipeline.sequences import SequenceRun
 
@@ -106,6 +106,10 @@ def run(args) -> int:
     out.mkdir(exist_ok=True)
     runs = [(e, SequenceRun(out / e.name, e.settings, device=device, cache_dir=cache_dir))
             for e in experiments(config, maps, sequence) if e.name.split("_")[0] in only]  # settings checked first
+    if "timing" in only:
+        check(out / "timing", timing_settings(SWEEP_METHODS, config.n, device))
+    if "ablation" in only:
+        check(out / "ablation", ablation_settings(ABLATIONS, config.n, config.seed, device))
     with executor:
         for experiment, job in runs:
             log.info("%s (%s): %d unit(s)", experiment.name, experiment.paper, len(experiment.frames))
@@ -117,7 +121,7 @@ def run(args) -> int:
                                      f"see {job.out / 'errors.log'}")
     if "timing" in only:
         log.info("timing (Table 5): %d map(s)", len(maps["timing"]))
-        run_timing(out / "timing", maps["timing"], list(SWEEP_METHODS), config.n, device)
+        run_timing(out / "timing", maps["timing"], SWEEP_METHODS, config.n, device)
     if "ablation" in only:
         log.info("ablation: %d tmms variant(s) x %d map(s)", len(ABLATIONS), len(maps["all"]))
         run_ablation(out / "ablation", maps["all"], ABLATIONS, config.n, config.seed, device)

@@ -36,8 +36,16 @@ def machine() -> str:
             f"torch {torch.__version__}")
 
 
-def _open(folder: Path, settings: dict) -> Path:
-    """Create ``folder`` (or check that it holds a run of the same ``settings``)."""
+def timing_settings(methods: list[str], n: int, device: torch.device) -> dict:
+    return {"methods": list(methods), "n": n, "device": str(device), "repeats": TIMING_REPEATS}
+
+
+def ablation_settings(variants: dict[str, dict], n: int, seed: int, device: torch.device) -> dict:
+    return {"variants": variants, "n": n, "seed": seed, "device": str(device)}
+
+
+def check(folder: Path, settings: dict) -> None:
+    """Refuse a ``folder`` that holds a run of other ``settings``; writes nothing."""
     run_file = folder / "run.json"
     if run_file.is_file():
         try:
@@ -48,9 +56,14 @@ def _open(folder: Path, settings: dict) -> Path:
             changed = sorted(k for k in {*stored, *settings} if stored.get(k) != settings.get(k))
             raise EnvstrataError(f"{folder}: holds a run with other settings ({', '.join(changed)}); "
                                  "use a new --out folder")
-    else:
+
+
+def _open(folder: Path, settings: dict) -> Path:
+    """Create ``folder`` (or check that it holds a run of the same ``settings``)."""
+    check(folder, settings)
+    if not (folder / "run.json").is_file():
         (folder / "maps").mkdir(parents=True, exist_ok=True)
-        write_text_atomic(run_file, json.dumps(settings, indent=1))
+        write_text_atomic(folder / "run.json", json.dumps(settings, indent=1))
     return folder
 
 
@@ -92,7 +105,7 @@ def run_timing(folder: Path, maps: list[tuple[str, torch.Tensor]], methods: list
     from cli.bench import warm_up  # the same untimed warm-up as `envstrata bench`
 
     params = {"tmms": {"cache": False}, "tmms_temporal": {"cache": False}}
-    folder = _open(folder, {"methods": methods, "n": n, "device": str(device), "repeats": TIMING_REPEATS})
+    folder = _open(folder, timing_settings(methods, n, device))
     for name, radiance in maps:
         if _done(folder, name, radiance):
             continue
@@ -115,7 +128,7 @@ def run_timing(folder: Path, maps: list[tuple[str, torch.Tensor]], methods: list
 def run_ablation(folder: Path, maps: list[tuple[str, torch.Tensor]], variants: dict[str, dict], n: int,
                  seed: int, device: torch.device) -> list[dict]:
     """tmms variants × maps, scored with the exact lighting error only (no renders)."""
-    folder = _open(folder, {"variants": variants, "n": n, "seed": seed, "device": str(device)})
+    folder = _open(folder, ablation_settings(variants, n, seed, device))
     for name, radiance in maps:
         if _done(folder, name, radiance):
             continue

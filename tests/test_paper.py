@@ -190,3 +190,16 @@ def test_only_some_experiments_on_a_local_dask_cluster_gives_the_same_table(quic
     page = (out / "report.html").read_text()
     # Ten sections: all but the GT adequacy and Table 4 (run) and the noise (shown, empty) are not run.
     assert page.count("Not run yet") == 7
+
+
+def test_a_timing_folder_of_other_settings_is_refused_before_any_work(quick, tmp_path, capsys):
+    import json
+
+    copy = tmp_path / "copy"
+    shutil.copytree(quick, copy)
+    stored = json.loads((copy / "timing" / "run.json").read_text())
+    (copy / "timing" / "run.json").write_text(json.dumps(dict(stored, n=301)))
+    before = (copy / "maps" / "metrics.csv").stat().st_mtime_ns
+    assert main(["paper", "--quick", "--only", "maps,timing", "--out", str(copy), "--no-progress"]) == 2
+    assert "timing: holds a run with other settings (n)" in capsys.readouterr().err
+    assert (copy / "maps" / "metrics.csv").stat().st_mtime_ns == before
