@@ -28,7 +28,8 @@ from pipeline.samplers import get as get_sampler
 from pipeline.samplers import sample
 from pipeline.sequences import ALL_METHODS, SequenceRun, SequenceSettings
 
-from .common import add_executor_arguments, executor_from_args, parse_gt_resolution, resolve_device
+from .common import (add_executor_arguments, add_gt_resolution_argument, add_render_size_arguments, executor_from_args,
+                     parse_gt_resolution, resolve_device)
 from .sweep import _maps, sweep_frames
 
 
@@ -41,10 +42,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--methods", default=",".join(ALL_METHODS),
                    help=f"comma-separated sampler names (default: all of {', '.join(ALL_METHODS)})")
     p.add_argument("--scene", default="girl", help="scene (default girl)")
-    p.add_argument("--width", type=int, default=256, help="render width (default 256)")
-    p.add_argument("--height", type=int, default=256, help="render height (default 256)")
-    p.add_argument("--gt-resolution", default="full",
-                   help="ground-truth lights: full (every pixel of the map, exact; the default) or WxH")
+    add_render_size_arguments(p)
+    add_gt_resolution_argument(p)
     p.add_argument("--no-jod", action="store_true", help="skip ColorVideoVDP")
     p.add_argument("--device", help="cpu or cuda (default: cuda when available)")
     p.add_argument("--cache-dir", help="ground-truth cache folder")

@@ -103,6 +103,26 @@ def check_image_size(width: int, height: int) -> None:
                              f"most {MAX_IMAGE_PIXELS} pixels ({MAX_IMAGE_SIDE // 2}x{MAX_IMAGE_SIDE // 2})")
 
 
+#: One render size and ground truth for every command that renders (render, sequence,
+#: sweep, bench): the paper's protocol, 256² images against every pixel of the map.
+DEFAULT_RENDER_SIZE = 256
+DEFAULT_GT_RESOLUTION = "full"
+
+
+def add_render_size_arguments(parser) -> None:
+    """--width and --height of the rendering, with the shared default."""
+    for side in ("width", "height"):
+        parser.add_argument(f"--{side}", type=int, default=DEFAULT_RENDER_SIZE,
+                            help=f"render {side} in pixels (default {DEFAULT_RENDER_SIZE})")
+
+
+def add_gt_resolution_argument(parser) -> None:
+    """--gt-resolution, with the shared default (the exact full ground truth)."""
+    parser.add_argument("--gt-resolution", metavar="full|WxH", default=DEFAULT_GT_RESOLUTION,
+                        help="ground-truth lights: full (every pixel of the map a light, exact; the default) or WxH "
+                             "of a power-preserving downsampled map (faster, approximate)")
+
+
 def parse_gt_resolution(text: str) -> "str | tuple[int, int]":
     """``--gt-resolution``: ``full`` (every pixel of the map a light, exact) or ``WxH`` (a downsampled map)."""
     if text.strip().lower() == "full":

@@ -18,7 +18,8 @@ from pipeline.errors import EnvstrataError
 from pipeline.lights import read_lights
 from renderers.camera import MAX_ORBIT_VIEW
 
-from .common import INPUT_HELP, check_image_size, load_input, parse_gt_resolution, resolve_device
+from .common import (INPUT_HELP, add_gt_resolution_argument, add_render_size_arguments, check_image_size, load_input,
+                     parse_gt_resolution, resolve_device)
 
 log = logging.getLogger("envstrata")
 
@@ -31,17 +32,14 @@ def add_parser(subparsers) -> None:
     source.add_argument("--ground-truth", metavar="MAP", help="render lit by every pixel of MAP: " + INPUT_HELP)
     p.add_argument("--out", required=True, help="output image: .exr (linear) or .png (tone-mapped)")
     p.add_argument("--png", action="store_true", help="also write a tone-mapped PNG beside the EXR")
-    p.add_argument("--width", type=int, default=256, help="image width in pixels (default 256)")
-    p.add_argument("--height", type=int, default=256, help="image height in pixels (default 256)")
+    add_render_size_arguments(p)
     p.add_argument("--material", choices=("diffuse", "phong"), default="diffuse", help="Table 1 material")
     p.add_argument("--ks", type=float, default=None, help="Phong specular coefficient (default 0.6)")
     p.add_argument("--ns", type=float, default=None, help="Phong shininess (default 10)")
     p.add_argument("--view", type=int, default=0,
                    help=f"0: the scene's camera; K from 1 to {MAX_ORBIT_VIEW}: the K-th orbit view")
     p.add_argument("--envmap", metavar="MAP", help="with --lights: the map for the background and the ambient term")
-    p.add_argument("--gt-resolution", metavar="WxH|full", default=None,
-                   help="ground-truth light resolution: full (every pixel of the map a light, exact) or WxH "
-                        "(default: 256x128, or the map's size if smaller)")
+    add_gt_resolution_argument(p)
     p.add_argument("--rotation", type=float, default=0.0, help="with --ground-truth: rotate the map by degrees about +Y")
     p.add_argument("--convergence", action="store_true", help="with --ground-truth: print the GT convergence report")
     p.add_argument("--no-cache", action="store_true", help="with --ground-truth: neither read nor write the GT cache")
@@ -100,7 +98,7 @@ def run(args) -> int:
     else:
         name, radiance = _one_map(args.ground_truth)
         w = radiance.shape[-1]
-        resolution = parse_gt_resolution(args.gt_resolution) if args.gt_resolution else (min(256, w), min(256, w) // 2)
+        resolution = parse_gt_resolution(args.gt_resolution)
         gt = dict(common, rotation=args.rotation, cache=not args.no_cache, cache_dir=args.cache_dir)
         if args.convergence:
             print(format_convergence(convergence_report(scene, radiance, **gt)))

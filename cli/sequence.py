@@ -9,8 +9,8 @@ from pipeline import gt_adequacy
 from pipeline.report import write_report
 from pipeline.sequences import SEQUENCE_METHODS, SequenceRun, SequenceSettings
 
-from .common import (INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_gt_resolution,
-                     parse_methods, resolve_device)
+from .common import (INPUT_HELP, add_executor_arguments, add_gt_resolution_argument, add_render_size_arguments,
+                     executor_from_args, frame_sources, parse_gt_resolution, parse_methods, resolve_device)
 
 log = logging.getLogger("envstrata")
 
@@ -26,12 +26,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("-n", type=int, default=300, help="lights per frame (default 300)")
     p.add_argument("--methods", default=",".join(SEQUENCE_METHODS), help="comma-separated sampler names")
     p.add_argument("--out", required=True, help="output folder (created; a rerun resumes it)")
-    p.add_argument("--width", type=int, default=128, help="render width (default 128)")
-    p.add_argument("--height", type=int, default=128, help="render height (default 128)")
+    add_render_size_arguments(p)
     p.add_argument("--frames", dest="max_frames", type=int, metavar="K", help="only the first K frames")
-    p.add_argument("--gt-resolution", default="128x64",
-                   help="ground-truth lights: full (every pixel of the map, exact) or WxH of a downsampled map "
-                        "(default 128x64)")
+    add_gt_resolution_argument(p)
     p.add_argument("--material", default="diffuse", help="diffuse or phong (default diffuse)")
     p.add_argument("--ks", type=float, help="phong specular coefficient")
     p.add_argument("--ns", type=float, help="phong shininess")

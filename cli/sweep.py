@@ -29,8 +29,8 @@ from pipeline import gt_adequacy
 from pipeline.report import write_report
 from pipeline.sequences import ALL_METHODS, Frame, SequenceRun, SequenceSettings
 
-from .common import (INPUT_HELP, add_executor_arguments, executor_from_args, frame_sources, parse_gt_resolution,
-                     parse_methods, resolve_device)
+from .common import (INPUT_HELP, add_executor_arguments, add_gt_resolution_argument, add_render_size_arguments,
+                     executor_from_args, frame_sources, parse_gt_resolution, parse_methods, resolve_device)
 
 SWEEPS = ("rotation", "viewpoint", "samples", "materials")
 
@@ -47,10 +47,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--views", type=int, default=20, help="viewpoint: number of random views (default 20)")
     p.add_argument("--n-range", default="80:400:20", help="samples: START:STOP:STEP, inclusive (default 80:400:20)")
     p.add_argument("--runs", type=int, default=10, help="samples: seeds averaged for randomised methods (default 10)")
-    p.add_argument("--width", type=int, default=256, help="render width (default 256)")
-    p.add_argument("--height", type=int, default=256, help="render height (default 256)")
-    p.add_argument("--gt-resolution", default="full",
-                   help="ground-truth lights: full (every pixel of the map, exact; the default) or WxH")
+    add_render_size_arguments(p)
+    add_gt_resolution_argument(p)
     p.add_argument("--material", default="diffuse", help="material of the non-material sweeps (default diffuse)")
     p.add_argument("--ks", type=float, help="phong specular coefficient")
     p.add_argument("--ns", type=float, help="phong shininess")

@@ -42,3 +42,17 @@ def test_a_bad_gt_resolution_is_one_clear_line(tmp_path, capsys):
                  "--out", str(tmp_path / "x.exr")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "--gt-resolution must be full or" in err[0]
+
+
+def test_every_rendering_command_shares_one_size_and_ground_truth_default():
+    import argparse
+
+    from cli.main import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    defaults = {}
+    for command in ("render", "sequence", "sweep", "bench"):
+        actions = {a.dest: a.default for a in sub.choices[command]._actions}
+        defaults[command] = (actions["width"], actions["height"], actions["gt_resolution"])
+    assert set(defaults.values()) == {(256, 256, "full")}, defaults
