@@ -203,3 +203,13 @@ def test_a_timing_folder_of_other_settings_is_refused_before_any_work(quick, tmp
     assert main(["paper", "--quick", "--only", "maps,timing", "--out", str(copy), "--no-progress"]) == 2
     assert "timing: holds a run with other settings (n)" in capsys.readouterr().err
     assert (copy / "maps" / "metrics.csv").stat().st_mtime_ns == before
+
+
+def test_default_maps_stand_in_for_the_papers():
+    from pipeline.paper import default_maps
+
+    names = ["a1k", "b1k", "c1k", "ennis", "grace", "pisa", "uffizi", "wells"]
+    lists = default_maps(names)
+    assert lists["seven"] == ["grace", "ennis", "pisa", "uffizi", "wells", "a1k", "b1k"]
+    assert lists["all"] == names and lists["fig8"] == ["grace"]
+    assert lists["views"] == ["grace", "ennis", "pisa"] and lists["timing"] == ["a1k", "b1k", "c1k"]
