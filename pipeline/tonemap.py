@@ -100,7 +100,7 @@ def tone_map_params(x: torch.Tensor, rho: float = -2.0, semisaturation: str = "c
 
 def tone_map_curve(x: torch.Tensor, params: ToneMapParams) -> torch.Tensor:
     """Eq. 4 before normalisation, float64, for a (B, 3, H, W) batch."""
-    i = x.double().clamp_min(0.0) + EPSILON
+    i = x.double().clamp_min(0.0).add_(EPSILON)  # one float64 copy, then in place
     shape = (-1, 3, 1, 1)
     i_s = params.semisaturation.reshape(shape)
     i_m = params.knee.reshape(shape)
@@ -108,7 +108,7 @@ def tone_map_curve(x: torch.Tensor, params: ToneMapParams) -> torch.Tensor:
     s0 = params.s0.reshape(shape)
     eta = torch.tensor(ETA, dtype=torch.float64, device=i.device).reshape(1, 3, 1, 1)
     n = NR_EXPONENT
-    out = eta * torch.log10(i + m) + s0  # Weber–Fechner, the branch of most pixels
+    out = torch.log10_(i + m).mul_(eta).add_(s0)  # Weber–Fechner, the branch of most pixels
     bright = i > i_m
     if bright.any():  # Naka–Rushton only where it applies (the pow is costly)
         # written as 1 / (1 + (Is/I)^n): stays finite for I up to float64's max
@@ -118,10 +118,12 @@ def tone_map_curve(x: torch.Tensor, params: ToneMapParams) -> torch.Tensor:
 
 def normalise_channels(y: torch.Tensor) -> torch.Tensor:
     """Min-max normalise each channel of a (B, C, H, W) batch to [0, 1]; constant → 0."""
-    lo = y.amin(dim=(-2, -1), keepdim=True)
-    hi = y.amax(dim=(-2, -1), keepdim=True)
+    lo, hi = torch.aminmax(y.flatten(-2), dim=-1)
+    lo, hi = lo[..., None, None], hi[..., None, None]
     span = hi - lo
-    return torch.where(span > 0, (y - lo) / torch.where(span > 0, span, torch.ones_like(span)), torch.zeros_like(y))
+    flat = span <= 0
+    out = (y - lo).div_(torch.where(flat, torch.ones_like(span), span))
+    return out.masked_fill_(flat, 0.0) if bool(flat.any()) else out
 
 
 def tone_map(x: torch.Tensor, rho: float = -2.0, semisaturation: str = "channel") -> torch.Tensor:
