@@ -47,8 +47,10 @@ lights (the README has the figures).
 
 Block grid: with ``grid`` g > 1 the features are averaged over g×g blocks and clustered
 there with spatial bandwidth h_s/g (the same window on the sphere); the fusion rule does
-not involve the pitch, so the segments are those of the full-resolution clustering up to
-block-sized boundaries (measured in ``tests/test_meanshift.py``).
+not involve the pitch, so regions aligned to the blocks come out exactly as at grid 1
+(``tests/test_meanshift.py``). On real maps the labels differ more — with chained fusion
+one weak link joins or parts two large dim regions — while the sampler's accuracy stays
+the same (README, "The paper's sampler, measured").
 
 The inner loop is a warp-lang kernel (one thread per pixel, all frames of a batch in one
 launch) that runs on the tensor's device, CPU or CUDA; the interface is torch. On the CPU
@@ -396,6 +398,13 @@ def _fuse_kernel(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32), c
     count[0] = number_components(parent, labels)
 
 
+def _edge_distances(colour: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 4-neighbour edges (p, q) of the grid and the squared distance of their (H·W, 3) mode colours."""
+    p, q, _ = grid_edges(height, width)
+    diff = colour[p] - colour[q]
+    return p, q, np.einsum("ij,ij->i", diff, diff)
+
+
 def fuse_modes(colour: np.ndarray, h_r: float, height: int, width: int) -> np.ndarray:
     """Segments of one frame from its (H·W, 3) mode colours by the "bounded" rule: (H, W) int32.
 
@@ -405,10 +414,8 @@ def fuse_modes(colour: np.ndarray, h_r: float, height: int, width: int) -> np.nd
     numbered in row-major order of each segment's first pixel.
     """
     _init_warp()
-    p, q, _ = grid_edges(height, width)
     colour = np.ascontiguousarray(colour, dtype=np.float64)
-    diff = colour[p] - colour[q]
-    dist2 = np.einsum("ij,ij->i", diff, diff)
+    p, q, dist2 = _edge_distances(colour, height, width)
     near = np.nonzero(dist2 <= h_r * h_r)[0]
     order = near[np.argsort(dist2[near], kind="stable")]
     n = height * width
@@ -433,9 +440,8 @@ DEFAULT_FUSION = "chain"
 def chain_modes(colour: np.ndarray, h_r: float, height: int, width: int) -> np.ndarray:
     """Segments of one frame: 4-neighbours whose (H·W, 3) mode colours are within ``h_r``
     are linked; (H, W) int32 connected components in row-major order of their first pixel."""
-    p, q, _ = grid_edges(height, width)
-    diff = colour[p] - colour[q]
-    return connected_labels(np.einsum("ij,ij->i", diff, diff) <= h_r * h_r, p, q, height, width)
+    p, q, dist2 = _edge_distances(colour, height, width)
+    return connected_labels(dist2 <= h_r * h_r, p, q, height, width)
 
 
 def segment_modes(modes: Modes, h_r: float, fusion: str = DEFAULT_FUSION) -> torch.Tensor:
