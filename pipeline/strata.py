@@ -173,7 +173,8 @@ def prune(labels: np.ndarray, pix: PixelData, zeta: float = DEFAULT_ZETA, max_ro
     (ties: larger Δω, then smaller label); the chosen links are merged as connected
     components. With ``colour`` ((H·W, C) float64 per-pixel features, e.g. the tone-mapped
     map) the neighbour whose Δω-weighted mean colour is closest comes first, and the
-    boundary length only breaks ties. Rounds repeat until no region is below ζ or only one region is left.
+    boundary length only breaks ties. Rounds repeat until no region is below ζ or only one
+    region is left.
     The pixel grid is scanned once for the region adjacency; later rounds relabel and
     re-sum that region graph (a merged pair's boundary is the sum of its parts').
     Frozen regions are neither pruned nor chosen as a neighbour; a small free region with
@@ -197,9 +198,8 @@ def prune(labels: np.ndarray, pix: PixelData, zeta: float = DEFAULT_ZETA, max_ro
         if len(src) == 0:
             break
         if colour is not None:  # closest mean colour first
-            weight = np.bincount(flat, weights=pix.omega, minlength=r)
             mean = np.stack([np.bincount(flat, weights=pix.omega * colour[:, c], minlength=r)
-                             for c in range(colour.shape[1])], axis=1) / np.maximum(weight, 1e-300)[:, None]
+                             for c in range(colour.shape[1])], axis=1) / np.maximum(omega, 1e-300)[:, None]
             gap = ((mean[src] - mean[dst]) ** 2).sum(axis=1)
             best_gap = np.full(r, np.inf)
             np.minimum.at(best_gap, src, gap)

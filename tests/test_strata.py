@@ -83,6 +83,22 @@ def test_prune_leaves_no_small_region_and_keeps_connectivity():
     assert strata.split_disconnected(out).max() == out.max()  # every region 4-connected
 
 
+def test_colour_aware_pruning_joins_the_closest_colour_not_the_longest_boundary():
+    pix = _pix(32)
+    labels = np.zeros((32, 64), np.int64)
+    labels[:, 32:] = 1
+    labels[14:17, 29:32] = 2  # a 3×3 fragment on region 0's side of the border, touching region 1
+    colour = np.zeros((32 * 64, 3))
+    colour[labels.reshape(-1) == 1] = 1.0
+    colour[labels.reshape(-1) == 2] = 0.9  # the fragment looks like region 1
+    zeta = strata.Regions(labels, pix).omega[2] * 1.01  # only the fragment is small
+    by_boundary = strata.prune(labels, pix, zeta)
+    by_colour = strata.prune(labels, pix, zeta, colour=colour)
+    # 3 + 3 + 3 edges to region 0, 3 to region 1: the boundary rule picks 0, the colour rule 1
+    assert by_boundary[15, 30] == by_boundary[15, 0] != by_boundary[15, 40]
+    assert by_colour[15, 30] == by_colour[15, 40] != by_colour[15, 0]
+
+
 def test_adaptive_split_splits_the_bright_regions():
     pix = _pix(32)
     labels = np.repeat(np.arange(32), 2)[None, :].repeat(32, 0)  # 32 vertical stripes
