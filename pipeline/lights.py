@@ -325,16 +325,16 @@ def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str
     power = stratum_power(radiance, flat, n)
     dirs = directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
     if placement == "centre":
-        return LightSet(_geometric_centres(radiance, flat, dirs, omega, n), power, labels.to(torch.int32).reshape(h, w),
-                        method=method, width=w, height=h)
-    lum = luminance(radiance.double()).reshape(-1) * omega
-    weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
-    total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
-    length = weighted.norm(dim=1, keepdim=True)
-    usable = (length[:, 0] > 1e-9 * total) & (total > 0)
-    centre = weighted / length.clamp_min(1e-300)
-    if not usable.all():  # black strata (or a vanishing mean) fall back to the geometric centre
-        centre = torch.where(usable[:, None], centre, _geometric_centres(radiance, flat, dirs, omega, n))
+        centre = _geometric_centres(radiance, flat, dirs, omega, n)
+    else:
+        lum = luminance(radiance.double()).reshape(-1) * omega
+        weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
+        total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
+        length = weighted.norm(dim=1, keepdim=True)
+        usable = (length[:, 0] > 1e-9 * total) & (total > 0)
+        centre = weighted / length.clamp_min(1e-300)
+        if not usable.all():  # black strata (or a vanishing mean) fall back to the geometric centre
+            centre = torch.where(usable[:, None], centre, _geometric_centres(radiance, flat, dirs, omega, n))
     return LightSet(centre, power, labels.to(torch.int32).reshape(h, w), method=method, width=w, height=h)
 
 
