@@ -292,6 +292,9 @@ def lighting_error(lights, envmap: torch.Tensor, normals: int = 256, lobes=DEFAU
     query = fibonacci_sphere(normals, device=device)
     if reference is None:
         reference = lighting_reference(envmap, normals, lobes, occluder)
+    elif tuple(reference.shape) != (len(lobes), normals, 3):
+        raise EnvstrataError(f"lighting_error: the reference is {tuple(reference.shape)}, these queries need "
+                             f"({len(lobes)}, {normals}, 3)")
     directions = lights.directions.to(device=device, dtype=torch.float64)
     power = lights.power.to(device=device, dtype=torch.float64)
     if occluder is not None:

@@ -311,9 +311,10 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         scores["jod"] = metrics.jod(ours, reference, mask)
     if s.lighting_error:  # the exact reference: every pixel of the frame at its full resolution
         lighting = metrics.lighting_reference(radiance, lobes=LIGHTING_LOBES)
-        scores.update({key: torch.tensor([metrics.lighting_error(lights[m][r], radiance, lobes=LIGHTING_LOBES,
-                                                                 reference=lighting)[e] for m, r in flat])
-                       for key, e in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)})
+        errors = [metrics.lighting_error(lights[m][r], radiance, lobes=LIGHTING_LOBES, reference=lighting)
+                  for m, r in flat]
+        scores.update({key: torch.tensor([e[lobe] for e in errors])
+                       for key, lobe in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)})
     rows = []
     firsts = [flat.index((m, 0)) for m in s.methods]  # the seed-`seed` run of each method
     for method in s.methods:

@@ -84,3 +84,6 @@ def test_a_black_map_and_bad_input():
         lighting_error(bright, torch.ones(16, 32), normals=8)
     with pytest.raises(EnvstrataError, match="normals"):
         lighting_error(bright, torch.ones(3, 16, 32), normals=0)
+    reference = lighting_reference(torch.ones(3, 16, 32), normals=8, lobes=(1,))
+    with pytest.raises(EnvstrataError, match="reference"):
+        lighting_error(bright, torch.ones(3, 16, 32), normals=8, reference=reference)  # made for one lobe, not three
