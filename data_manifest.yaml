@@ -1,7 +1,7 @@
 # Real HDR environment maps used by tests, benchmarks and sweeps.
 # They are not in this repository: set ENVSTRATA_DATA to the folder that holds
 # `envmaps/` (CI: ../shared/data), or download each file from its source page.
-# pipeline.data.resolve(name) finds a file here and checks its sha256.
+# pipeline.core.data.resolve(name) finds a file here and checks its sha256.
 maps:
   - name: adams_place_bridge
     file: envmaps/polyhaven_1k/adams_place_bridge_1k.hdr

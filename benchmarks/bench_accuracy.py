@@ -31,14 +31,14 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline import data, io  # noqa: E402
-from pipeline.envmap import downsample  # noqa: E402
-from pipeline.meanshift import mean_shift_segments  # noqa: E402
+from pipeline.core import data, hdr_io  # noqa: E402
+from pipeline.core.envmap import downsample  # noqa: E402
+from pipeline.numerics.meanshift import mean_shift_segments  # noqa: E402
 from pipeline.metrics import lighting_error, lighting_reference  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 from pipeline.samplers.tmms import clear_cache  # noqa: E402
-from pipeline.sequences import ALL_METHODS  # noqa: E402
-from pipeline.tonemap import tone_map  # noqa: E402
+from pipeline.experiments.sequences import ALL_METHODS  # noqa: E402
+from pipeline.core.tonemap import tone_map  # noqa: E402
 
 LOBES = (1, 20, 100)
 
@@ -66,7 +66,7 @@ def machine() -> str:
 def load_maps(factor: int) -> list[tuple[str, torch.Tensor]]:
     maps = []
     for name in data.names():
-        x = io.load(data.resolve(name))
+        x = hdr_io.load(data.resolve(name))
         if factor > 1 and x.shape[-1] >= 512:  # the probes are small already
             x = downsample(x, factor)
         maps.append((name, x))

@@ -21,7 +21,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline import data, io, synthetic  # noqa: E402
+from pipeline.core import data, hdr_io, synthetic  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 
 #: Table 5 of the paper: seconds for 300 samples of a 1024×512 map, 4-core 3.0 GHz i5.
@@ -34,7 +34,7 @@ def load(spec: str | None, device: str) -> tuple[str, torch.Tensor]:
     if spec is None:
         return "synthetic sky 1024x512", synthetic.sky_with_sun(512).to(device)
     path = Path(spec) if Path(spec).exists() else data.resolve(spec)
-    return path.name, io.load(path).to(device)
+    return path.name, hdr_io.load(path).to(device)
 
 
 def main() -> int:

@@ -12,7 +12,7 @@ Linux a child's ``ru_maxrss`` starts at its parent's RSS at fork time, so a big 
 would inflate every figure; the child also reports its own ``VmHWM`` (/proc/self/status),
 which a parent cannot inflate, and the table prints the larger of the two. A
 baseline child that loads the map but does not sample gives the fixed cost, so the
-table shows the sampler's own increment per pixel too; ``pipeline/memory.py``'s model
+table shows the sampler's own increment per pixel too; ``pipeline/core/memory.py``'s model
 (``BASE_BYTES`` + pixels × ``BYTES_PER_PIXEL``) is calibrated from these figures.
 The issue's target: ≤ 2 GiB at 2048x1024.
 """
@@ -35,7 +35,7 @@ TARGET_BYTES = 2 * 1024**3  # issue 7: ≤ 2 GiB at 2048x1024
 WRITER = r"""
 import sys
 import numpy as np
-from pipeline.stress import large_map
+from tests.stress.corpus import large_map
 np.save(sys.argv[1], large_map(int(sys.argv[2])).numpy(), allow_pickle=False)
 """
 
@@ -44,7 +44,7 @@ import json, sys, time
 import numpy as np
 import torch
 import warp  # imported by the samplers that use it; part of the fixed cost either way
-from pipeline.memory import estimate_peak_bytes
+from pipeline.core.memory import estimate_peak_bytes
 from pipeline.samplers import sample
 x = torch.from_numpy(np.load(sys.argv[1], allow_pickle=False))
 method, n, do_sample = sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"

@@ -44,9 +44,9 @@ import warp as wp
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import renderers  # noqa: E402
-from pipeline import synthetic  # noqa: E402
-from pipeline.lights import LightSet  # noqa: E402
-from pipeline.envmap import degrees_for_roll, rotate  # noqa: E402
+from pipeline.core import synthetic  # noqa: E402
+from pipeline.core.lights import LightSet  # noqa: E402
+from pipeline.core.envmap import degrees_for_roll, rotate  # noqa: E402
 from renderers import exact, kernels, raycaster, visibility_store  # noqa: E402
 from renderers.ground_truth import ground_truth_entry  # noqa: E402
 from renderers.materials import ambient_of_map, material as make_material  # noqa: E402

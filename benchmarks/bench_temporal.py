@@ -5,7 +5,7 @@
 
 ``cost`` samples N = 300 lights per frame from two slowly changing 1024×512 sequences —
 the built-in flame (synthetic:flame:512) and a real map turning half a pixel per frame
-(--map, default adams_place_bridge, through pipeline.envmap.rotate) — with per-frame tmms
+(--map, default adams_place_bridge, through pipeline.core.envmap.rotate) — with per-frame tmms
 (segmentation cache off, so every frame is sampled in full) and with tmms_temporal (each
 frame given the previous one), and prints the median seconds per frame after the first.
 
@@ -35,9 +35,9 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.make_rotating_sequence import turning  # noqa: E402
 from cli.common import frame_sources  # noqa: E402
-from pipeline import io  # noqa: E402
+from pipeline.core import hdr_io  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
-from pipeline.sequences import SEQUENCE_METHODS  # noqa: E402
+from pipeline.experiments.sequences import SEQUENCE_METHODS  # noqa: E402
 
 
 def machine() -> str:
@@ -78,7 +78,7 @@ def quality(args) -> None:
     if not probe.is_dir():
         probe.mkdir()
         for k, frame in enumerate(turning(frame_sources(args.probe)[0].load(), args.frames, 0.5)):
-            io.save(probe / f"frame_{k:04d}.exr", frame)
+            hdr_io.save(probe / f"frame_{k:04d}.exr", frame)
     methods = ",".join(SEQUENCE_METHODS)
     print(machine())
     for label, frames, gt in (("flame (synthetic:flame:64)", "synthetic:flame:64", "128x64"),

@@ -25,12 +25,12 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline import data, io  # noqa: E402
-from pipeline.envmap import downsample  # noqa: E402
-from pipeline.meanshift import DEFAULT_H_R, DEFAULT_H_S, mean_shift_segments  # noqa: E402
+from pipeline.core import data, hdr_io  # noqa: E402
+from pipeline.core.envmap import downsample  # noqa: E402
+from pipeline.numerics.meanshift import DEFAULT_H_R, DEFAULT_H_S, mean_shift_segments  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 from pipeline.samplers.tmms import clear_cache  # noqa: E402
-from pipeline.tonemap import tone_map  # noqa: E402
+from pipeline.core.tonemap import tone_map  # noqa: E402
 
 STAGES = ("tonemap", "meanshift", "prune", "split", "merge", "lights")
 
@@ -77,7 +77,7 @@ def main() -> int:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
           f"torch threads {torch.get_num_threads()}, load average {os.getloadavg()[0]:.2f}")
     names = data.names((1024, 512))[: args.maps]
-    from pipeline.synthetic import sky_with_sun
+    from pipeline.core.synthetic import sky_with_sun
 
     sample(sky_with_sun(64), 40)  # compile / load every warp kernel before timing
     print(f"\ntmms, N = {args.n}, 1024x512 (seconds, best of {args.repeat})")
@@ -85,7 +85,7 @@ def main() -> int:
           f"{'segments':>10s}")
     totals = []
     for name in names:
-        x = io.load(data.resolve(name))
+        x = hdr_io.load(data.resolve(name))
         t = best_of(x, args.n, args.repeat)
         # OpenCV's spatial/colour window radii on the 8-bit scale: 3σ of our h_s, h_r defaults
         cv = opencv_peer(x, sp=3 * DEFAULT_H_S, sr=3 * DEFAULT_H_R * 255, repeat=args.repeat)
@@ -97,7 +97,7 @@ def main() -> int:
           f"load average now {os.getloadavg()[0]:.2f} (other processes inflate wall times)")
 
     print(f"\nscaling on {names[0]} (N = {args.n})")
-    x = io.load(data.resolve(names[0]))
+    x = hdr_io.load(data.resolve(names[0]))
     sizes = {"512x256": downsample(x, 2), "1024x512": x,
              "2048x1024": x.repeat_interleave(2, dim=1).repeat_interleave(2, dim=2)}
     base = None

@@ -4,7 +4,7 @@
     python benchmarks/make_rotating_sequence.py grace --frames 16 --pixels-per-frame 0.5 --out /tmp/grace_half
 
 A whole number of pixels per frame gives exact rolls; a fraction gives the power-preserving
-linear blend of pipeline.envmap.rotate (every frame blurred a little differently, as a
+linear blend of pipeline.core.envmap.rotate (every frame blurred a little differently, as a
 resampled capture would be). Frames are named frame_0000.exr, ...; feed the folder to
 `envstrata sequence`. Used for the rotating-map runs of the sequence and temporal issues.
 """
@@ -16,8 +16,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from cli.common import frame_sources  # noqa: E402
-from pipeline import io  # noqa: E402
-from pipeline.envmap import degrees_for_roll, downsample, rotate  # noqa: E402
+from pipeline.core import hdr_io  # noqa: E402
+from pipeline.core.envmap import degrees_for_roll, downsample, rotate  # noqa: E402
 
 
 def turning(radiance, frames: int, pixels_per_frame: float) -> list:
@@ -40,7 +40,7 @@ def main() -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for k, frame in enumerate(turning(radiance, args.frames, args.pixels_per_frame)):
-        io.save(out / f"frame_{k:04d}.exr", frame)
+        hdr_io.save(out / f"frame_{k:04d}.exr", frame)
     step = degrees_for_roll(1, radiance.shape[-1]) * args.pixels_per_frame
     print(f"{args.frames} frames, {abs(step):.4f} degrees per frame, in {out}")
     return 0

@@ -21,12 +21,13 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
-from pipeline import data, gt_adequacy
-from pipeline.errors import EnvstrataError
-from pipeline.report import write_report
+from pipeline.core import data
+from pipeline.experiments import gt_adequacy
+from pipeline.core.errors import EnvstrataError
+from pipeline.experiments.report import write_report
 from pipeline.samplers import get as get_sampler
 from pipeline.samplers import sample
-from pipeline.sequences import ALL_METHODS, SequenceRun, SequenceSettings
+from pipeline.experiments.sequences import ALL_METHODS, SequenceRun, SequenceSettings
 
 from .common import (add_executor_arguments, add_gt_resolution_argument, add_render_size_arguments, executor_from_args,
                      parse_gt_resolution, resolve_device)

@@ -8,9 +8,9 @@ from typing import Iterator
 
 import torch
 
-from pipeline import data, io, synthetic
-from pipeline.errors import EnvstrataError
-from pipeline.sequences import Frame
+from pipeline.core import data, hdr_io, synthetic
+from pipeline.core.errors import EnvstrataError
+from pipeline.experiments.sequences import Frame
 
 #: Height of a built-in synthetic map when the spec gives none.
 DEFAULT_SYNTHETIC_HEIGHT = 128
@@ -27,14 +27,14 @@ def frame_sources(spec: str, sanitize: bool = False, layer: str | None = None) -
     files = _input_files(spec)
     if len(files) == 1:
         name = spec if spec in data.manifest() and not Path(spec).exists() else files[0].stem
-        return [Frame(name, lambda: io.load(files[0], sanitize=sanitize, layer=layer))]
+        return [Frame(name, lambda: hdr_io.load(files[0], sanitize=sanitize, layer=layer))]
     # Several files: load through load_sequence's checks, one frame at a time.
     first_size: list = []
 
     def loader(path):
         def load() -> torch.Tensor:
-            radiance = io.load(path, sanitize=sanitize, layer=layer)
-            io.check_same_size(path, radiance, first_size, spec)
+            radiance = hdr_io.load(path, sanitize=sanitize, layer=layer)
+            hdr_io.check_same_size(path, radiance, first_size, spec)
             return radiance
         return load
 
@@ -45,7 +45,7 @@ def _input_files(spec: str) -> list[Path]:
     """The files of a file, sequence or manifest-name INPUT."""
     if spec in data.manifest() and not Path(spec).exists():
         return [data.resolve(spec)]
-    return io.sequence_files(spec)
+    return hdr_io.sequence_files(spec)
 
 
 def input_sizes(spec: str) -> list[tuple[int, int]]:
@@ -53,7 +53,7 @@ def input_sizes(spec: str) -> list[tuple[int, int]]:
     if spec.startswith("synthetic:"):
         name, height = _synthetic_name(spec)
         return [(height, 2 * height)] * (synthetic.FLAME_FRAMES if name == "flame" else 1)
-    return [io.image_size(path)[::-1] for path in _input_files(spec)]
+    return [hdr_io.image_size(path)[::-1] for path in _input_files(spec)]
 
 
 def load_input(spec: str, sanitize: bool = False, layer: str | None = None) -> Iterator[tuple[str, torch.Tensor]]:
@@ -169,7 +169,7 @@ def parse_methods(text: str) -> list[str]:
 
 
 def add_executor_arguments(parser) -> None:
-    """--scheduler and --workers: where the work units run (pipeline.executor)."""
+    """--scheduler and --workers: where the work units run (pipeline.experiments.executor)."""
     parser.add_argument("--scheduler", metavar="WHERE",
                         help="run the work units on Dask: 'local' (a cluster of --workers processes on this "
                              "machine, started and stopped by the command) or a scheduler address such as "
@@ -180,6 +180,6 @@ def add_executor_arguments(parser) -> None:
 
 def executor_from_args(args):
     """The executor that --scheduler/--workers ask for, checked but not started (a context manager)."""
-    from pipeline.executor import make_executor
+    from pipeline.experiments.executor import make_executor
 
     return make_executor(args.scheduler, args.workers)

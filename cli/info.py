@@ -6,7 +6,7 @@ import math
 
 import torch
 
-from pipeline import envmap, io, tonemap
+from pipeline.core import envmap, hdr_io, tonemap
 
 from .common import add_input_arguments, load_input
 
@@ -52,6 +52,6 @@ def run(args) -> int:
             print(describe(name, radiance, rho=args.rho))
             first = radiance if first is None else first
     if args.preview:
-        io.save(args.preview, tonemap.tone_map(first, rho=args.rho))
+        hdr_io.save(args.preview, tonemap.tone_map(first, rho=args.rho))
         print(f"preview of the first frame: {args.preview}")
     return 0

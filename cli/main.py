@@ -1,7 +1,7 @@
 """``envstrata``: one entry point, one subcommand module each.
 
 Each subcommand module exposes ``add_parser(subparsers)`` and ``run(args) -> int``.
-Problems with the user's input surface as :class:`pipeline.errors.EnvstrataError`:
+Problems with the user's input surface as :class:`pipeline.core.errors.EnvstrataError`:
 printed as one line ``envstrata: error: ...`` with exit code 2.
 """
 
@@ -12,7 +12,7 @@ import importlib
 import logging
 import sys
 
-from pipeline.errors import EnvstrataError
+from pipeline.core.errors import EnvstrataError
 
 #: Subcommand modules under ``cli/``, in the order ``--help`` lists them.
 SUBCOMMANDS = ("info", "methods", "sample", "render", "sequence", "sweep", "bench", "paper", "report")
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="envstrata: %(message)s", stream=sys.stderr)
     if args.command in WARP_COMMANDS:
-        from pipeline.quiet import quiet_libraries
+        from pipeline.core.quiet import quiet_libraries
 
         quiet_libraries()
     try:

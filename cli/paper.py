@@ -1,6 +1,6 @@
 """``envstrata paper --out DIR``: the paper's Section 4, every table and figure, and a verdict on each claim.
 
-Each experiment (``pipeline.paper``) runs in its own sub-folder of DIR on the sweep/sequence job
+Each experiment (``pipeline.experiments.paper``) runs in its own sub-folder of DIR on the sweep/sequence job
 (resumable: rerun the same command and finished units are skipped; ``--only`` runs some of
 them), all sharing one ground-truth cache (default ``DIR/gt_cache``). Then the tables
 (``DIR/tables/*.csv``), figures (``DIR/figures/*.png``) and ``DIR/report.html`` are rebuilt from
@@ -13,12 +13,13 @@ import logging
 import time
 from pathlib import Path
 
-from pipeline import data, gt_adequacy
-from pipeline.errors import EnvstrataError
-from pipeline.paper import ABLATIONS, SWEEP_METHODS, PaperConfig, default_maps, experiments
-from pipeline.paper_direct import ablation_settings, check, machine, run_ablation, run_timing, timing_settings
-from pipeline.paper_report import build
-from pipeline.sequences import SequenceRun
+from pipeline.core import data
+from pipeline.experiments import gt_adequacy
+from pipeline.core.errors import EnvstrataError
+from pipeline.experiments.paper import ABLATIONS, SWEEP_METHODS, PaperConfig, default_maps, experiments
+from pipeline.experiments.paper_direct import ablation_settings, check, machine, run_ablation, run_timing, timing_settings
+from pipeline.experiments.paper_report import build
+from pipeline.experiments.sequences import SequenceRun
 
 from .common import (INPUT_HELP, add_executor_arguments, check_image_size, executor_from_args, frame_sources,
                      parse_gt_resolution, resolve_device)

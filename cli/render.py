@@ -13,9 +13,9 @@ import logging
 import math
 from pathlib import Path
 
-from pipeline import io, tonemap
-from pipeline.errors import EnvstrataError
-from pipeline.lights import read_lights
+from pipeline.core import hdr_io, tonemap
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import read_lights
 from renderers.camera import MAX_ORBIT_VIEW
 
 from .common import (INPUT_HELP, add_gt_resolution_argument, add_render_size_arguments, check_image_size, load_input,
@@ -61,12 +61,12 @@ def _one_map(spec: str):
 
 def _write(image, out: Path, png: bool) -> None:
     chw = image.permute(2, 0, 1).contiguous().cpu()
-    if out.suffix.lower() in io.LDR_EXTENSIONS:
-        io.save(out, tonemap.tone_map(chw))
+    if out.suffix.lower() in hdr_io.LDR_EXTENSIONS:
+        hdr_io.save(out, tonemap.tone_map(chw))
     else:
-        io.save(out, chw)
+        hdr_io.save(out, chw)
         if png:
-            io.save(out.with_suffix(".png"), tonemap.tone_map(chw))
+            hdr_io.save(out.with_suffix(".png"), tonemap.tone_map(chw))
 
 
 def run(args) -> int:
@@ -77,9 +77,9 @@ def run(args) -> int:
     out = Path(args.out)
     if not out.parent.is_dir():
         raise EnvstrataError(f"{out}: output folder {out.parent} does not exist")
-    if out.suffix.lower() not in io.HDR_EXTENSIONS + io.LDR_EXTENSIONS:
+    if out.suffix.lower() not in hdr_io.HDR_EXTENSIONS + hdr_io.LDR_EXTENSIONS:
         raise EnvstrataError(f"{out}: unknown image type {out.suffix.lower() or '(none)'!r} "
-                             f"(use {', '.join(io.HDR_EXTENSIONS + io.LDR_EXTENSIONS)})")
+                             f"(use {', '.join(hdr_io.HDR_EXTENSIONS + hdr_io.LDR_EXTENSIONS)})")
     check_image_size(args.width, args.height)
     if not math.isfinite(args.rotation):
         raise EnvstrataError(f"--rotation must be a finite number of degrees, got {args.rotation}")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pipeline.report import write_report
+from pipeline.experiments.report import write_report
 
 
 def add_parser(subparsers) -> None:

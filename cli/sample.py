@@ -6,11 +6,11 @@ from pathlib import Path
 
 import torch
 
-from pipeline import envmap, io, tonemap
-from pipeline.errors import EnvstrataError
-from pipeline.lights import LightSet, to_mitsuba_xml, to_pbrt, write_npz
-from pipeline.atomic import write_text_atomic
-from pipeline.memory import check_memory_budget, parse_bytes
+from pipeline.core import envmap, hdr_io, tonemap
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet, to_mitsuba_xml, to_pbrt, write_npz
+from pipeline.core.atomic import write_text_atomic
+from pipeline.core.memory import check_memory_budget, parse_bytes
 from pipeline.samplers import methods, sample
 
 from .common import add_input_arguments, input_sizes, load_input
@@ -92,7 +92,7 @@ def run(args) -> int:
     out = Path(args.out)
     _check_output(out, "output", tuple(WRITERS))
     if args.strata:
-        _check_output(Path(args.strata), "--strata image", io.LDR_EXTENSIONS + (".exr",))
+        _check_output(Path(args.strata), "--strata image", hdr_io.LDR_EXTENSIONS + (".exr",))
     if args.max_memory:
         # From the file headers, before a single frame is loaded.
         budget = parse_bytes(args.max_memory)
@@ -112,7 +112,7 @@ def run(args) -> int:
         line = f"{name}: {len(lights)} lights -> {target} ({lights.timing_s.get('total', 0.0):.2f} s)"
         if args.strata:
             png = _numbered(Path(args.strata), name, many)
-            io.save(png, strata_image(radiance, lights, args.seed))
+            hdr_io.save(png, strata_image(radiance, lights, args.seed))
             line += f", strata -> {png}"
         print(line)
     return 0

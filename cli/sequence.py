@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import logging
 
-from pipeline.errors import EnvstrataError
-from pipeline import gt_adequacy
-from pipeline.report import write_report
-from pipeline.sequences import SEQUENCE_METHODS, SequenceRun, SequenceSettings
+from pipeline.core.errors import EnvstrataError
+from pipeline.experiments import gt_adequacy
+from pipeline.experiments.report import write_report
+from pipeline.experiments.sequences import SEQUENCE_METHODS, SequenceRun, SequenceSettings
 
 from .common import (INPUT_HELP, add_executor_arguments, add_gt_resolution_argument, add_render_size_arguments,
                      executor_from_args, frame_sources, parse_gt_resolution, parse_methods, resolve_device)

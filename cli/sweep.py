@@ -1,7 +1,7 @@
 """``envstrata sweep rotation|viewpoint|samples|materials MAP...``: the paper's Section 4 sweeps.
 
 Each sweep is a set of work units run by the same resumable job as ``envstrata
-sequence`` (``pipeline.sequences``), so it writes the same ``metrics.csv`` (plus a
+sequence`` (``pipeline.experiments.sequences``), so it writes the same ``metrics.csv`` (plus a
 column for the swept variable and one for the map), lights, and ``report.html`` with the
 curves against the swept variable, mean/variance and rankings per method.
 
@@ -23,11 +23,11 @@ import sys
 
 import torch
 
-from pipeline.envmap import degrees_for_roll, roll_pixels_for_degrees
-from pipeline.errors import EnvstrataError
-from pipeline import gt_adequacy
-from pipeline.report import write_report
-from pipeline.sequences import ALL_METHODS, Frame, SequenceRun, SequenceSettings
+from pipeline.core.envmap import degrees_for_roll, roll_pixels_for_degrees
+from pipeline.core.errors import EnvstrataError
+from pipeline.experiments import gt_adequacy
+from pipeline.experiments.report import write_report
+from pipeline.experiments.sequences import ALL_METHODS, Frame, SequenceRun, SequenceSettings
 
 from .common import (INPUT_HELP, add_executor_arguments, add_gt_resolution_argument, add_render_size_arguments,
                      executor_from_args, frame_sources, parse_gt_resolution, parse_methods, resolve_device)

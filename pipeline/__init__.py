@@ -3,7 +3,7 @@
 The stable API users and scripts build on is re-exported here.
 """
 
-from .envmap import (
+from .core.envmap import (
     EnvMapBatch,
     directions,
     downsample,
@@ -14,10 +14,10 @@ from .envmap import (
     solid_angles,
     total_power,
 )
-from .errors import EnvstrataError
-from .io import load, load_sequence, save
-from .lights import LightSet
-from .tonemap import tone_map
+from .core.errors import EnvstrataError
+from .core.hdr_io import load, load_sequence, save
+from .core.lights import LightSet
+from .core.tonemap import tone_map
 
 __all__ = [
     "EnvMapBatch", "EnvstrataError", "LightSet", "directions", "downsample", "load", "load_sequence",

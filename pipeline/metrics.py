@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import kornia
 import torch
 
-from .envmap import luminance
-from .errors import EnvstrataError
+from .core.envmap import luminance
+from .core.errors import EnvstrataError
 
 #: SSIM window, as in Wang et al. 2004 and the paper's SSIM maps.
 SSIM_WINDOW = 11
@@ -276,7 +276,7 @@ def lighting_error(lights, envmap: torch.Tensor, normals: int = 256, lobes=DEFAU
     ``occluder`` the directions it blocks are dropped from both sums.
 
     Args:
-        lights: a :class:`pipeline.lights.LightSet` (directions and float64 power).
+        lights: a :class:`pipeline.core.lights.LightSet` (directions and float64 power).
         envmap: (3, H, W) linear radiance the lights were sampled from.
         normals, lobes, occluder: the queries.
         reference: the map's integrals from :func:`lighting_reference` with the same
@@ -311,7 +311,7 @@ def lighting_error(lights, envmap: torch.Tensor, normals: int = 256, lobes=DEFAU
 def lighting_reference(envmap: torch.Tensor, normals: int = 256, lobes=DEFAULT_LOBES,
                        occluder: CapOccluder | None = None) -> torch.Tensor:
     """The map's own lobe integrals, every pixel a light: (len(lobes), normals, 3) float64."""
-    from .lights import pixel_lights
+    from .core.lights import pixel_lights
 
     if not torch.isfinite(envmap).all():
         raise EnvstrataError("lighting_error: the map holds NaN or infinite values")

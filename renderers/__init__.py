@@ -4,7 +4,7 @@
 >>> image, mask = renderers.render("girl", lights, material="phong", ks=0.6, ns=10)
 >>> gt, mask = renderers.ground_truth("girl", envmap, resolution=(256, 128))
 
-This package never imports a sampler: lights come in as :class:`pipeline.lights.LightSet`.
+This package never imports a sampler: lights come in as :class:`pipeline.core.lights.LightSet`.
 """
 
 from .api import render, resolve_ambient

@@ -7,9 +7,9 @@ from typing import Sequence
 
 import torch
 
-from pipeline.envmap import check_map_shape
-from pipeline.errors import EnvstrataError
-from pipeline.lights import LightSet
+from pipeline.core.envmap import check_map_shape
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet
 
 from .camera import Camera, view_camera
 from .materials import Material, ambient_of_map, material as make_material

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from pipeline.errors import EnvstrataError
+from pipeline.core.errors import EnvstrataError
 
 
 @dataclass(frozen=True)

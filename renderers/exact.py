@@ -22,8 +22,8 @@ import numpy as np
 import torch
 import warp as wp
 
-from . import exact_kernels as ek
-from . import visibility_store
+from renderers import exact_kernels as ek
+from renderers import visibility_store
 from .bvh import build_bvh
 from .camera import Camera
 from .kernels import launch_tiled

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from . import bvh
+from renderers import bvh
 from .kernels import blocked, ground_hit
 
 COUNT = 0

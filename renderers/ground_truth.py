@@ -4,7 +4,7 @@
 map is a directional light, rendered exactly and fast by :mod:`renderers.exact`, whose
 shadow rays are kept per view, in memory and on disk beside these results. A
 resolution (W, H) instead downsamples the map power-preservingly and renders every pixel
-of that as a light (:func:`pipeline.lights.pixel_lights`) with the ordinary ray caster.
+of that as a light (:func:`pipeline.core.lights.pixel_lights`) with the ordinary ray caster.
 The ambient term and the background always come from the full-resolution (rotated) map,
 so a ground truth and any sampler's render of the same map share the same A.
 
@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pipeline.atomic import write_bytes_atomic
-from pipeline.envmap import check_map_shape, content_hash, downsample, rotate
-from pipeline.errors import EnvstrataError
-from pipeline.lights import LightSet, pixel_lights
+from pipeline.core.atomic import write_bytes_atomic
+from pipeline.core.envmap import check_map_shape, content_hash, downsample, rotate
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet, pixel_lights
 
 from .api import render
 from .camera import Camera, view_camera
@@ -76,7 +76,7 @@ def ground_truth(scene: "str | Scene", envmap: torch.Tensor, resolution: "str | 
         resolution: ``"full"`` (every pixel of the map a light, exact: see
             :mod:`renderers.exact`) or (width, height) of a downsampled map.
         envmap: (3, H, W) linear radiance, full resolution (background and ambient use it).
-        rotation: degrees about +Y applied to the map first (pipeline.envmap.rotate).
+        rotation: degrees about +Y applied to the map first (pipeline.core.envmap.rotate).
         cache: read and write the disk cache; ``cache_dir`` overrides its location.
         Other arguments as :func:`renderers.render`.
 

@@ -22,7 +22,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
-from . import bvh
+from renderers import bvh
 
 wp.config.quiet = True
 if hasattr(wp, "LOG_WARNING"):  # warp >= 1.19 prints a start-up banner otherwise

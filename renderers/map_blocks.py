@@ -1,6 +1,6 @@
 """The lat-long map cut into blocks of pixels, each with a bounding cone, for the exact ground truth.
 
-Every pixel of an H×W map is a light at its centre (:func:`pipeline.lights.pixel_lights`).
+Every pixel of an H×W map is a light at its centre (:func:`pipeline.core.lights.pixel_lights`).
 The exact ground truth (:mod:`renderers.exact`) visits the lights block by block: a
 *block* is ``block``×``block`` pixels, a *superblock* ``group``×``group`` blocks. Each
 holds the unit directions of its pixel centres inside a cone (axis a, half-angle α,
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import torch
 
-from pipeline.envmap import directions, row_solid_angles
+from pipeline.core.envmap import directions, row_solid_angles
 
 #: Pixels per block side (64 lights per block: two 32-bit visibility words).
 BLOCK = 8

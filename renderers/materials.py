@@ -2,7 +2,7 @@
 
 A surface point x with unit shading normal n, unit direction to the eye v and
 directional lights (ω_k, E_k) (unit direction towards the light, RGB power in
-radiance × sr, see :mod:`pipeline.lights`) is shaded, per RGB channel, as
+radiance × sr, see :mod:`pipeline.core.lights`) is shaded, per RGB channel, as
 
     L(x) = ka·A + Σ_k E_k · V(x, ω_k) · [ kd/π · max(0, n·ω_k)
                                            + ks·(ns + 2)/(2π) · max(0, r_k·v)^ns · max(0, n·ω_k) ]
@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import torch
 
-from pipeline.envmap import total_power
-from pipeline.errors import EnvstrataError
+from pipeline.core.envmap import total_power
+from pipeline.core.errors import EnvstrataError
 
 #: Table 1 of the paper: the diffuse coefficients shared by every material.
 KA = 0.05

@@ -32,7 +32,7 @@ class Part:
 
 
 def rotation_y(degrees: float) -> np.ndarray:
-    """Right-handed rotation about +Y (same convention as pipeline.envmap.rotation_matrix_y)."""
+    """Right-handed rotation about +Y (same convention as pipeline.core.envmap.rotation_matrix_y)."""
     a = math.radians(degrees)
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])

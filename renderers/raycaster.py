@@ -22,10 +22,10 @@ import numpy as np
 import torch
 import warp as wp
 
-from pipeline.envmap import directions_to_pixels
-from pipeline.lights import LightSet
+from pipeline.core.envmap import directions_to_pixels
+from pipeline.core.lights import LightSet
 
-from . import kernels
+from renderers import kernels
 from .bvh import build_bvh
 from .camera import Camera
 from .materials import Material

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import EnvstrataError, first_line
+from pipeline.core.errors import EnvstrataError, first_line
 
 from .camera import Camera
 from .primitives import (Part, box, displaced_blob, ellipsoid, lathe, limb, merge, rotation_from_y, rotation_y,

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from pipeline.atomic import write_bytes_atomic
+from pipeline.core.atomic import write_bytes_atomic
 
 #: Bump when a change alters which blocks get rays or their bits: old entries are then ignored.
 VISIBILITY_VERSION = 1

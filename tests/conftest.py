@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import data
+from pipeline.core import data
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -42,11 +42,11 @@ def run_cli(*args: str, cwd=None, env=None, timeout=600) -> subprocess.Completed
 
 def repeating_flame(folder: Path) -> Path:
     """Three 32×16 flame frames in ``folder`` (created), the second an exact repeat of the first."""
-    from pipeline import io
-    from pipeline.synthetic import flame_frame
+    from pipeline.core import hdr_io
+    from pipeline.core.synthetic import flame_frame
 
     folder.mkdir(parents=True, exist_ok=True)
     a, b = flame_frame(16, 0.0), flame_frame(16, 0.5)
     for k, x in enumerate((a, a, b)):
-        io.save(folder / f"frame_{k:04d}.exr", x)
+        hdr_io.save(folder / f"frame_{k:04d}.exr", x)
     return folder

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from pipeline import metrics
-from pipeline.envmap import luminance
+from pipeline.core.envmap import luminance
 
 
 def _scene(seed=0, size=48):

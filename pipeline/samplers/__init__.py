@@ -21,9 +21,9 @@ from typing import Callable
 
 import torch
 
-from ..envmap import EnvMapBatch
-from ..errors import EnvstrataError
-from ..lights import LightSet
+from pipeline.core.envmap import EnvMapBatch
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet
 
 SamplerFn = Callable[..., "list[LightSet]"]
 
@@ -95,7 +95,7 @@ def _check_radiance(batch: EnvMapBatch) -> None:
         if bad or negative:
             raise EnvstrataError(
                 f"frame {name}: {bad} non-finite and {negative} negative pixel(s); "
-                "clean the map first (pipeline.io.sanitize_map, or --sanitize when reading files)"
+                "clean the map first (pipeline.core.hdr_io.sanitize_map, or --sanitize when reading files)"
             )
 
 

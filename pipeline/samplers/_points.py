@@ -14,8 +14,8 @@ import math
 import numpy as np
 import torch
 
-from ..envmap import angles_to_directions, luminance, row_solid_angles
-from ..lights import LightSet
+from pipeline.core.envmap import angles_to_directions, luminance, row_solid_angles
+from pipeline.core.lights import LightSet
 
 
 def frame_generator(seed: int, frame: int, device) -> torch.Generator:

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import torch
 
-from ..envmap import directions, luminance, row_solid_angles
-from ..errors import EnvstrataError
-from ..lights import LightSet, stratum_power
+from pipeline.core.envmap import directions, luminance, row_solid_angles
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet, stratum_power
 
 #: A centroid vector shorter than this fraction of its weight is "no direction" (e.g. a
 #: region wrapping the whole sphere): fall back to a weaker definition.

@@ -1,21 +1,21 @@
 """Ground truth: every pixel a directional light — registry name ``ground_truth``.
 
 The paper's reference renderings light the scene with all 1024 × 512 pixels, each a
-directional light at its centre with power radiance × Δω (:func:`pipeline.lights.pixel_lights`).
+directional light at its centre with power radiance × Δω (:func:`pipeline.core.lights.pixel_lights`).
 ``n`` is not used: the light count is W·H of the (possibly downsampled) map.
 
 Parameters:
     resolution: optional (W, H) to light with a power-preserving downsampled copy
-        (:func:`pipeline.envmap.downsample`, accumulated in float64, so the lights hold the
+        (:func:`pipeline.core.envmap.downsample`, accumulated in float64, so the lights hold the
         map's power to 1e-9 relative) for CPU budgets; W/width and H/height of the map must
         be one and the same integer factor.
 """
 
 from __future__ import annotations
 
-from ..envmap import EnvMapBatch, downsample
-from ..errors import EnvstrataError
-from ..lights import LightSet, pixel_lights
+from pipeline.core.envmap import EnvMapBatch, downsample
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet, pixel_lights
 from . import register
 
 

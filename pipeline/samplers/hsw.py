@@ -26,8 +26,8 @@ import math
 
 import torch
 
-from ..envmap import EnvMapBatch
-from ..lights import LightSet
+from pipeline.core.envmap import EnvMapBatch
+from pipeline.core.lights import LightSet
 from . import register
 from ._points import estimator_lights, frame_generator, pixel_point_directions, sampling_weights
 

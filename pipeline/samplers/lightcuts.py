@@ -38,10 +38,10 @@ import numpy as np
 import torch
 import warp as wp
 
-from ..envmap import REC709, EnvMapBatch
-from ..errors import EnvstrataError
-from ..lights import LightSet
-from ..meanshift import cpu_workers, launch_parts
+from pipeline.core.envmap import REC709, EnvMapBatch
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet
+from pipeline.numerics.meanshift import cpu_workers, launch_parts
 from . import register
 from ._points import frame_generator
 from ._regions import region_lights

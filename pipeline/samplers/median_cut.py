@@ -28,8 +28,8 @@ import math
 import numpy as np
 import torch
 
-from ..envmap import EnvMapBatch, weighted_luminance
-from ..lights import LightSet
+from pipeline.core.envmap import EnvMapBatch, weighted_luminance
+from pipeline.core.lights import LightSet
 from . import register
 from ._regions import region_lights
 

@@ -34,9 +34,9 @@ import math
 import numpy as np
 import torch
 
-from ..envmap import EnvMapBatch, angles_to_directions, pixel_angles, weighted_luminance
-from ..errors import EnvstrataError
-from ..lights import LightSet
+from pipeline.core.envmap import EnvMapBatch, angles_to_directions, pixel_angles, weighted_luminance
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet
 from . import register
 from ._healpix import ang2pix_nest, pix2ang_nest
 from ._regions import region_lights

@@ -13,7 +13,7 @@ name ``structured``.
    (never more samples than pixels), so the counts sum to exactly N.
 4. A component with k samples is stratified by Hochbaum–Shmoys farthest-point k-centre
    on its pixel directions (all components in one batched call,
-   :func:`pipeline.kcenter.kcenter_sets`); each stratum is the set of pixels nearest to
+   :func:`pipeline.numerics.kcenter.kcenter_sets`); each stratum is the set of pixels nearest to
    its centre, and the light sits at the centre. For speed the centres of a large
    component are chosen among its pixels on a sub-grid of stride s (at most
    ``max_candidates`` of them); its strata are still the exact nearest-centre cells of all
@@ -42,10 +42,10 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from ..envmap import EnvMapBatch, directions, luminance, row_solid_angles
-from ..errors import EnvstrataError
-from ..kcenter import kcenter_sets
-from ..lights import LightSet
+from pipeline.core.envmap import EnvMapBatch, directions, luminance, row_solid_angles
+from pipeline.core.errors import EnvstrataError
+from pipeline.numerics.kcenter import kcenter_sets
+from pipeline.core.lights import LightSet
 from . import register
 from ._regions import region_lights
 

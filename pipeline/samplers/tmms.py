@@ -3,13 +3,13 @@
 Feng et al., "Tone-Mapped Mean-shift Based Environment Map Sampling", IEEE TVCG 2016,
 Section 3. Per frame:
 
-1. tone map (Eq. 4, :mod:`pipeline.tonemap`) — skipped with ``tonemap=False``, the
+1. tone map (Eq. 4, :mod:`pipeline.core.tonemap`) — skipped with ``tonemap=False``, the
    classical clustering of Section 3.1 on raw radiance;
-2. mean-shift segmentation (Eq. 2–3, :mod:`pipeline.meanshift`), all frames of the
+2. mean-shift segmentation (Eq. 2–3, :mod:`pipeline.numerics.meanshift`), all frames of the
    batch in one kernel launch;
 3. pruning, adaptive split (Alg. 1), split to at least N, adaptive merge (Alg. 2) to
-   exactly N strata (:mod:`pipeline.strata`);
-4. one light per stratum (:func:`pipeline.lights.lights_from_labels`).
+   exactly N strata (:mod:`pipeline.numerics.strata`);
+4. one light per stratum (:func:`pipeline.core.lights.lights_from_labels`).
 
 Seam independence: before step 2 each frame is rolled so that its seam sits at a
 content-defined column (the start of the lexicographically largest rotation of the
@@ -31,11 +31,11 @@ from collections import OrderedDict
 import numpy as np
 import torch
 
-from .. import meanshift, strata
-from ..envmap import EnvMapBatch, content_hash, degrees_for_roll, rotation_matrix_y
-from ..errors import EnvstrataError
-from ..lights import LightSet, lights_from_labels
-from ..tonemap import tone_map
+from pipeline.numerics import meanshift, strata
+from pipeline.core.envmap import EnvMapBatch, content_hash, degrees_for_roll, rotation_matrix_y
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet, lights_from_labels
+from pipeline.core.tonemap import tone_map
 from . import register
 
 _CACHE_SIZE = 16
@@ -168,14 +168,14 @@ def segment_in_place(frame: torch.Tensor, params: dict, shift: int | None = None
 def sample_tmms(batch: EnvMapBatch, n: int, seed: int = 0, **params) -> list[LightSet]:
     """Sample exactly ``n`` lights per frame; ``seed`` is unused (the method is deterministic).
 
-    Parameters (see :mod:`pipeline.meanshift` and :mod:`pipeline.strata`): ``h_s`` spatial
+    Parameters (see :mod:`pipeline.numerics.meanshift` and :mod:`pipeline.numerics.strata`): ``h_s`` spatial
     bandwidth σ in pixels, ``h_r`` range bandwidth σ (tone-mapped units, or radiance units
     when ``tonemap=False``), ``truncation``, ``tolerance``, ``max_iter``, ``grid`` (mean-shift
     block grid), ``rho`` (tone-map exposure), ``a``, ``b`` (Eq. 5), ``zeta`` (pruning, sr),
     ``alpha``, ``epsilon`` (Alg. 1), ``canonical_seam``, ``cache``, ``fusion`` (mean-shift
     mode fusion, "chain" or "bounded"), ``prune`` ("boundary": a fragment joins the neighbour
     with the longest shared boundary; "colour": the one of closest mean colour) and
-    ``placement`` (:func:`pipeline.lights.lights_from_labels`).
+    ``placement`` (:func:`pipeline.core.lights.lights_from_labels`).
 
     Placement: the paper collapses a stratum "to a directional light source located at the
     center, by integrating pixel intensities". That sentence allows the geometric centre

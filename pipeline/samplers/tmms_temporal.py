@@ -23,7 +23,7 @@ brightness, which the shadows show.
    its lights, and only their power follows; a light source that moved into a dim stratum
    makes it unbalanced and gets it re-split.
 3. **Re-stratify the released strata only.** The released strata go through Algorithm 1
-   and split-to-count with the carried strata frozen (:mod:`pipeline.strata`,
+   and split-to-count with the carried strata frozen (:mod:`pipeline.numerics.strata`,
    ``frozen=``); Algorithm 2 then merges over the whole map down to exactly N, so lights
    move from where importance fell (the least important strata merge first) to where it
    rose. ``resegment=True`` starts the released area from frame t's mean-shift segments
@@ -52,10 +52,10 @@ import time
 import numpy as np
 import torch
 
-from .. import strata
-from ..envmap import EnvMapBatch, degrees_for_roll, luminance, rotation_matrix_y
-from ..errors import EnvstrataError
-from ..lights import LightSet
+from pipeline.numerics import strata
+from pipeline.core.envmap import EnvMapBatch, degrees_for_roll, luminance, rotation_matrix_y
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet
 from . import register
 from .tmms import (canonical_shift, checked_params, lights_at_seam, prune_features, sample_tmms, segment_in_place,
                    strata_args)

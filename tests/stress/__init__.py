@@ -42,7 +42,7 @@ def assert_clear_error(call, names: str, what: str) -> str:
     Any other exception fails the test naming the leaked type (the bug to route), and so
     does returning normally. Returns the message.
     """
-    from pipeline.errors import EnvstrataError
+    from pipeline.core.errors import EnvstrataError
 
     try:
         call()

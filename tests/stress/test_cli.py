@@ -17,11 +17,11 @@ import pytest
 import torch
 
 from cli.main import main
-from pipeline import io
-from pipeline.stress import write_bad_files, write_sequence
+from pipeline.core import hdr_io
+from tests.stress.corpus import write_bad_files, write_sequence
 from tests.conftest import run_cli
 
-from . import CASES, case_counter
+from tests.stress import CASES, case_counter
 
 LABEL = "cli"
 _report = case_counter(LABEL)
@@ -47,7 +47,7 @@ def bad(tmp_path_factory) -> dict[str, Path]:
 def good_map(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("good") / "good.exr"
     g = torch.Generator().manual_seed(1)
-    io.save(path, torch.rand((3, 8, 16), generator=g) * 10)
+    hdr_io.save(path, torch.rand((3, 8, 16), generator=g) * 10)
     return path
 
 
@@ -177,8 +177,8 @@ def test_sample_help_lists_the_methods(capsys):
 
 
 def test_sample_reads_the_layer_asked_for(capsys, tmp_path):
-    from pipeline.lights import LightSet
-    from pipeline.stress import write_layered_exrs
+    from pipeline.core.lights import LightSet
+    from tests.stress.corpus import write_layered_exrs
 
     files = write_layered_exrs(tmp_path / "maps")
     path, layers = files["two_layers"]
@@ -191,13 +191,13 @@ def test_sample_reads_the_layer_asked_for(capsys, tmp_path):
         assert main(["sample", str(path), "-n", "4", "--method", "median_cut", "--layer", layer,
                      "--out", str(out / f"{layer}.json")]) == 0
         total = LightSet.from_json(out / f"{layer}.json").total_power()
-        from pipeline.envmap import total_power
+        from pipeline.core.envmap import total_power
 
         assert torch.allclose(total, total_power(torch.from_numpy(layers[layer])), rtol=1e-9)
 
 
 def test_sample_max_memory_is_checked_from_the_header(capsys, tmp_path):
-    from pipeline.stress import write_huge_header_exr
+    from tests.stress.corpus import write_huge_header_exr
 
     out = tmp_path / "out"
     out.mkdir()
@@ -235,7 +235,7 @@ def _sample_has_max_memory() -> bool:
     return hasattr(args, "max_memory")
 
 
-@pytest.mark.skipif(not _sample_has_max_memory(), reason="cli/sample.py has no --max-memory option yet (see pipeline/memory.py)")
+@pytest.mark.skipif(not _sample_has_max_memory(), reason="cli/sample.py has no --max-memory option yet (see pipeline/core/memory.py)")
 def test_sample_max_memory_budget(capsys, tmp_path, good_map):
     """A budget below the estimate: a clear error before any sampling, nothing written."""
     out = tmp_path / "out"
@@ -303,7 +303,7 @@ def test_render_reads_the_npz_that_sample_writes(capsys, tmp_path, good_map):
                      str(tmp_path / f"l{suffix}")]) == 0
         assert main(["render", "--scene", "ball", "--lights", str(tmp_path / f"l{suffix}"), "--out",
                      str(tmp_path / f"{suffix[1:]}.exr"), "--width", "16", "--height", "8"]) == 0
-    assert torch.equal(io.load(tmp_path / "json.exr"), io.load(tmp_path / "npz.exr"))
+    assert torch.equal(hdr_io.load(tmp_path / "json.exr"), hdr_io.load(tmp_path / "npz.exr"))
     (tmp_path / "l.xml").write_text("<scene/>")
     expect_error(capsys, ["render", "--scene", "ball", "--lights", str(tmp_path / "l.xml"), "--out",
                           str(tmp_path / "x.exr")], "l.xml", match="an export for Mitsuba 3")
@@ -330,7 +330,7 @@ def test_render_valid_lights_still_works(capsys, tmp_path, bad):
     target = tmp_path / "img.exr"
     assert main(["render", "--scene", "ball", "--lights", str(bad["lights_valid"]), "--out", str(target),
                  "--width", "8", "--height", "4"]) == 0
-    assert torch.isfinite(io.load(target)).all()  # 8x4 so that read_map's 2:1 check accepts it
+    assert torch.isfinite(hdr_io.load(target)).all()  # 8x4 so that read_map's 2:1 check accepts it
 
 
 # --------------------------------------------------------------------------- sequence

@@ -10,12 +10,12 @@ import sys
 import numpy as np
 import pytest
 
-from pipeline.errors import EnvstrataError
-from pipeline.memory import GIB, MIB, check_memory_budget, estimate_peak_bytes, parse_bytes
-from pipeline.stress import large_map
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.memory import GIB, MIB, check_memory_budget, estimate_peak_bytes, parse_bytes
+from tests.stress.corpus import large_map
 from tests.conftest import REPO
 
-from . import CASES, case_counter
+from tests.stress import CASES, case_counter
 
 LABEL = "memory"
 _report = case_counter(LABEL)

@@ -17,14 +17,14 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline import data, io
-from pipeline.errors import EnvstrataError
-from pipeline.lights import LightSet, read_npz, write_npz
-from pipeline.sequences import Frame, SequenceRun, SequenceSettings
-from pipeline.stress import FLOAT16_MAX, write_bad_files
+from pipeline.core import data, hdr_io
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet, read_npz, write_npz
+from pipeline.experiments.sequences import Frame, SequenceRun, SequenceSettings
+from tests.stress.corpus import FLOAT16_MAX, write_bad_files
 from tests.conftest import REPO
 
-from . import CASES, assert_clear_error, case_counter
+from tests.stress import CASES, assert_clear_error, case_counter
 
 LABEL = "parsing"
 _report = case_counter(LABEL)
@@ -141,26 +141,26 @@ def test_npz_round_trip_of_extreme_values(tmp_path):
 def test_float16_exr_at_the_float16_maximum_round_trips(tmp_path):
     CASES[LABEL] += 1
     x = torch.full((3, 4, 8), FLOAT16_MAX)
-    io.save(tmp_path / "h.exr", x, half=True)
-    assert torch.equal(io.load(tmp_path / "h.exr"), x)
+    hdr_io.save(tmp_path / "h.exr", x, half=True)
+    assert torch.equal(hdr_io.load(tmp_path / "h.exr"), x)
 
 
 def test_float16_exr_overflow_is_reported_not_silently_infinite(tmp_path):
     """Values above 65504 become +Inf in a half EXR: reading it back must say so."""
     CASES[LABEL] += 1
-    io.save(tmp_path / "over.exr", torch.full((3, 4, 8), 1e5), half=True)
+    hdr_io.save(tmp_path / "over.exr", torch.full((3, 4, 8), 1e5), half=True)
     with pytest.raises(EnvstrataError, match=r"over\.exr: 32 non-finite"):
-        io.load(tmp_path / "over.exr")
+        hdr_io.load(tmp_path / "over.exr")
     CASES[LABEL] += 1
-    clean = io.load(tmp_path / "over.exr", sanitize=True)
+    clean = hdr_io.load(tmp_path / "over.exr", sanitize=True)
     assert torch.isfinite(clean).all() and float(clean.abs().max()) == 0.0
 
 
 def test_denormal_exr_round_trips(tmp_path):
     CASES[LABEL] += 1
     x = torch.full((3, 4, 8), 1e-40)
-    io.save(tmp_path / "d.exr", x)
-    assert torch.equal(io.load(tmp_path / "d.exr"), x)
+    hdr_io.save(tmp_path / "d.exr", x)
+    assert torch.equal(hdr_io.load(tmp_path / "d.exr"), x)
 
 
 # --------------------------------------------------------------------------- output folder

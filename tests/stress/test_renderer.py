@@ -18,12 +18,12 @@ import pytest
 import torch
 
 import renderers
-from pipeline.errors import EnvstrataError
-from pipeline.lights import LightSet
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet
 from renderers import Camera
 from tests.conftest import REPO
 
-from . import CASES, case_counter
+from tests.stress import CASES, case_counter
 
 LABEL = "renderer"
 _report = case_counter(LABEL)
@@ -129,8 +129,8 @@ def test_mesh_with_degenerate_triangles(tmp_path):
 #: Runs in a child process: a crash of the ray caster must fail this test, not kill pytest.
 ONLY_DEGENERATE = """
 import sys, torch, renderers
-from pipeline.errors import EnvstrataError
-from pipeline.lights import LightSet
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet
 try:
     scene = renderers.load_mesh(sys.argv[1])
     d = torch.tensor([[0.0, 1.0, 0.0]], dtype=torch.float64)

@@ -11,11 +11,11 @@ import pytest
 import torch
 
 from cli.main import main
-from pipeline import executor as executor_module
-from pipeline import io
+from pipeline.experiments import executor as executor_module
+from pipeline.core import hdr_io
 
-from . import CASES, case_counter
-from .test_cli import error_line
+from tests.stress import CASES, case_counter
+from tests.stress.test_cli import error_line
 
 LABEL = "resume"
 _report = case_counter(LABEL)
@@ -60,7 +60,7 @@ def test_a_sweep_over_another_file_of_the_same_name_is_refused(tmp_path, capsys)
     g = torch.Generator().manual_seed(3)
     for folder in ("a", "b"):
         (tmp_path / folder).mkdir()
-        io.save(tmp_path / folder / "good.exr", torch.rand((3, 8, 16), generator=g) * 4)
+        hdr_io.save(tmp_path / folder / "good.exr", torch.rand((3, 8, 16), generator=g) * 4)
     args = ["--angles", "2", *TINY, "--out", str(tmp_path / "o"), "--cache-dir", str(tmp_path / "gt")]
     assert main(["sweep", "rotation", str(tmp_path / "a" / "good.exr"), *args]) == 0
     _refused(capsys, ["sweep", "rotation", str(tmp_path / "b" / "good.exr"), *args],
@@ -74,11 +74,11 @@ def test_a_frame_file_rewritten_between_runs_is_refused(tmp_path, capsys):
     frames.mkdir()
     x = torch.rand((3, 8, 16), generator=torch.Generator().manual_seed(4))
     for k in range(2):
-        io.save(frames / f"f_{k}.exr", x * (k + 1))
+        hdr_io.save(frames / f"f_{k}.exr", x * (k + 1))
     args = ["sequence", str(frames), *TINY, "--out", str(tmp_path / "o"), "--cache-dir", str(tmp_path / "gt")]
     assert main(args) == 0
     x[:, 2, 3] = -1.0
-    io.save(frames / "f_1.exr", x)  # a negative pixel, which --sanitize sets to 0: another map than before
+    hdr_io.save(frames / "f_1.exr", x)  # a negative pixel, which --sanitize sets to 0: another map than before
     _refused(capsys, [*args, "--sanitize"], "frame f_1", "another input")
 
 

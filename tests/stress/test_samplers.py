@@ -7,7 +7,7 @@ non-negative power; power conserved to 1e-9 relative where the method promises i
 (``conserves_power``), and zero power from a black map for every method; labels, where
 given, name lights 0..N−1; bit-identical directions and power on a second run with the
 same seed. The expectations are independent of the samplers: the map's power is
-:func:`pipeline.envmap.total_power` (a float64 row-weighted sum).
+:func:`pipeline.core.envmap.total_power` (a float64 row-weighted sum).
 """
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ import re
 import pytest
 import torch
 
-from pipeline.envmap import EnvMapBatch, total_power
-from pipeline.errors import EnvstrataError
+from pipeline.core.envmap import EnvMapBatch, total_power
+from pipeline.core.errors import EnvstrataError
 from pipeline.samplers import methods, sample
-from pipeline.stress import corpus, dirty_map, finite_relative_error
+from tests.stress.corpus import corpus, dirty_map, finite_relative_error
 
-from . import CASES, case_counter
+from tests.stress import CASES, case_counter
 
 LABEL = "samplers"
 _report = case_counter(LABEL)

@@ -1,0 +1,1 @@
+"""Core: environment maps, lights, HDR file I/O, tone mapping, errors; everything else builds on these."""

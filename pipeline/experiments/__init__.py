@@ -1,0 +1,1 @@
+"""Experiments: sequence, sweep, bench and paper runs, their executor, result folders and reports."""

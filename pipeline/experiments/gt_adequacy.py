@@ -1,0 +1,167 @@
+"""Is a run's ground truth good enough to rank the methods? Its resolution and its own error, recorded.
+
+A ground truth downsampled to fewer lights than the map has pixels is itself an
+approximation; when its error is of the order of the methods' errors, rankings built on
+it are compressed and partly random. After a ``sequence``/``sweep``/``bench`` run,
+:func:`record` estimates the ground truth's error on a few frames as the relative RMSE
+(:func:`pipeline.metrics.relative_rmse`, over the scene's pixels) between the ground
+truth and the same ground truth at half its resolution — the error of a resolution
+step, an estimate on the high side of the ground truth's own — and writes
+``DIR/gt_adequacy.json``. It warns, in the log and (through that file) in the report,
+when the ground truth is coarser than the map *and* that error is more than
+:data:`RATIO` of the best method's mean relative RMSE.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+from typing import Sequence
+
+import torch
+
+from pipeline.core.atomic import write_text_atomic
+from pipeline.core.envmap import downsample
+from pipeline.metrics import relative_rmse
+
+log = logging.getLogger("envstrata")
+
+FILE = "gt_adequacy.json"
+#: Frames the estimate looks at (evenly spread over the run).
+SAMPLE_FRAMES = 3
+#: Warn when the GT's estimated error exceeds this fraction of the best method's error.
+RATIO = 0.2
+
+
+def half_resolution(resolution, map_shape) -> "tuple[int, int] | str | None":
+    """The GT half as fine as ``resolution`` on a map of ``map_shape`` (..., H, W), or None when
+    there is none (a 2:1 size with an odd side). For ``"full"``: half the map's own size."""
+    w, h = (map_shape[-1], map_shape[-2]) if resolution == "full" else (int(resolution[0]), int(resolution[1]))
+    if w % 2 or h % 2 or h < 2:
+        return None
+    return (w // 2, h // 2)
+
+
+def gt_error(scene, radiance: torch.Tensor, resolution, **kwargs) -> float | None:
+    """Relative RMSE between the GT at ``resolution`` and at half of it, over the scene's pixels.
+
+    ``kwargs`` go to :func:`renderers.ground_truth` (image size, view, material, device,
+    cache). The half of a full GT is the exact GT of the map downsampled by 2 (the same
+    lights as a (W/2, H/2) ground truth, rendered by the exact engine).
+    """
+    import renderers
+
+    half = half_resolution(resolution, radiance.shape)
+    if half is None:
+        return None
+    from renderers.ground_truth import default_cache_dir
+
+    gt, mask = renderers.ground_truth(scene, radiance, resolution=resolution, **kwargs)
+    # The coarser GTs are cached in a folder of their own: the run's GT cache keeps one entry per unit.
+    base = kwargs.get("cache_dir")
+    coarse_kw = dict(kwargs, cache_dir=(Path(base) if base is not None else default_cache_dir()) / "half")
+    if resolution == "full":
+        coarse, _ = renderers.ground_truth(scene, downsample(radiance, 2), resolution="full", **coarse_kw)
+    else:
+        coarse, _ = renderers.ground_truth(scene, radiance, resolution=half, **coarse_kw)
+    if not mask.any():
+        return None
+    return float(relative_rmse(coarse.permute(2, 0, 1)[None], gt.permute(2, 0, 1), mask)[0])
+
+
+def best_method_error(metrics_csv: Path) -> tuple[str, float] | None:
+    """(method, mean relative RMSE) of the method with the lowest mean relative RMSE."""
+    import csv
+
+    if not metrics_csv.is_file():
+        return None
+    sums: dict[str, list[float]] = {}
+    with open(metrics_csv, newline="") as fh:
+        for row in csv.DictReader(fh):
+            try:
+                value = float(row["rel_rmse"])
+            except (KeyError, TypeError, ValueError):
+                continue
+            if math.isfinite(value):
+                sums.setdefault(row["method"], []).append(value)
+    if not sums:
+        return None
+    method = min(sums, key=lambda m: sum(sums[m]) / len(sums[m]))
+    return method, sum(sums[method]) / len(sums[method])
+
+
+def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
+    """Estimate the run's GT error on a few ``frames``, compare it with the best method, write
+    ``out/gt_adequacy.json`` and warn when the GT is too coarse. Returns what it wrote."""
+    out = Path(out)
+    chosen = list(frames)
+    if len(chosen) > SAMPLE_FRAMES:
+        step = (len(chosen) - 1) / (SAMPLE_FRAMES - 1)
+        chosen = [chosen[round(k * step)] for k in range(SAMPLE_FRAMES)]
+    errors, map_size = {}, None
+    for frame in chosen:
+        try:
+            radiance = frame.load()
+        except Exception as exc:  # noqa: BLE001 — a frame that failed in the run is logged there
+            log.debug("GT adequacy: frame %s not loaded: %s", frame.name, exc)
+            continue
+        map_size = [int(radiance.shape[-1]), int(radiance.shape[-2])]
+        look = {key: frame.setting(settings, key) for key in ("view", "material", "ks", "ns")}
+        error = gt_error(settings.scene, radiance.to(device), settings.gt_resolution, width=settings.width,
+                         height=settings.height, device=device, cache_dir=cache_dir, **look)
+        if error is not None:
+            errors[frame.name] = error
+    resolution = settings.gt_resolution
+    coarser = map_size is not None and resolution != "full" and int(resolution[0]) < map_size[0]
+    best = best_method_error(out / "metrics.csv")
+    estimate = max(errors.values()) if errors else None
+    warn = bool(coarser and estimate is not None and best is not None and estimate > RATIO * best[1])
+    data = {
+        "gt_resolution": resolution if isinstance(resolution, str) else list(resolution),
+        "map": map_size, "coarser_than_map": bool(coarser),
+        "gt_error": estimate, "gt_error_per_frame": errors,
+        "best_method": best[0] if best else None, "best_rel_rmse": best[1] if best else None,
+        "ratio": RATIO, "warning": None,
+    }
+    if warn:
+        data["warning"] = (f"the ground truth ({_label(resolution)} lights for a {map_size[0]}x{map_size[1]} map) "
+                           f"is itself about {estimate:.3g} off (relative RMSE against half its resolution), more "
+                           f"than {RATIO:g} of the best method's error ({best[0]}: {best[1]:.3g}): rankings may be "
+                           f"compressed or random; rerun with --gt-resolution full")
+        log.warning("%s: %s", out, data["warning"])
+    write_text_atomic(out / FILE, json.dumps(data, indent=1) + "\n")
+    return data
+
+
+def _label(resolution) -> str:
+    return resolution if isinstance(resolution, str) else f"{int(resolution[0])}x{int(resolution[1])}"
+
+
+def read(folder: Path) -> dict | None:
+    """``folder/gt_adequacy.json``, or None when there is none (or it is unreadable)."""
+    try:
+        return json.loads((Path(folder) / FILE).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def html_note(data: dict) -> str:
+    """The report's paragraph on the ground truth: resolution, estimated error, and the warning."""
+    import html
+
+    res = _label(data.get("gt_resolution") or "?")
+    error = data.get("gt_error")
+    best = data.get("best_rel_rmse")
+    size = f"{data['map'][0]}x{data['map'][1]}" if data.get("map") else ""
+    text = ((f"Ground truth: every pixel of the {size} map a light" if res == "full" else
+             f"Ground truth: {html.escape(res)} lights" + (f" for a {size} map" if size else ""))
+            + (f"; its estimated error (relative RMSE against half its resolution) {error:.3g}" if error is not None
+               else "")
+            + (f"; best method {html.escape(str(data.get('best_method')))}: {best:.3g}" if best is not None else "")
+            + ".")
+    if data.get("warning"):
+        return (f'<p class="warning" style="color:#a00;font-weight:bold">Warning: {html.escape(data["warning"])}.</p>'
+                f"<p>{text}</p>")
+    return f"<p>{text}</p>"

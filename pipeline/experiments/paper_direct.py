@@ -1,0 +1,145 @@
+"""The renderer-free experiments of ``envstrata paper``: Table 5's timings and the tmms ablations.
+
+Both loop over maps and commit one map at a time (``DIR/<experiment>/maps/<map>.csv``, written
+atomically: a killed run loses at most the map in flight), under a ``run.json`` of their
+settings that a resume must match, like :class:`pipeline.experiments.sequences.SequenceRun`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as stdio
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+from pipeline.core.atomic import write_text_atomic
+from pipeline.core.envmap import content_hash
+from pipeline.core.errors import EnvstrataError
+from pipeline.metrics import lighting_error, lighting_reference
+from pipeline.samplers import sample
+from .sequences import LIGHTING_COLUMNS, LIGHTING_LOBES
+
+#: Timed samplings per (method, map) after the untimed warm-up; the median is kept.
+TIMING_REPEATS = 3
+
+
+def machine() -> str:
+    """The machine timings are measured on, in words."""
+    gpu = f", CUDA {torch.cuda.get_device_name()}" if torch.cuda.is_available() else ", no GPU"
+    return (f"{platform.machine()} {platform.processor() or platform.system()}, {os.cpu_count()} CPU cores{gpu}, "
+            f"torch {torch.__version__}")
+
+
+def timing_settings(methods: list[str], n: int, device: torch.device) -> dict:
+    return {"methods": list(methods), "n": n, "device": str(device), "repeats": TIMING_REPEATS}
+
+
+def ablation_settings(variants: dict[str, dict], n: int, seed: int, device: torch.device) -> dict:
+    return {"variants": variants, "n": n, "seed": seed, "device": str(device)}
+
+
+def check(folder: Path, settings: dict) -> None:
+    """Refuse a ``folder`` that holds a run of other ``settings``; writes nothing."""
+    run_file = folder / "run.json"
+    if run_file.is_file():
+        try:
+            stored = json.loads(run_file.read_text())
+        except ValueError:
+            raise EnvstrataError(f"{run_file}: not valid JSON; use a new --out folder") from None
+        if stored != settings:
+            changed = sorted(k for k in {*stored, *settings} if stored.get(k) != settings.get(k))
+            raise EnvstrataError(f"{folder}: holds a run with other settings ({', '.join(changed)}); "
+                                 "use a new --out folder")
+
+
+def _open(folder: Path, settings: dict) -> Path:
+    """Create ``folder`` (or check that it holds a run of the same ``settings``)."""
+    check(folder, settings)
+    if not (folder / "run.json").is_file():
+        (folder / "maps").mkdir(parents=True, exist_ok=True)
+        write_text_atomic(folder / "run.json", json.dumps(settings, indent=1))
+    return folder
+
+
+def _commit(folder: Path, name: str, rows: list[dict]) -> None:
+    buffer = stdio.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(folder / "maps" / f"{name}.csv", buffer.getvalue())
+
+
+def _done(folder: Path, name: str, radiance: torch.Tensor) -> bool:
+    """True when the map's rows exist and were computed from this very map (else an error)."""
+    path = folder / "maps" / f"{name}.csv"
+    if not path.is_file():
+        return False
+    with open(path, newline="", encoding="utf-8") as fh:
+        stored = {r["sha256"] for r in csv.DictReader(fh)}
+    if stored != {content_hash(radiance)}:
+        raise EnvstrataError(f"{folder}: map {name} was computed from another input; use a new --out folder")
+    return True
+
+
+def gather(folder: Path, names: list[str]) -> list[dict]:
+    """Every committed row of ``folder``, map by map in ``names`` order."""
+    rows = []
+    for name in names:
+        path = folder / "maps" / f"{name}.csv"
+        if path.is_file():
+            with open(path, newline="", encoding="utf-8") as fh:
+                rows.extend(csv.DictReader(fh))
+    return rows
+
+
+def run_timing(folder: Path, maps: list[tuple[str, torch.Tensor]], methods: list[str], n: int,
+               device: torch.device) -> list[dict]:
+    """Table 5: seconds per method to sample ``n`` lights from each map, after one untimed warm-up
+    (the median of :data:`TIMING_REPEATS`; tmms without its segmentation cache)."""
+    from cli.bench import warm_up  # the same untimed warm-up as `envstrata bench`
+
+    params = {"tmms": {"cache": False}, "tmms_temporal": {"cache": False}}
+    folder = _open(folder, timing_settings(methods, n, device))
+    for name, radiance in maps:
+        if _done(folder, name, radiance):
+            continue
+        x = radiance.to(device)
+        warm_up(x, n, methods, params, str(device))
+        rows = []
+        for method in methods:
+            seconds = []
+            for _ in range(TIMING_REPEATS):
+                start = time.perf_counter()
+                sample(x, n, method=method, **params.get(method, {}))
+                seconds.append(time.perf_counter() - start)
+            rows.append({"map": name, "method": method, "size": f"{x.shape[-1]}x{x.shape[-2]}",
+                         "sample_s": f"{statistics.median(seconds):.4f}", "sha256": content_hash(radiance),
+                         "load_average": f"{os.getloadavg()[0]:.2f}"})
+        _commit(folder, name, rows)
+    return gather(folder, [name for name, _ in maps])
+
+
+def run_ablation(folder: Path, maps: list[tuple[str, torch.Tensor]], variants: dict[str, dict], n: int,
+                 seed: int, device: torch.device) -> list[dict]:
+    """tmms variants × maps, scored with the exact lighting error only (no renders)."""
+    folder = _open(folder, ablation_settings(variants, n, seed, device))
+    for name, radiance in maps:
+        if _done(folder, name, radiance):
+            continue
+        x = radiance.to(device)
+        reference = lighting_reference(x, lobes=LIGHTING_LOBES)
+        rows = []
+        for label, params in variants.items():
+            lights = sample(x, n, method="tmms", seed=seed, **params)[0]
+            error = lighting_error(lights, x, lobes=LIGHTING_LOBES, reference=reference)
+            rows.append({"map": name, "variant": label,
+                         **{key: f"{error[e]:.6g}" for key, e in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)},
+                         "sha256": content_hash(radiance)})
+        _commit(folder, name, rows)
+    return gather(folder, [name for name, _ in maps])

@@ -1,0 +1,255 @@
+"""``envstrata paper``'s tables: the paper's tables and figures as CSVs, the noise and the claims.
+
+Everything here is computed from the experiments' ``metrics.csv`` rows (and the rows of
+:mod:`pipeline.experiments.paper_direct`), so a table can be rebuilt from a result folder at any time.
+Ranks are among the paper's six methods (``PAPER_METHODS``), 1 = best, ties sharing the better
+rank; the extra rows (median cut, MCIS, tmms_temporal) carry their values, no rank.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import defaultdict
+
+import numpy as np
+
+from .paper import PAPER_METHODS, PAPER_TABLE3, PAPER_TABLE4_AVERAGE_RANK, PAPER_TABLE5_S
+from .report import METRICS
+
+LARGER_IS_BETTER = {key: larger for key, _, larger in METRICS}
+#: The metrics of the tables: the paper's three (JOD stands in for HDR-VDP2's MOS), the exact lighting error
+#: and, in a time sequence, the flicker.
+TABLE_METRICS = ("ssim", "rmse", "rel_rmse", "jod", "lighting_diffuse", "lighting_cos20", "flicker")
+#: The metrics a verdict is taken on: the paper's image metrics, then the renderer-free one.
+IMAGE_METRICS = ("ssim", "rmse", "jod")
+LIGHTING_METRICS = ("lighting_diffuse", "lighting_cos20")
+#: A method's average rank within this of the best one counts as comparable.
+COMPARABLE_RANKS = 0.5
+
+
+def _value(row: dict, key: str) -> float | None:
+    text = row.get(key, "")
+    return float(text) if text not in ("", None) else None
+
+
+def present(rows: list[dict], keys=TABLE_METRICS) -> list[str]:
+    """The metrics of ``keys`` that some row has."""
+    return [k for k in keys if any(_value(r, k) is not None for r in rows)]
+
+
+def methods_of(rows: list[dict]) -> list[str]:
+    """The methods of ``rows``: the paper's first, in its order, then the others."""
+    seen = list(dict.fromkeys(r["method"] for r in rows))
+    return [m for m in PAPER_METHODS if m in seen] + [m for m in seen if m not in PAPER_METHODS]
+
+
+def ranks(means: dict[str, float], larger: bool) -> dict[str, int]:
+    """1 + how many of the paper's methods are strictly better; only the paper's methods are ranked."""
+    ranked = {m: v for m, v in means.items() if m in PAPER_METHODS}
+    sign = -1.0 if larger else 1.0
+    return {m: 1 + sum(sign * w < sign * v for w in ranked.values()) for m, v in ranked.items()}
+
+
+def aggregate(rows: list[dict], group: str, spread: bool = True) -> list[dict]:
+    """Per ``group`` value (e.g. map) and method: the mean (and sample variance, with ``spread``)
+    of each metric over its rows, and its rank among the paper's methods on the mean."""
+    keys = present(rows)
+    methods = methods_of(rows)
+    cells = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        for key in keys:
+            if (v := _value(r, key)) is not None:
+                cells[r.get(group, ""), r["method"]][key].append(v)
+    out = []
+    for g in dict.fromkeys(r.get(group, "") for r in rows):
+        means = {key: {m: float(np.mean(cells[g, m][key])) for m in methods if cells[g, m][key]} for key in keys}
+        order = {key: ranks(means[key], LARGER_IS_BETTER[key]) for key in keys}
+        for m in methods:
+            row = {group: g, "method": m, "in_paper": "yes" if m in PAPER_METHODS else "no"}
+            for key in keys:
+                values = cells[g, m][key]
+                row[key] = f"{means[key][m]:.6g}" if values else ""
+                if spread:
+                    row[f"{key}_var"] = f"{np.var(values, ddof=1):.3g}" if len(values) > 1 else ""
+                row[f"{key}_rank"] = str(order[key].get(m, ""))
+            out.append(row)
+    return out
+
+
+def average_rank_row(table: list[dict], group: str) -> list[dict]:
+    """Table 4's last row: each paper method's rank averaged over the groups, per metric."""
+    keys = [k[:-len("_rank")] for k in table[0] if k.endswith("_rank")] if table else []
+    out = []
+    for m in PAPER_METHODS:
+        mine = [r for r in table if r["method"] == m]
+        if not mine:
+            continue
+        row = {group: "average rank", "method": m, "in_paper": "yes"}
+        for key in keys:
+            values = [int(r[f"{key}_rank"]) for r in mine if r.get(f"{key}_rank")]
+            row[f"{key}_rank"] = f"{np.mean(values):.3g}" if values else ""
+        out.append(row)
+    return out
+
+
+def average_ranks(table: list[dict]) -> dict[str, dict[str, float]]:
+    """{metric: {method: average rank}} of an :func:`aggregate` table (the paper's methods)."""
+    keys = [k[:-len("_rank")] for k in table[0] if k.endswith("_rank")] if table else []
+    return {key: {m: float(np.mean(v)) for m in PAPER_METHODS
+                  if (v := [int(r[f"{key}_rank"]) for r in table if r["method"] == m and r.get(f"{key}_rank")])}
+            for key in keys}
+
+
+def cell_ranks(rows: list[dict], cell_keys: tuple[str, ...]) -> dict[str, dict[str, float]]:
+    """{metric: {method: rank averaged over the cells}}: each cell (a frame: a view, an N, ...)
+    ranks the paper's methods on its own."""
+    return average_ranks(aggregate([dict(r, _cell="|".join(r.get(k, "") for k in cell_keys)) for r in rows],
+                                   "_cell", spread=False))
+
+
+def paper_average_ranks_table3() -> dict[str, dict[str, float]]:
+    """Table 3's ranks averaged over its seven maps, per metric (MOS under ``jod``)."""
+    out = {}
+    for slot, key in enumerate(("ssim", "rmse", "jod")):
+        out[key] = {m: float(np.mean([PAPER_TABLE3[g][m][slot] for g in PAPER_TABLE3])) for m in PAPER_METHODS}
+    return out
+
+
+def paper_average_ranks_table4() -> dict[str, dict[str, float]]:
+    return {key: {m: PAPER_TABLE4_AVERAGE_RANK[m][slot] for m in PAPER_METHODS}
+            for slot, key in enumerate(("ssim", "rmse", "jod"))}
+
+
+def side_by_side(ours: dict, paper: dict) -> list[dict]:
+    """Our average ranks next to the paper's, per paper method (metrics both have)."""
+    keys = [k for k in ("ssim", "rmse", "jod") if k in ours or k in paper] + [k for k in LIGHTING_METRICS if k in ours]
+    out = []
+    for m in PAPER_METHODS:
+        row = {"method": m}
+        for key in keys:
+            if key in ours:
+                row[f"ours_{key}"] = f"{ours[key][m]:.3g}" if m in ours[key] else ""
+            if key in paper:
+                row[f"paper_{key if key != 'jod' else 'mos'}"] = f"{paper[key][m]:.3g}"
+        out.append(row)
+    return out
+
+
+def curves(rows: list[dict], columns: tuple[str, ...], extra: dict | None = None) -> list[dict]:
+    """The rows of a figure: its x columns, the method and the metrics, plus ``extra`` columns."""
+    keys = present(rows)
+    return [{**(extra or {}), **{c: r.get(c, "") for c in columns}, "method": r["method"],
+             "in_paper": "yes" if r["method"] in PAPER_METHODS else "no", **{k: r.get(k, "") for k in keys}}
+            for r in rows]
+
+
+def timing_table(rows: list[dict], machine: str) -> list[dict]:
+    """Table 5: median (and max) seconds per method over the maps, beside the paper's."""
+    per = defaultdict(list)
+    for r in rows:
+        per[r["method"]].append(float(r["sample_s"]))
+    loads = [float(r["load_average"]) for r in rows if r.get("load_average")]
+    return [{"method": m, "in_paper": "yes" if m in PAPER_METHODS else "no", "maps": str(len(per[m])),
+             "median_s": f"{statistics.median(per[m]):.4f}", "max_s": f"{max(per[m]):.4f}",
+             "paper_s": f"{PAPER_TABLE5_S[m]:.3f}" if m in PAPER_TABLE5_S else "",
+             "machine": machine, "load_average": f"{min(loads):.2f}-{max(loads):.2f}" if loads else ""}
+            for m in methods_of(rows)]
+
+
+def ablation_table(rows: list[dict]) -> list[dict]:
+    """Mean lighting error per tmms variant over the maps, and its change against tmms."""
+    per = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        for key in LIGHTING_METRICS:
+            per[r["variant"]][key].append(float(r[key]))
+    base = {key: float(np.mean(per["tmms"][key])) for key in LIGHTING_METRICS} if "tmms" in per else {}
+    out = []
+    for variant, values in per.items():
+        row = {"variant": variant, "maps": str(len(values[LIGHTING_METRICS[0]]))}
+        for key in LIGHTING_METRICS:
+            mean = float(np.mean(values[key]))
+            row[key] = f"{mean:.6g}"
+            row[f"{key}_vs_tmms"] = f"{mean / base[key] - 1:+.1%}" if base.get(key) else ""
+        out.append(row)
+    return out
+
+
+def noise(rows: list[dict], cell_keys: tuple[str, ...], source: str) -> list[dict]:
+    """Per metric: how far the spread between the best and worst paper method (of the means over the
+    cells) exceeds the noise — the methods' median standard deviation over the cells (rotations,
+    views) — and the paired t of best against worst (mean per-cell difference / its standard error)."""
+    out = []
+    for key in present(rows):
+        per = defaultdict(dict)
+        for r in rows:
+            if r["method"] in PAPER_METHODS and (v := _value(r, key)) is not None:
+                per[r["method"]]["|".join(r.get(k, "") for k in cell_keys)] = v
+        if len(per) < 2:
+            continue
+        means = {m: float(np.mean(list(c.values()))) for m, c in per.items()}
+        larger = LARGER_IS_BETTER[key]
+        best, worst = (max if larger else min)(means, key=means.get), (min if larger else max)(means, key=means.get)
+        spread = abs(means[best] - means[worst])
+        sd = float(np.median([np.std(list(c.values()), ddof=1) for c in per.values() if len(c) > 1] or [0.0]))
+        shared = sorted(set(per[best]) & set(per[worst]))
+        diff = np.array([per[best][c] - per[worst][c] for c in shared])
+        se = float(np.std(diff, ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else 0.0
+        out.append({"source": source, "metric": key, "cells": str(len(shared)), "best": best, "worst": worst,
+                    "spread": f"{spread:.4g}", "noise_sd": f"{sd:.4g}",
+                    "spread_over_noise": f"{spread / sd:.3g}" if sd > 0 else "",
+                    # A difference constant to rounding has no noise: t is undefined, not huge.
+                    "paired_t": f"{abs(diff.mean()) / se:.3g}" if se > 1e-9 * abs(diff.mean()) else ""})
+    return out
+
+
+# ---------------------------------------------------------------------- claims
+
+
+def _standing(avg: dict[str, float]) -> tuple[str, float, float]:
+    """('best' | 'comparable' | 'behind', tmms's rank, the best other method's rank)."""
+    mine = avg["tmms"]
+    other = min(v for m, v in avg.items() if m != "tmms")
+    return ("best" if mine <= other else "comparable" if mine <= other + COMPARABLE_RANKS else "behind"), mine, other
+
+
+def rank_verdict(avg: dict[str, dict[str, float]], metrics: tuple[str, ...], need_best: bool) -> tuple[str, str]:
+    """A claim on average ranks (tmms among the paper's methods) over ``metrics``.
+
+    ``need_best`` ("more robust", "best"): holds if tmms has the best average rank on every metric,
+    holds partly if on some or if it is comparable (within COMPARABLE_RANKS) on all; otherwise
+    ("comparable or better"): holds if best or comparable on every metric, partly if on some."""
+    metrics = [k for k in metrics if k in avg and "tmms" in avg[k] and len(avg[k]) > 1]
+    if not metrics:
+        return "not measured", "no rows"
+    standing = {k: _standing(avg[k]) for k in metrics}
+    numbers = "; ".join(f"{k}: tmms {s[1]:.2f} vs best other {s[2]:.2f} ({s[0]})" for k, s in standing.items())
+    best = [k for k, s in standing.items() if s[0] == "best"]
+    fine = [k for k, s in standing.items() if s[0] != "behind"]
+    if need_best:
+        verdict = ("holds" if len(best) == len(metrics) else "holds partly" if best or len(fine) == len(metrics)
+                   else "does not hold")
+    else:
+        verdict = "holds" if len(fine) == len(metrics) else "holds partly" if fine else "does not hold"
+    return verdict, numbers
+
+
+def claims(sources: dict[str, tuple[str, dict]]) -> list[dict]:
+    """The claims of the abstract and Section 4 with verdicts. ``sources``: claim key →
+    (where the numbers come from, {metric: {method: average rank}})."""
+    wording = {
+        "quality": ("Comparable or better SSIM / RMSE / MOS than the state of the art (abstract, Table 4)", False),
+        "rotation": ("More robust to environment rotation (abstract, Sec. 4.2, Table 3)", True),
+        "viewpoint": ("More robust to viewpoint (abstract, Sec. 4.4, Fig. 10)", True),
+        "samples": ("More robust to the sample number (abstract, Sec. 4.5, Fig. 11)", True),
+        "sequence": ("Best on the environment sequence (Sec. 4.6, Fig. 12)", True),
+    }
+    out = []
+    for key, (claim, need_best) in wording.items():
+        if key not in sources:
+            continue
+        source, avg = sources[key]
+        for axis, metrics in (("image metrics (SSIM, RMSE, JOD)", IMAGE_METRICS),
+                              ("exact lighting error (not in the paper)", LIGHTING_METRICS)):
+            verdict, numbers = rank_verdict(avg, metrics, need_best)
+            out.append({"claim": claim, "axis": axis, "source": source, "verdict": verdict, "numbers": numbers})
+    return out
