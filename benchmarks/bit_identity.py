@@ -64,7 +64,7 @@ def main() -> None:
         names = methods()
         for m in MAPS:
             for method in names:
-                out = tmp / f"{Path(str(m).replace(":", "_")).stem}_{method}.npz"
+                out = tmp / f"{Path(str(m).replace(':', '_')).stem}_{method}.npz"
                 try:
                     envstrata("sample", m, "-n", 300, "--method", method, "--out", out)
                     hashes[f"lights/{out.stem}"] = npz_hash(out)
