@@ -47,6 +47,7 @@ import renderers  # noqa: E402
 from pipeline.core import synthetic  # noqa: E402
 from pipeline.core.lights import LightSet  # noqa: E402
 from pipeline.core.envmap import degrees_for_roll, rotate  # noqa: E402
+from pipeline.core import warp_runtime  # noqa: E402
 from renderers import exact, kernels, raycaster, visibility_store  # noqa: E402
 from renderers.ground_truth import ground_truth_entry  # noqa: E402
 from renderers.materials import ambient_of_map, material as make_material  # noqa: E402
@@ -88,7 +89,7 @@ class ShadowPassTimer:
 
     def __init__(self):
         self.seconds = 0.0
-        self._launch = kernels.launch_tiled
+        self._launch = warp_runtime.launch_tiled
 
     def __enter__(self):
         def timed(kernel, *args, **kwargs):
@@ -98,11 +99,11 @@ class ShadowPassTimer:
             self._launch(kernel, *args, **kwargs)
             self.seconds += time.perf_counter() - t0
 
-        kernels.launch_tiled = timed
+        warp_runtime.launch_tiled = timed
         return self
 
     def __exit__(self, *exc):
-        kernels.launch_tiled = self._launch
+        warp_runtime.launch_tiled = self._launch
 
 
 def timed_renders(render, repeats: int, sync) -> tuple[list[float], list[float]]:
@@ -187,7 +188,7 @@ def main() -> int:
     args = p.parse_args()
     device = torch.device(args.device)
     sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
-    print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs ({kernels.cpu_workers()} used), torch {torch.__version__}, "
+    print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs ({warp_runtime.cpu_workers()} used), torch {torch.__version__}, "
           f"warp {wp.__version__}, device {device}"
           + (f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else "") + f" [{load()}]")
     scene = renderers.get_scene("girl")
@@ -209,13 +210,13 @@ def main() -> int:
         print(f"  {material}: render {w:.3f} s (best {min(whole):.3f}) = {rays / w / 1e6:.1f} M shadow rays/s; "
               f"shadow pass {s:.3f} s = {rays / s / 1e6:.1f} M shadow rays/s "
               f"(median of {args.repeats}; target >= 15 M/s, render <= 1 s) [{load()}]")
-    if device.type == "cpu" and kernels.cpu_workers() > 1:  # for scale: the same on one core
-        workers = kernels.cpu_workers
-        kernels.cpu_workers = lambda: 1
+    if device.type == "cpu" and warp_runtime.cpu_workers() > 1:  # for scale: the same on one core
+        workers = warp_runtime.cpu_workers
+        warp_runtime.cpu_workers = lambda device=None: 1
         try:
             whole, shadow = timed_renders(lambda: renderers.render(scene, lights, size, size, device=device), 3, sync)
         finally:
-            kernels.cpu_workers = workers
+            warp_runtime.cpu_workers = workers
         print(f"  diffuse on 1 core: render {statistics.median(whole):.3f} s = "
               f"{rays / statistics.median(whole) / 1e6:.1f} M shadow rays/s; shadow pass "
               f"{statistics.median(shadow):.3f} s [{load()}]")

@@ -10,27 +10,19 @@ that miss the object's bounding box cost almost nothing. A shadow ray never quer
 convex occluder group it leaves from (see :mod:`renderers.occluders`). Optional work is
 switched by runtime flags, not separate kernels.
 
-Warp's CPU backend runs one launch on one thread, so :func:`launch_tiled` splits a
-launch into tiles of threads (an index offset each) and runs them from a thread pool;
-on CUDA a single launch covers everything.
+Each kernel takes a ``start`` and a ``count`` and thread i does the work of index
+``start + i`` alone, so :func:`pipeline.core.warp_runtime.launch_tiled` may cut a launch
+into tiles run in parallel on the CPU without changing a pixel.
 """
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
-
 import warp as wp
 
+from pipeline.core.warp_runtime import launch_tiled  # noqa: F401  (renderers.exact's import, until it takes warp_runtime's)
 from renderers import bvh
 
-wp.config.quiet = True
-if hasattr(wp, "LOG_WARNING"):  # warp >= 1.19 prints a start-up banner otherwise
-    wp.config.log_level = wp.LOG_WARNING
 wp.set_module_options({"enable_backward": False})  # never differentiated: compile the forward code only
-
-#: Tiles per CPU core: many, so that uneven tiles (object vs. ground pixels) balance.
-TILES_PER_CORE = 16
 
 
 @wp.func
@@ -192,54 +184,3 @@ def shade(has_ground: int, ground_extent: float, pos: wp.array(dtype=wp.vec3), n
         out[i] = ambient[s] + acc
     else:
         out[i] = acc
-
-
-_POOL: ThreadPoolExecutor | None = None
-
-
-def cpu_workers() -> int:
-    """Render threads: the usable cores, capped by OMP_NUM_THREADS when that is set (as a
-    Dask nanny sets it to 1 in each worker, so that workers sharing a machine don't
-    oversubscribe it)."""
-    cores = max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
-    limit = os.environ.get("OMP_NUM_THREADS", "")
-    return min(cores, int(limit)) if limit.isdigit() and int(limit) >= 1 else cores
-
-
-def _pool() -> ThreadPoolExecutor:
-    """The tiles' thread pool, one thread per :func:`cpu_workers` (remade if that changes)."""
-    global _POOL
-    workers = cpu_workers()
-    pool = _POOL
-    if pool is None or pool._max_workers != workers:  # an old pool's idle threads end with it
-        pool = _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="envstrata-render")
-    return pool
-
-
-def launch_tiled(kernel, count: int, inputs_before: list, inputs_after: list, device: str) -> None:
-    """Launch ``kernel`` over ``count`` threads; its args are before + [start, count] + after.
-
-    On CPU the range is cut into tiles run concurrently from a thread pool (warp's CPU
-    launches release the GIL); each thread's work depends only on its index, so the
-    result is bit-identical to a single launch.
-    """
-    if count <= 0:
-        return
-    if not wp.get_device(device).is_cpu:
-        import torch
-
-        # Warp and torch use different CUDA streams: order the launch after torch's writes of
-        # the inputs and before torch's reads of the outputs.
-        torch.cuda.synchronize(device)
-        wp.launch(kernel, dim=count, inputs=inputs_before + [0, count] + inputs_after, device=device)
-        wp.synchronize_device(device)
-        return
-    workers = cpu_workers()
-    tiles = max(1, min(workers * TILES_PER_CORE, count // 64))
-    size = -(-count // tiles)
-    # Compile/load the module on this thread first, then run every tile from the pool.
-    wp.load_module(kernel.module, device=device)
-    futures = [_pool().submit(wp.launch, kernel, dim=size, inputs=inputs_before + [t * size, count] + inputs_after,
-                              device=device) for t in range(tiles)]
-    for future in futures:
-        future.result()

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from pipeline.core import warp_runtime
 from pipeline.core.envmap import directions_to_pixels
 from pipeline.core.lights import LightSet
 
@@ -274,11 +275,11 @@ def trace_primary_groups(scene: Scene, camera: Camera, width: int, height: int, 
     n = dirs.shape[0]
     hit, own = (torch.empty(n, dtype=torch.int32, device=device) for _ in range(2))
     pos, ns, ng = (torch.empty(n, 3, dtype=torch.float32, device=device) for _ in range(3))
-    kernels.launch_tiled(kernels.intersect, n,
-                         [geo.mesh.id, geo.corner_normals, wp.vec3(*origin.tolist()), _vec3(dirs),
-                          1 if scene.ground else 0, float(scene.ground_extent), geo.face_group,
-                          geo.group_convex if convex_groups else geo.no_convex],
-                         [wp.from_torch(hit), _vec3(pos), _vec3(ns), _vec3(ng), wp.from_torch(own)], wdev)
+    warp_runtime.launch_tiled(kernels.intersect, n,
+                              [geo.mesh.id, geo.corner_normals, wp.vec3(*origin.tolist()), _vec3(dirs),
+                               1 if scene.ground else 0, float(scene.ground_extent), geo.face_group,
+                               geo.group_convex if convex_groups else geo.no_convex],
+                              [wp.from_torch(hit), _vec3(pos), _vec3(ns), _vec3(ng), wp.from_torch(own)], wdev)
     return dirs, hit, pos, ns, ng, own
 
 
@@ -364,14 +365,14 @@ def _shade_pixels(scene: Scene, lights: LightUpload, material: Material, ambient
         chunk_bits = bits[min(c, len(bits) - 1)]
         if shadows and kept is None:
             VISIBILITY_LAUNCHES += 1
-            kernels.launch_tiled(
+            warp_runtime.launch_tiled(
                 kernels.visibility, rows,
                 [geo.bvh_nodes, geo.bvh_triangles, wp.vec3(*geo.box_lo.tolist()), wp.vec3(*geo.box_hi.tolist())]
                 + point_args + [wp.from_torch(own)] + light_args
                 + [wp.from_torch(lights.order(chunk)), wp.from_torch(lights.set_start), first, chunk, words,
                    float(geo.offset), ray_cull],
                 [n_pix, chunk_bits], wdev)
-        kernels.launch_tiled(
+        warp_runtime.launch_tiled(
             kernels.shade, rows,
             [1 if scene.ground else 0, float(scene.ground_extent)] + point_args + [_vec3(view)] + light_args
             + [wp.from_torch(lights.set_start), _vec3(ka_ambient), float(material.kd), float(material.ks),

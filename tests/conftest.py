@@ -1,4 +1,5 @@
-"""Shared fixtures: real maps (skipped with a reason when ENVSTRATA_DATA is unset)."""
+"""Shared fixtures and helpers: the devices, real maps (skipped with a reason when ENVSTRATA_DATA is
+unset), the CLI in a subprocess, seeded lights."""
 
 from __future__ import annotations
 
@@ -8,10 +9,18 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from pipeline.core import data
 
 REPO = Path(__file__).resolve().parent.parent
+#: The devices a test taking ``device`` runs on: the CPU, and CUDA where this machine has it.
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+@pytest.fixture(params=DEVICES)
+def device(request) -> torch.device:
+    return torch.device(request.param)
 
 
 def real_map_names(resolution=None) -> list[str]:
@@ -50,3 +59,18 @@ def repeating_flame(folder: Path) -> Path:
     for k, x in enumerate((a, a, b)):
         hdr_io.save(folder / f"frame_{k:04d}.exr", x)
     return folder
+
+
+def random_lights(n: int, seed: int, zero_every: int = 0, upper_only: bool = False):
+    """``n`` seeded lights: directions uniform on the sphere (its upper half y ≥ 0 with
+    ``upper_only``), RGB powers uniform in [0, 1), every ``zero_every``-th one zero (0: none)."""
+    from pipeline.core.lights import LightSet
+
+    g = torch.Generator().manual_seed(seed)
+    d = torch.randn(n, 3, generator=g, dtype=torch.float64)
+    if upper_only:
+        d[:, 1] = d[:, 1].abs()
+    p = torch.rand(n, 3, generator=g, dtype=torch.float64)
+    if zero_every:
+        p[::zero_every] = 0.0
+    return LightSet(d / d.norm(dim=1, keepdim=True), p)

@@ -25,13 +25,12 @@ from __future__ import annotations
 import torch
 import warp as wp
 
+from pipeline.core import warp_runtime
 from pipeline.core.errors import EnvstrataError
-from .meanshift import cpu_workers, launch_parts
 
 #: Distances are compared on this grid so that float64 noise cannot pick a different point.
 _QUANTUM = 2.0**-32
 
-wp.config.quiet = True  # keep warp's banner off the CLI's stdout
 wp.set_module_options({"enable_backward": False})
 
 
@@ -159,11 +158,11 @@ def kcenter_sets(points: torch.Tensor, starts: torch.Tensor, ks: torch.Tensor,
     if len(ks) == 0:
         return centres.long(), assignment.long()
     best = torch.empty(m, dtype=torch.float64, device=device)
-    wp.init()
+    warp_runtime.init()
     wp_device = wp.device_from_torch(device)
     # parts of about equal work Σ k·M (one part on CUDA, where every set is a GPU thread)
     work = torch.cumsum(ks.double() * sizes.double(), 0)
-    workers = cpu_workers(wp_device)
+    workers = warp_runtime.cpu_workers(wp_device)
     cuts = torch.searchsorted(work, work[-1] * torch.arange(1, workers, dtype=torch.float64, device=device) / workers)
     bounds = sorted(set([0, len(ks)] + [int(c) + 1 for c in cuts.cpu() if 0 < int(c) + 1 < len(ks)]))
     pts_wp, w_wp, best_wp = wp.from_torch(pts, dtype=wp.vec3d), wp.from_torch(w), wp.from_torch(best)
@@ -171,7 +170,7 @@ def kcenter_sets(points: torch.Tensor, starts: torch.Tensor, ks: torch.Tensor,
     parts = [(hi - lo, [pts_wp, w_wp, wp.from_torch(starts[lo:hi + 1]), wp.from_torch(ks[lo:hi]),
                         wp.from_torch(centre_starts[lo:hi + 1]), best_wp], [centres_wp, assignment_wp])
              for lo, hi in zip(bounds[:-1], bounds[1:])]
-    launch_parts(_kcenter_kernel, parts, wp_device)
+    warp_runtime.launch_parts(_kcenter_kernel, parts, wp_device)
     return centres.long(), assignment.long()
 
 

@@ -54,14 +54,13 @@ the same (README, "The paper's sampler, measured").
 
 The inner loop is a warp-lang kernel (one thread per pixel, all frames of a batch in one
 launch) that runs on the tensor's device, CPU or CUDA; the interface is torch. On the CPU
-the rows are split over ``torch.get_num_threads()`` parallel launches (:func:`launch_parts`);
+the rows are split over parallel launches (:func:`pipeline.core.warp_runtime.launch_parts`);
 the result does not depend on the split. Connected components and the fusion are
 single-threaded union-find kernels on the CPU.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import functools
 from dataclasses import dataclass
 
@@ -69,6 +68,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from pipeline.core import warp_runtime
 from pipeline.core.envmap import as_batch
 from pipeline.core.errors import EnvstrataError
 
@@ -88,47 +88,7 @@ DEFAULT_GRID = 2
 #: distance); linear interpolation keeps the relative error of the weights below 1e-5.
 _LUT_PER_UNIT = 256
 
-# Keep warp's start-up banner and per-module load lines off the CLI's stdout.
-wp.config.quiet = True
-if hasattr(wp, "LOG_WARNING"):
-    wp.config.log_level = wp.LOG_WARNING
-_initialised = False
-
-
-def _init_warp() -> None:
-    global _initialised
-    if not _initialised:
-        wp.init()
-        _initialised = True
-
-
-wp.set_module_options({"fast_math": True, "enable_backward": False})
-
-
-def launch_parts(kernel, parts: list[tuple[int | tuple, list, list]], device) -> None:
-    """Launch ``kernel`` once per (dim, inputs, outputs) part, in parallel on the CPU.
-
-    Warp runs a CPU launch on one thread; parts writing disjoint outputs go to a pool of
-    ``torch.get_num_threads()`` threads (warp's CPU call releases the GIL). On CUDA the
-    parts are launched one after another on the device's stream.
-    """
-    wp_device = wp.get_device(device)
-    if wp_device.is_cuda or len(parts) == 1:
-        for dim, inputs, outputs in parts:
-            wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=wp_device)
-    else:
-        kernel.module.load(wp_device)  # compile / load once, before the threads race for it
-        with concurrent.futures.ThreadPoolExecutor(len(parts)) as pool:
-            futures = [pool.submit(wp.launch, kernel, dim=dim, inputs=inputs, outputs=outputs, device=wp_device)
-                       for dim, inputs, outputs in parts]
-            for f in futures:
-                f.result()
-    wp.synchronize_device(wp_device)
-
-
-def cpu_workers(device) -> int:
-    """How many parallel parts a launch on ``device`` is split into (1 on CUDA)."""
-    return 1 if wp.get_device(device).is_cuda else max(1, torch.get_num_threads())
+wp.set_module_options({"fast_math": True, "enable_backward": False})  # this module's kernels
 
 
 def _gaussian_table(truncation: float, device: torch.device) -> torch.Tensor:
@@ -261,7 +221,7 @@ def mean_shift_modes(features: torch.Tensor, h_s: float = DEFAULT_H_S, h_r: floa
     batch, _ = as_batch(features)
     if not torch.isfinite(batch).all():
         raise EnvstrataError("mean-shift input holds NaN or infinite values")
-    _init_warp()
+    warp_runtime.init()
     b, _, h, w = batch.shape
     device = batch.device
     feat = batch.float().permute(0, 2, 3, 1).contiguous()
@@ -270,14 +230,14 @@ def mean_shift_modes(features: torch.Tensor, h_s: float = DEFAULT_H_S, h_r: floa
     iters = torch.empty((b, h, w), dtype=torch.int32, device=device)
     wp_device = wp.device_from_torch(device)
     chunk = 1 if wp_device.is_cuda else w
-    steps = min(cpu_workers(wp_device), h)  # interleaved rows balance the parts' work
+    steps = min(warp_runtime.cpu_workers(wp_device), h)  # interleaved rows balance the parts' work
     args = [wp.from_torch(feat, dtype=wp.vec3), chunk, 0, steps, h_s * h_s, 1.0 / (h_s * h_s), 1.0 / (h_r * h_r),
             truncation * truncation, wp.from_torch(_gaussian_table(truncation, device)), float(_LUT_PER_UNIT),
             tolerance * tolerance, max_iter]
     outputs = [wp.from_torch(disp, dtype=wp.vec2), wp.from_torch(col, dtype=wp.vec3), wp.from_torch(iters, dtype=wp.int32)]
     parts = [((b, (h - r + steps - 1) // steps, (w + chunk - 1) // chunk), args[:2] + [r] + args[3:], outputs)
              for r in range(steps)]
-    launch_parts(_mean_shift_kernel, parts, wp_device)
+    warp_runtime.launch_parts(_mean_shift_kernel, parts, wp_device)
     return Modes(disp, col, iters)
 
 
@@ -351,7 +311,7 @@ def components(src: np.ndarray, dst: np.ndarray, n: int) -> tuple[int, np.ndarra
     (components numbered in order of their first node) from a union-find kernel, which
     skips scipy's sparse-matrix construction. Returns (count, (n,) int32 labels).
     """
-    _init_warp()
+    warp_runtime.init()
     labels = wp.empty(n, dtype=wp.int32, device="cpu")
     count = wp.zeros(1, dtype=wp.int32, device="cpu")
     wp.launch(_components_kernel, dim=1, device="cpu",
@@ -413,7 +373,7 @@ def fuse_modes(colour: np.ndarray, h_r: float, height: int, width: int) -> np.nd
     when the box bounding all their mode colours keeps a diagonal ≤ ``h_r``. Labels are
     numbered in row-major order of each segment's first pixel.
     """
-    _init_warp()
+    warp_runtime.init()
     colour = np.ascontiguousarray(colour, dtype=np.float64)
     p, q, dist2 = _edge_distances(colour, height, width)
     near = np.nonzero(dist2 <= h_r * h_r)[0]

@@ -44,6 +44,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from pipeline.core import warp_runtime
 from pipeline.core.errors import EnvstrataError
 from .kcenter import kcenter_sets
 from .meanshift import components, connected_labels, find_root, grid_edges
@@ -557,7 +558,7 @@ def merge_order(lum: np.ndarray, omega: np.ndarray, pairs: tuple[np.ndarray, np.
     tail[has] = stops[has] - 1
     out = np.zeros((2, max(r, 1)), np.int32)
     status = np.zeros(2, np.int32)
-    wp.init()
+    warp_runtime.init()
     arr = lambda x, dtype: wp.array(np.ascontiguousarray(x), dtype=dtype, device="cpu")  # noqa: E731
     kept_wp, absorbed_wp, status_wp = arr(out[0], wp.int32), arr(out[1], wp.int32), arr(status, wp.int32)
     wp.launch(

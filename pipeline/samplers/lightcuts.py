@@ -38,17 +38,16 @@ import numpy as np
 import torch
 import warp as wp
 
+from pipeline.core import warp_runtime
 from pipeline.core.envmap import REC709, EnvMapBatch
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
-from pipeline.numerics.meanshift import cpu_workers, launch_parts
 from . import register
 from ._points import frame_generator
 from ._regions import region_lights
 from .structured import structured_lights
 
 
-wp.config.quiet = True  # keep warp's banner off the CLI's stdout
 wp.set_module_options({"enable_backward": False})
 
 
@@ -237,7 +236,7 @@ class LightTree:
         if count < 2:
             return
         dev = self.device
-        wp.init()
+        warp_runtime.init()
         wp_device = wp.device_from_torch(dev)
         # copies (torch.tensor, not as_tensor): the kernels update the slots in place
         lo = torch.tensor(self.lo[:count], dtype=torch.float64, device=dev)  # (L, 3) slot boxes
@@ -251,11 +250,11 @@ class LightTree:
         pos = torch.empty_like(order)
         pos[order.long()] = torch.arange(count, dtype=torch.int32, device=dev)
         order_wp, pos_wp = wp.from_torch(order), wp.from_torch(pos)
-        workers = cpu_workers(wp_device)
+        workers = warp_runtime.cpu_workers(wp_device)
         bounds = [count * k // workers for k in range(workers + 1)]
-        launch_parts(_first_scan_kernel,
-                     [(hi_ - lo_, [lo_wp, hi_wp, inten_wp, order_wp, pos_wp, lo_], [best_wp, cost_wp])
-                      for lo_, hi_ in zip(bounds[:-1], bounds[1:]) if hi_ > lo_], wp_device)
+        warp_runtime.launch_parts(_first_scan_kernel,
+                                  [(hi_ - lo_, [lo_wp, hi_wp, inten_wp, order_wp, pos_wp, lo_], [best_wp, cost_wp])
+                                   for lo_, hi_ in zip(bounds[:-1], bounds[1:]) if hi_ > lo_], wp_device)
         left = torch.empty(count - 1, dtype=torch.int32, device=dev)
         right = torch.empty(count - 1, dtype=torch.int32, device=dev)
         rep = torch.arange(2 * count - 1, dtype=torch.int32, device=dev)

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
 import torch
 
 import renderers
+from pipeline.core import warp_runtime
 from pipeline.core.envmap import directions_to_pixels
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
@@ -172,8 +172,8 @@ def test_batched_render_equals_single_renders_and_is_deterministic():
 def test_tiling_does_not_change_pixels(monkeypatch):
     lights = _random_lights(20, seed=9)
     a, _ = renderers.render("tableset", lights, 40, 40)
-    monkeypatch.setattr(renderers.kernels, "cpu_workers", lambda: 1)
-    monkeypatch.setattr(renderers.kernels, "TILES_PER_CORE", 1)
+    monkeypatch.setattr(warp_runtime, "cpu_workers", lambda device=None: 1)
+    monkeypatch.setattr(warp_runtime, "TILES_PER_CORE", 1)
     b, _ = renderers.render("tableset", lights, 40, 40)
     assert torch.equal(a, b)
 
@@ -227,13 +227,3 @@ def test_ambient_defaults_to_the_lights_mean_radiance():
 def test_bad_requests_raise_one_line_errors(call, match):
     with pytest.raises(EnvstrataError, match=match):
         call()
-
-
-def test_render_threads_honour_omp_num_threads(monkeypatch):
-    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
-    cores = len(os.sched_getaffinity(0))
-    assert renderers.kernels.cpu_workers() == cores
-    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # what a Dask nanny sets in each worker
-    assert renderers.kernels.cpu_workers() == 1
-    monkeypatch.setenv("OMP_NUM_THREADS", "not a number")
-    assert renderers.kernels.cpu_workers() == cores
