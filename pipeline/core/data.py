@@ -17,7 +17,9 @@ import yaml
 
 from .errors import DataError
 
-MANIFEST = Path(__file__).resolve().parents[2] / "data_manifest.yaml"
+#: The manifest beside this module: in the repository a link to the top-level ``data_manifest.yaml``,
+#: in a wheel the copy that the package data carries (``pyproject.toml``).
+MANIFEST = Path(__file__).resolve().with_name("data_manifest.yaml")
 ENV_VAR = "ENVSTRATA_DATA"
 
 
