@@ -8,12 +8,9 @@ estimated peak resident memory exceeds SIZE.
 
 The model is linear in the pixel count: peak RSS ≈ ``BASE_BYTES`` (the interpreter with
 torch, warp and the pipeline imported) + ``frames · H · W · BYTES_PER_PIXEL[method]``.
-The coefficients come from ``benchmarks/bench_memory.py`` (peak RSS of a child process
-sampling with tmms on the CPU, x86-64, torch 2.14: 772 MiB at 512×256, 944–996 MiB at
-1024×512 over two runs, 1.36 GiB at 2048×1024, 2.90 GiB at 4096×2048): the line through
-the two middle points (794 MiB + 299 B/pixel) rounded up to 900 MiB + 320 B/pixel, which
-bounds every measurement with 6–17 % to spare. Rerun the benchmark to recalibrate on
-another machine or after the samplers change.
+The coefficients are fitted, with margin, to the peak RSS that ``benchmarks/bench_memory.py``
+measures (the README's "Performance" section has the figures and the fit); rerun it to
+recalibrate on another machine or after the samplers change.
 """
 
 from __future__ import annotations
