@@ -27,9 +27,8 @@ Convergence: a pixel stops when its shift, measured in bandwidth units
 
 Segments (mode fusion): as in EDISON, touching pixels are fused by the range part of their
 modes only — adjacency already makes them spatially close, and the spatial part of a mode
-barely moves in a flat region, so a spatial test would depend on the pixel (or block) pitch
-(the first version's test, ‖Δˢ‖ ≤ h_s between modes of blocks 1 pitch apart, linked no
-two blocks at ``grid`` 2). Two rules (``fusion``):
+barely moves in a flat region, so a spatial test would depend on the pixel (or block) pitch.
+Two rules (``fusion``):
 
 - ``"chain"`` (default): two 4-neighbours are linked when their mode colours are within
   h_r, and segments are the connected components (EDISON's transitive closure over touching
@@ -42,41 +41,39 @@ two blocks at ``grid`` 2). Two rules (``fusion``):
 
 Either way a piecewise-constant map whose regions differ by more than h_r gives one
 segment per 4-connected region, and every segment is 4-connected on the sphere (columns
-wrap, poles do not). ``benchmarks/bench_accuracy.py`` measures which rule gives the better
-lights (the README has the figures).
+wrap, poles do not). ``benchmarks/bench_accuracy.py`` compares the two rules' lights.
 
 Block grid: with ``grid`` g > 1 the features are averaged over g×g blocks and clustered
 there with spatial bandwidth h_s/g (the same window on the sphere); the fusion rule does
 not involve the pitch, so regions aligned to the blocks come out exactly as at grid 1
-(``tests/test_meanshift.py``). On real maps the labels differ more — with chained fusion
-one weak link joins or parts two large dim regions — while the sampler's accuracy stays
-the same (README, "The paper's sampler, measured").
+(``tests/numerics/test_meanshift.py``); on other maps the labels of the two grids may differ
+(README, "The paper's sampler, measured", compares them).
 
 The inner loop is a warp-lang kernel (one thread per pixel, all frames of a batch in one
 launch) that runs on the tensor's device, CPU or CUDA; the interface is torch. On the CPU
 the rows are split over parallel launches (:func:`pipeline.core.warp_runtime.launch_parts`);
 the result does not depend on the split. Connected components and the fusion are
-single-threaded union-find kernels on the CPU.
+single-threaded union-find kernels on the CPU (:mod:`pipeline.numerics.graph`).
 """
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 import warp as wp
 
-from pipeline.core import warp_runtime
 from pipeline.core.envmap import as_batch
 from pipeline.core.errors import EnvstrataError
+from pipeline.core import warp_runtime
+from .graph import connected_labels, find_root, grid_edges, number_components
 
 #: Defaults for a 1024×512 tone-mapped map: a spatial σ of 1.5 px (a 3σ window of radius
-#: 4.5 px) and a range σ of 0.2 on [0, 1]. The range σ is the one that gave the lowest
-#: lighting error in ``benchmarks/bench_accuracy.py`` (the README has the sweep); with
-#: chained fusion it cuts a map where the tone-mapped colour jumps by more than 0.2 —
-#: around lights and strong edges — and leaves the rest to Algorithm 1.
+#: 4.5 px) and a range σ of 0.2 on [0, 1], chosen by the sweep of
+#: ``benchmarks/bench_accuracy.py`` (README); with chained fusion it cuts a map where the
+#: tone-mapped colour jumps by more than 0.2 — around lights and strong edges — and leaves
+#: the rest to Algorithm 1.
 DEFAULT_H_S = 1.5
 DEFAULT_H_R = 0.2
 DEFAULT_TRUNCATION = 3.0
@@ -239,97 +236,6 @@ def mean_shift_modes(features: torch.Tensor, h_s: float = DEFAULT_H_S, h_r: floa
              for r in range(steps)]
     warp_runtime.launch_parts(_mean_shift_kernel, parts, wp_device)
     return Modes(disp, col, iters)
-
-
-@functools.lru_cache(maxsize=8)
-def grid_edges(height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """4-neighbour edges of an equirectangular pixel grid (columns wrap, poles do not).
-
-    Returns (p, q, vertical): flat pixel indices p, q = right or lower neighbour of p, and
-    whether the edge is vertical. Right neighbours of column W−1 are column 0. The arrays
-    are cached per size and read-only.
-    """
-    idx = np.arange(height * width, dtype=np.int64).reshape(height, width)
-    right = np.roll(idx, -1, axis=1)
-    p = np.concatenate([idx.ravel(), idx[:-1].ravel()])
-    q = np.concatenate([right.ravel(), idx[1:].ravel()])
-    vertical = np.concatenate([np.zeros(height * width, bool), np.ones((height - 1) * width, bool)])
-    if width == 1:  # a column has no horizontal neighbour but itself
-        keep = vertical
-        p, q, vertical = p[keep], q[keep], vertical[keep]
-    for a in (p, q, vertical):
-        a.flags.writeable = False
-    return p, q, vertical
-
-
-@wp.func
-def find_root(parent: wp.array(dtype=wp.int32), x: int):
-    """Union-find root of x, halving the path on the way."""
-    while parent[x] != x:
-        parent[x] = parent[parent[x]]
-        x = parent[x]
-    return x
-
-
-@wp.func
-def number_components(parent: wp.array(dtype=wp.int32), labels: wp.array(dtype=wp.int32)):
-    """Label every node by its component, numbered in order of each component's first node
-    (every root is its component's smallest node); returns the count."""
-    c = int(0)
-    for i in range(parent.shape[0]):
-        r = find_root(parent, i)
-        if r == i:
-            labels[i] = c
-            c += 1
-        else:
-            labels[i] = labels[r]
-    return c
-
-
-@wp.kernel
-def _components_kernel(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32), parent: wp.array(dtype=wp.int32),
-                       labels: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)):
-    # One thread. Unions keep the smaller index as the root, so every root is the first
-    # node of its component and a forward scan numbers components by their first node.
-    n = parent.shape[0]
-    for i in range(n):
-        parent[i] = i
-    for e in range(src.shape[0]):
-        ra = find_root(parent, src[e])
-        rb = find_root(parent, dst[e])
-        if ra < rb:
-            parent[rb] = ra
-        elif rb < ra:
-            parent[ra] = rb
-    count[0] = number_components(parent, labels)
-
-
-def components(src: np.ndarray, dst: np.ndarray, n: int) -> tuple[int, np.ndarray]:
-    """Connected components of an undirected graph on nodes 0..n−1 with edges (src, dst).
-
-    Same result as ``scipy.sparse.csgraph.connected_components(directed=False)``
-    (components numbered in order of their first node) from a union-find kernel, which
-    skips scipy's sparse-matrix construction. Returns (count, (n,) int32 labels).
-    """
-    warp_runtime.init()
-    labels = wp.empty(n, dtype=wp.int32, device="cpu")
-    count = wp.zeros(1, dtype=wp.int32, device="cpu")
-    wp.launch(_components_kernel, dim=1, device="cpu",
-              inputs=[wp.array(np.ascontiguousarray(src, np.int32), dtype=wp.int32, device="cpu"),
-                      wp.array(np.ascontiguousarray(dst, np.int32), dtype=wp.int32, device="cpu"),
-                      wp.empty(n, dtype=wp.int32, device="cpu")],
-              outputs=[labels, count])
-    wp.synchronize_device("cpu")
-    return int(count.numpy()[0]), labels.numpy()
-
-
-def connected_labels(linked: np.ndarray, p: np.ndarray, q: np.ndarray, height: int, width: int) -> np.ndarray:
-    """Connected components of the pixel graph restricted to ``linked`` edges, (H, W) int32.
-
-    Labels are numbered in row-major order of each component's first pixel.
-    """
-    _, labels = components(p[linked], q[linked], height * width)
-    return labels.reshape(height, width)
 
 
 @wp.kernel

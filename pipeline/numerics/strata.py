@@ -19,7 +19,7 @@ importance Γ_k = L_k^a Δω_k^b (Eq. 5; a = 1, b = 1/4).
 
 Speed: a split round costs O(pixels split) (one batched k-centre launch over all its
 regions, :func:`pipeline.numerics.kcenter.kcenter_sets`), pruning scans the pixel grid once, and
-connected components use a union-find kernel (:func:`pipeline.numerics.meanshift.components`).
+connected components use a union-find kernel (:func:`pipeline.numerics.graph.components`).
 
 Adjacency is 4-neighbour on the sphere: columns wrap across the seam and each pole row is
 connected along its ring (through the seam), but not across the pole, so a union of
@@ -47,7 +47,7 @@ import warp as wp
 from pipeline.core import warp_runtime
 from pipeline.core.errors import EnvstrataError
 from .kcenter import kcenter_sets
-from .meanshift import components, connected_labels, find_root, grid_edges
+from .graph import components, connected_labels, find_root, grid_edges
 
 wp.set_module_options({"enable_backward": False})
 

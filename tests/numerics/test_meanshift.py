@@ -103,23 +103,6 @@ def test_nan_input_is_a_clear_error():
         mean_shift_modes(x)
 
 
-@pytest.mark.parametrize("seed", range(5))
-def test_union_find_components_match_scipy(seed):
-    import scipy.sparse
-    import scipy.sparse.csgraph
-
-    from pipeline.numerics.meanshift import components
-
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(1, 400))
-    e = int(rng.integers(0, 2 * n))
-    src, dst = rng.integers(0, n, e), rng.integers(0, n, e)  # self loops and repeats included
-    count, labels = components(src, dst, n)
-    graph = scipy.sparse.coo_matrix((np.ones(e, np.int8), (src, dst)), shape=(n, n))
-    want_count, want = scipy.sparse.csgraph.connected_components(graph, directed=False)
-    assert count == want_count and np.array_equal(labels, want)
-
-
 def test_modes_do_not_depend_on_the_cpu_thread_split():
     feat = torch.rand(2, 3, 9, 18, generator=torch.Generator().manual_seed(4))
     threads = torch.get_num_threads()
