@@ -298,44 +298,99 @@ def stratum_power(radiance: torch.Tensor, labels: torch.Tensor, n: int) -> torch
     return torch.zeros(n, 3, dtype=torch.float64, device=radiance.device).index_add_(0, idx, weighted.T)
 
 
-def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str = "",
-                       placement: str = "centre") -> LightSet:
-    """One directional light per stratum of a (3, H, W) map with (H, W) labels 0..N−1.
+#: Where ``placement="energy"`` puts a stratum whose energy centroid is undefined (it is black,
+#: or its luminance-weighted mean direction vanishes): see :func:`lights_from_labels`.
+FALLBACKS = ("centre", "area")
 
-    Power: Σ radiance × Δω over the stratum, accumulated in float64 (so the lights sum
-    to the map's total power). Direction, with ``placement="centre"`` (the paper's "a
+#: A mean direction shorter than this fraction of its total weight is "no direction".
+_DEGENERATE = 1e-9
+
+
+def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str = "", placement: str = "centre", *,
+                       fallback: str = "centre", count: int | None = None, empty: torch.Tensor | None = None,
+                       directions: torch.Tensor | None = None, params: dict | None = None) -> LightSet:
+    """One directional light per stratum of a (3, H, W) map: the one label map → lights step.
+
+    Power: Σ radiance × Δω over the stratum, accumulated in float64 (so the lights sum to
+    the map's total power). Direction, with ``placement="centre"`` (the paper's "a
     directional light source located at the center"): the stratum's solid-angle-weighted
     mean direction, normalised; when that direction falls in a pixel of another stratum (a
     non-convex stratum), the stratum's pixel centre closest to it instead. A stratum
     whose mean vanishes (e.g. the whole sphere) uses its luminance-weighted mean
     direction instead, and +Y if that vanishes too. With ``placement="energy"``: the
     luminance × Δω weighted mean direction (where the stratum's light comes from, inside
-    the stratum or not), falling back to the centre where the stratum is black or its
-    mean vanishes.
+    the stratum or not). Every mean is of unit vectors, so a stratum astride the seam or
+    around a pole gets its true centre.
+
+    Args:
+        radiance: (3, H, W) linear RGB radiance.
+        labels: (H, W) stratum index of every pixel, in [0, count).
+        method: registry name recorded on the lights.
+        placement: "centre" or "energy" (above); not used when ``directions`` is given.
+        fallback: for ``placement="energy"``, a stratum without an energy centroid takes
+            "centre": its ``placement="centre"`` direction; "area": its solid-angle
+            centroid, else (a stratum wrapping the sphere) its first pixel's centre, else
+            (a stratum without pixels) its row of ``empty``.
+        count: number of strata, max label + 1 when None.
+        empty: (count, 3) directions of strata that hold no pixel (``fallback="area"``);
+            without it such a stratum is an error.
+        directions: (count, 3) the lights' directions chosen by the caller (e.g. a
+            stratum's k-centre pixel); only the power is computed then.
+        params: the sampler's parameters, recorded on the lights.
+
+    Returns:
+        A :class:`LightSet` whose light k is stratum k, ``labels`` the (H, W) int32 map.
     """
     if placement not in ("centre", "energy"):
         raise EnvstrataError(f"light placement must be 'centre' or 'energy', got {placement!r}")
-    from .envmap import directions, luminance, row_solid_angles
+    if fallback not in FALLBACKS:
+        raise EnvstrataError(f"light fallback must be one of {', '.join(FALLBACKS)}, got {fallback!r}")
+    from .envmap import directions as pixel_directions, luminance, row_solid_angles
 
     _, h, w = radiance.shape
     device = radiance.device
     flat = labels.to(device=device, dtype=torch.int64).reshape(-1)
-    n = int(flat.max()) + 1
-    omega = row_solid_angles(h, w, device=device)[:, None].expand(h, w).reshape(-1)
+    n = int(flat.max()) + 1 if count is None else count
     power = stratum_power(radiance, flat, n)
-    dirs = directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
-    if placement == "centre":
-        centre = _geometric_centres(radiance, flat, dirs, omega, n)
-    else:
-        lum = luminance(radiance.double()).reshape(-1) * omega
-        weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
-        total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
-        length = weighted.norm(dim=1, keepdim=True)
-        usable = (length[:, 0] > 1e-9 * total) & (total > 0)
-        centre = weighted / length.clamp_min(1e-300)
-        if not usable.all():  # black strata (or a vanishing mean) fall back to the geometric centre
-            centre = torch.where(usable[:, None], centre, _geometric_centres(radiance, flat, dirs, omega, n))
-    return LightSet(centre, power, labels.to(torch.int32).reshape(h, w), method=method, width=w, height=h)
+    if directions is None:
+        omega = row_solid_angles(h, w, device=device)[:, None].expand(h, w).reshape(-1)
+        dirs = pixel_directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
+        if placement == "centre":
+            directions = _geometric_centres(radiance, flat, dirs, omega, n)
+        else:
+            lum = luminance(radiance.double()).reshape(-1) * omega
+            weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
+            total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
+            length = weighted.norm(dim=1, keepdim=True)
+            usable = (length[:, 0] > _DEGENERATE * total) & (total > 0)
+            directions = weighted / length.clamp_min(1e-300)
+            if not usable.all():  # black strata (or a vanishing mean) fall back
+                other = (_geometric_centres(radiance, flat, dirs, omega, n) if fallback == "centre"
+                         else _area_centroids(flat, dirs, omega, n, empty))
+                directions = torch.where(usable[:, None], directions, other)
+    return LightSet(directions.to(torch.float64), power, labels.to(torch.int32).reshape(h, w), method=method,
+                    params=dict(params or {}), width=w, height=h)
+
+
+def _area_centroids(flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, n: int,
+                    empty: torch.Tensor | None) -> torch.Tensor:
+    """(n, 3) ``fallback="area"`` directions of the strata ``flat`` (H·W,): the solid-angle
+    centroid, else the first pixel's centre, else ``empty`` (strata without pixels)."""
+    pixels = flat.shape[0]
+    device = flat.device
+    mean = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * omega[:, None])
+    area = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, omega)
+    length = mean.norm(dim=1, keepdim=True)
+    usable = (length[:, 0] > _DEGENERATE * area) & (length[:, 0] > 0)
+    first = torch.full((n,), pixels, dtype=torch.int64, device=device)
+    first.scatter_reduce_(0, flat, torch.arange(pixels, device=device), reduce="amin")
+    hollow = first == pixels
+    if bool(hollow.any()) and empty is None:
+        raise EnvstrataError(f"{int(hollow.sum())} of {n} regions hold no pixel and no fallback direction was given")
+    by_pixel = dirs[first.clamp_max(pixels - 1)]
+    if empty is not None:
+        by_pixel = torch.where(hollow[:, None], empty.to(device, torch.float64), by_pixel)
+    return torch.where(usable[:, None], mean / length.clamp_min(1e-300), by_pixel)
 
 
 def _geometric_centres(radiance: torch.Tensor, flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor,

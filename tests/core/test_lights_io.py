@@ -1,4 +1,4 @@
-"""lights_from_labels against direct sums, NPZ round trip, Mitsuba / pbrt snippets."""
+"""lights_from_labels against direct sums and its fallbacks, NPZ round trip, Mitsuba / pbrt snippets."""
 
 import re
 import xml.etree.ElementTree as ET
@@ -53,6 +53,36 @@ def test_whole_sphere_stratum_gets_a_finite_direction():
     x[:, 1, 2] = 100.0
     lights = lights_from_labels(x, torch.zeros(4, 8, dtype=torch.int32))
     assert torch.isfinite(lights.directions).all() and abs(lights.directions.norm() - 1) < 1e-12
+
+
+def test_a_black_stratum_falls_back_to_its_centre_or_its_area_centroid():
+    x, labels = _map_and_labels()
+    x[:, labels == 3] = 0.0  # the C-shaped stratum has no energy centroid
+    centre = lights_from_labels(x, labels, placement="centre")
+    by_centre = lights_from_labels(x, labels, placement="energy", fallback="centre")
+    by_area = lights_from_labels(x, labels, placement="energy", fallback="area")
+    assert torch.equal(by_centre.directions[3], centre.directions[3])  # moved inside the stratum
+    om, d = solid_angles(8, 16), directions(8, 16, dtype=torch.float64)
+    mean = (d[labels == 3] * om[labels == 3][:, None]).sum(0)
+    assert torch.allclose(by_area.directions[3], mean / mean.norm(), atol=1e-12)  # the mean as it is
+    assert torch.equal(by_area.directions[:3], by_centre.directions[:3])  # lit strata: their energy centroid
+
+
+def test_a_stratum_without_pixels_needs_an_empty_direction():
+    x, labels = _map_and_labels()
+    with pytest.raises(EnvstrataError, match="1 of 5 regions hold no pixel"):
+        lights_from_labels(x, labels, placement="energy", fallback="area", count=5)
+    up = torch.tensor([[0.0, 1.0, 0.0]] * 5, dtype=torch.float64)
+    lights = lights_from_labels(x, labels, placement="energy", fallback="area", count=5, empty=up)
+    assert torch.equal(lights.directions[4], up[4]) and torch.equal(lights.power[4], torch.zeros(3, dtype=torch.float64))
+
+
+def test_given_directions_are_kept_and_only_power_is_summed():
+    x, labels = _map_and_labels()
+    chosen = directions(8, 16, dtype=torch.float64)[0, :4]
+    lights = lights_from_labels(x, labels, "structured", directions=chosen, params={"levels": 5})
+    assert torch.equal(lights.directions, chosen) and lights.params == {"levels": 5}
+    assert torch.equal(lights.power, lights_from_labels(x, labels).power)
 
 
 def test_npz_round_trip(tmp_path):
