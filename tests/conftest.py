@@ -61,15 +61,13 @@ def repeating_flame(folder: Path) -> Path:
     return folder
 
 
-def random_lights(n: int, seed: int, zero_every: int = 0, upper_only: bool = False):
-    """``n`` seeded lights: directions uniform on the sphere (its upper half y ≥ 0 with
-    ``upper_only``), RGB powers uniform in [0, 1), every ``zero_every``-th one zero (0: none)."""
+def random_lights(n: int, seed: int, zero_every: int = 0):
+    """``n`` seeded lights: directions uniform on the sphere, RGB powers uniform in [0, 1),
+    every ``zero_every``-th one zero (0: none)."""
     from pipeline.core.lights import LightSet
 
     g = torch.Generator().manual_seed(seed)
     d = torch.randn(n, 3, generator=g, dtype=torch.float64)
-    if upper_only:
-        d[:, 1] = d[:, 1].abs()
     p = torch.rand(n, 3, generator=g, dtype=torch.float64)
     if zero_every:
         p[::zero_every] = 0.0

@@ -17,6 +17,7 @@ from renderers import raycaster
 from renderers.camera import Camera
 from renderers.primitives import Part, merge
 from renderers.scenes import Scene, get_scene
+from tests.conftest import random_lights
 
 KA, KD = 0.05, 0.5
 
@@ -99,18 +100,18 @@ def test_constant_environment_on_unoccluded_sphere():
     assert rel.max() < 1e-3, float(rel.max())
 
 
-def test_light_straight_above_girl_darkens_only_the_ground_under_her():
+def test_light_straight_above_girl_darkens_only_the_ground_under_her(device):
     scene = get_scene("girl")
     e, w, h = 3.0, 64, 64
-    image, mask = renderers.render(scene, _lights([(0, 1, 0)], [[e, e, e]]), w, h, ambient=1.0)
+    image, mask = renderers.render(scene, _lights([(0, 1, 0)], [[e, e, e]]), w, h, ambient=1.0, device=device)
     lit = KA + KD / math.pi * e
-    _, hit, pos, ns, ng = raycaster.trace_primary(scene, scene.camera, w, h, torch.device("cpu"))
-    pos, ng = pos.double().numpy(), ng.double().numpy()
-    ground = hit.bool().numpy() & (np.abs(pos[:, 1]) < 1e-5) & (ng[:, 1] == 1.0)
+    _, hit, pos, ns, ng = raycaster.trace_primary(scene, scene.camera, w, h, device)
+    pos, ng = pos.double().cpu().numpy(), ng.double().cpu().numpy()
+    ground = hit.bool().cpu().numpy() & (np.abs(pos[:, 1]) < 1e-5) & (ng[:, 1] == 1.0)
     lo, hi = scene.bounds()
     pad = 0.01
     footprint = (pos[:, 0] > lo[0] - pad) & (pos[:, 0] < hi[0] + pad) & (pos[:, 2] > lo[2] - pad) & (pos[:, 2] < hi[2] + pad)
-    value = image.reshape(-1, 3)[:, 1].double().numpy()
+    value = image.reshape(-1, 3)[:, 1].double().cpu().numpy()
     shadowed = np.abs(value - KA) < 1e-5
     far, under = ground & ~footprint, ground & footprint
     assert far.sum() > 1000 and under.sum() > 20
@@ -121,18 +122,6 @@ def test_light_straight_above_girl_darkens_only_the_ground_under_her():
     assert np.all(shadowed[under] | (np.abs(value[under] - lit) < 1e-4))
 
 
-def _random_lights(n, seed, below=True, zeros=True):
-    g = torch.Generator().manual_seed(seed)
-    d = torch.randn(n, 3, generator=g, dtype=torch.float64)
-    if not below:
-        d[:, 1] = d[:, 1].abs()
-    d = d / d.norm(dim=1, keepdim=True)
-    p = torch.rand(n, 3, generator=g, dtype=torch.float64)
-    if zeros:
-        p[::5] = 0.0
-    return LightSet(d, p)
-
-
 @pytest.mark.parametrize("scene,skip,material", [
     ("ball", "occluder_free", "diffuse"),
     ("girl", "horizon", "phong"),
@@ -141,7 +130,7 @@ def _random_lights(n, seed, below=True, zeros=True):
     ("tableset", "own_convex_group", "phong"),
 ])
 def test_each_skip_changes_no_pixel(scene, skip, material):
-    lights = _random_lights(24, seed=3)
+    lights = random_lights(24, seed=3, zero_every=5)
     fast, mask = renderers.render(scene, lights, 40, 40, material=material)
     off = renderers.Skips(**{skip: False})
     slow, mask2 = renderers.render(scene, lights, 40, 40, material=material, skips=off)
@@ -153,14 +142,14 @@ def test_ball_really_has_no_possible_occluder():
     """Casting the shadow rays the ball skips finds no occluder: lights below the horizon only."""
     scene = get_scene("ball")
     assert not scene.occluders
-    lights = _random_lights(64, seed=5, zeros=False)
+    lights = random_lights(64, seed=5)
     a, _ = renderers.render(scene, lights, 48, 48, skips=raycaster.NO_SKIPS)
     b, _ = renderers.render(scene, lights, 48, 48)
     torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
 
 
 def test_batched_render_equals_single_renders_and_is_deterministic():
-    sets = [_random_lights(16, seed=s) for s in range(3)]
+    sets = [random_lights(16, seed=s, zero_every=5) for s in range(3)]
     batch, mask = renderers.render("girl", sets, 32, 24, material="phong", ks=0.3, ns=100, view=2)
     assert batch.shape == (3, 24, 32, 3) and batch.dtype == torch.float32
     for k, ls in enumerate(sets):
@@ -170,7 +159,7 @@ def test_batched_render_equals_single_renders_and_is_deterministic():
 
 
 def test_tiling_does_not_change_pixels(monkeypatch):
-    lights = _random_lights(20, seed=9)
+    lights = random_lights(20, seed=9, zero_every=5)
     a, _ = renderers.render("tableset", lights, 40, 40)
     monkeypatch.setattr(warp_runtime, "cpu_workers", lambda device=None: 1)
     monkeypatch.setattr(warp_runtime, "TILES_PER_CORE", 1)
@@ -179,7 +168,7 @@ def test_tiling_does_not_change_pixels(monkeypatch):
 
 
 def test_shared_light_set_is_uploaded_once():
-    lights = _random_lights(10, seed=1)
+    lights = random_lights(10, seed=1, zero_every=5)
     before = raycaster.UPLOAD_COUNT
     renderers.render("ball", lights, 16, 16)
     renderers.render("ball", lights, 16, 16, material="phong", view=1)
@@ -193,7 +182,7 @@ def test_shared_light_set_is_uploaded_once():
 def test_background_shows_the_environment_and_is_masked_out():
     g = torch.Generator().manual_seed(0)
     env = torch.rand(3, 16, 32, generator=g) * 4
-    lights = _random_lights(4, seed=0)
+    lights = random_lights(4, seed=0, zero_every=5)
     image, mask = renderers.render("ball", lights, 32, 32, envmap=env)
     assert (~mask).sum() > 100
     _, dirs = get_scene("ball").camera.rays(32, 32)
@@ -205,7 +194,7 @@ def test_background_shows_the_environment_and_is_masked_out():
 
 
 def test_ambient_defaults_to_the_lights_mean_radiance():
-    lights = _random_lights(12, seed=4)
+    lights = random_lights(12, seed=4, zero_every=5)
     # ka = 1, kd = 0 leaves only the ambient term.
     mat = renderers.Material(ka=1.0, kd=0.0)
     image, mask = renderers.render("ball", lights, 16, 16, material=mat)
@@ -214,15 +203,15 @@ def test_ambient_defaults_to_the_lights_mean_radiance():
 
 
 @pytest.mark.parametrize("call,match", [
-    (lambda: renderers.render("nope", _random_lights(2, 0)), "unknown scene"),
+    (lambda: renderers.render("nope", random_lights(2, 0)), "unknown scene"),
     (lambda: renderers.render("ball", "lights.json"), "LightSet"),
     (lambda: renderers.render("ball", LightSet(torch.tensor([[0.0, 1.0, 0.0]]), torch.tensor([[math.nan, 0.0, 0.0]]))),
      "non-finite"),
-    (lambda: renderers.render("ball", _random_lights(2, 0), material="glass"), "unknown material"),
-    (lambda: renderers.render("ball", _random_lights(2, 0), material="phong", ns=-1), "ns"),
-    (lambda: renderers.render("ball", _random_lights(2, 0), width=0), "image size"),
-    (lambda: renderers.render("ball", _random_lights(2, 0), view=-2), "view"),
-    (lambda: renderers.render("ball", _random_lights(2, 0), envmap=torch.ones(3, 8, 8)), "2:1"),
+    (lambda: renderers.render("ball", random_lights(2, 0), material="glass"), "unknown material"),
+    (lambda: renderers.render("ball", random_lights(2, 0), material="phong", ns=-1), "ns"),
+    (lambda: renderers.render("ball", random_lights(2, 0), width=0), "image size"),
+    (lambda: renderers.render("ball", random_lights(2, 0), view=-2), "view"),
+    (lambda: renderers.render("ball", random_lights(2, 0), envmap=torch.ones(3, 8, 8)), "2:1"),
 ])
 def test_bad_requests_raise_one_line_errors(call, match):
     with pytest.raises(EnvstrataError, match=match):

@@ -8,10 +8,10 @@ import torch
 import warp as wp
 
 import renderers
-from pipeline.core.lights import LightSet
 from renderers import bvh, raycaster
 from renderers.primitives import box, merge
 from renderers.scenes import get_scene
+from tests.conftest import random_lights
 
 
 def _leaves(flat: bvh.FlatBVH):
@@ -141,16 +141,8 @@ def test_packet_query_agrees_with_warps_anyhit_also_skipping_the_own_group():
     np.testing.assert_array_equal(hits[:, 0], hits[:, 1:].max(axis=1))  # groups partition the mesh
 
 
-def _lights(n, seed):
-    g = torch.Generator().manual_seed(seed)
-    d = torch.randn(n, 3, generator=g, dtype=torch.float64)
-    p = torch.rand(n, 3, generator=g, dtype=torch.float64)
-    p[::6] = 0.0
-    return LightSet(d / d.norm(dim=1, keepdim=True), p)
-
-
 def test_lights_in_many_chunks_give_the_same_pixels(monkeypatch):
-    sets = [_lights(300, 1), _lights(45, 2), _lights(1, 3)]
+    sets = [random_lights(300, 1, 6), random_lights(45, 2, 6), random_lights(1, 3, 6)]
     one, mask = renderers.render("girl", sets, 24, 24, material="phong")
     monkeypatch.setattr(raycaster, "VISIBILITY_BYTES", 24 * 24 * 3 * 4)  # 32 lights per chunk
     assert raycaster.chunk_length(int(mask.sum()) * 3, 300) == 32
@@ -159,7 +151,7 @@ def test_lights_in_many_chunks_give_the_same_pixels(monkeypatch):
 
 
 def test_direction_order_sorts_within_segments_and_brings_neighbours_together():
-    lights = _lights(2000, 4)
+    lights = random_lights(2000, 4, 6)
     segment = torch.arange(2000) // 700
     order = raycaster.direction_order(lights.directions.float(), segment).long()
     assert torch.equal(order.sort().values, torch.arange(2000))

@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+import renderers
 from renderers import raycaster
 from renderers.occluders import face_components, is_convex, occluder_groups
 from renderers.primitives import Part, box, ellipsoid, lathe, merge
 from renderers.scenes import get_scene
+from tests.conftest import random_lights
 
 
 def _mesh(parts):
@@ -51,17 +53,11 @@ def test_many_components_are_pooled_and_pools_are_not_convex():
     assert not groups.convex[sizes > 12].any()
 
 
-def test_convex_group_skip_is_used_and_changes_no_pixel():
+def test_convex_group_skip_is_used_and_changes_no_pixel(device):
     scene = get_scene("girl")
-    g = torch.Generator().manual_seed(2)
-    d = torch.randn(40, 3, generator=g, dtype=torch.float64)
-    from pipeline.core.lights import LightSet
-
-    lights = LightSet(d / d.norm(dim=1, keepdim=True), torch.rand(40, 3, generator=g, dtype=torch.float64))
-    _, hit, _, _, _, own = raycaster.trace_primary_groups(scene, scene.camera, 48, 48, torch.device("cpu"))
+    lights = random_lights(40, 2)
+    _, hit, _, _, _, own = raycaster.trace_primary_groups(scene, scene.camera, 48, 48, device)
     assert (own[hit.bool()] >= 0).float().mean() > 0.02  # pixels on convex pieces exist
-    import renderers
-
-    fast, _ = renderers.render(scene, lights, 48, 48)
-    slow, _ = renderers.render(scene, lights, 48, 48, skips=renderers.Skips(own_convex_group=False))
+    fast, _ = renderers.render(scene, lights, 48, 48, device=device)
+    slow, _ = renderers.render(scene, lights, 48, 48, skips=renderers.Skips(own_convex_group=False), device=device)
     assert torch.equal(fast, slow)
