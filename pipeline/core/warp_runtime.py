@@ -113,7 +113,7 @@ def launch_tiled(kernel, count: int, inputs_before: list, inputs_after: list, de
                  wp_device)
 
 
-def _warp_device(device) -> wp.context.Device:
+def _warp_device(device) -> wp.Device:
     init()  # warp maps torch's devices once started
     if isinstance(device, torch.device):
         if device.type == "cuda" and device.index is None:  # torch's current GPU
