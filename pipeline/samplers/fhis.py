@@ -25,7 +25,8 @@ spectrum. We do not tabulate them; instead each sample sits at its tile's energy
 centroid (a unit-vector mean over the tile's pixels) — one density-weighted Lloyd step,
 the same intent. Power: the tile's integral Σ radiance × Δω, so the total is conserved.
 
-Parameters: none besides ``n``. Deterministic (no jitter; ``seed`` is ignored).
+Parameters: none besides ``n`` (:class:`~pipeline.samplers.base.NoParams`). Deterministic
+(no jitter; ``seed`` is ignored).
 """
 
 from __future__ import annotations
@@ -37,9 +38,8 @@ import torch
 
 from pipeline.core.envmap import EnvMapBatch, weighted_luminance
 from pipeline.core.errors import EnvstrataError
-from pipeline.core.lights import LightSet
-from . import register
-from ._regions import region_lights
+from pipeline.core.lights import LightSet, lights_from_labels
+from .base import NoParams, register
 
 GOLDEN = (1.0 + math.sqrt(5.0)) / 2.0
 THIN, FAT = 0, 1
@@ -218,10 +218,15 @@ def penrose_tiles(energy: np.ndarray, n: int) -> np.ndarray:
 def fhis_lights(radiance: torch.Tensor, n: int) -> LightSet:
     """FHIS lights of one (3, H, W) map; ``labels`` maps each pixel to its tile."""
     labels = penrose_tiles(weighted_luminance(radiance).cpu().numpy(), n)
-    return region_lights(radiance, torch.from_numpy(labels).to(radiance.device), n, "fhis")
+    return lights_from_labels(radiance, torch.from_numpy(labels).to(radiance.device), "fhis", "energy",
+                              fallback="area", count=n)
 
 
-@register("fhis", "fast hierarchical importance sampling: Penrose (Robinson triangle) tiles thresholded by importance",
-          "Ostromoukhov, Donohue & Jodoin 2004, Fast hierarchical importance sampling with blue noise properties (paper ref. [11])")
-def sample_fhis(batch: EnvMapBatch, n: int, seed: int = 0) -> list[LightSet]:
+def sample_fhis(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams = NoParams()) -> list[LightSet]:
     return [fhis_lights(frame, n) for frame in batch.radiance]
+
+
+register("fhis", sample_fhis, NoParams, rank=8,
+         description="fast hierarchical importance sampling: Penrose (Robinson triangle) tiles thresholded by importance",
+         reference="Ostromoukhov, Donohue & Jodoin 2004, Fast hierarchical importance sampling with blue noise "
+                   "properties (paper ref. [11])")

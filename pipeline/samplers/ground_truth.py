@@ -4,19 +4,26 @@ The paper's reference renderings light the scene with all 1024 × 512 pixels, ea
 directional light at its centre with power radiance × Δω (:func:`pipeline.core.lights.pixel_lights`).
 ``n`` is not used: the light count is W·H of the (possibly downsampled) map.
 
-Parameters:
-    resolution: optional (W, H) to light with a power-preserving downsampled copy
-        (:func:`pipeline.core.envmap.downsample`, accumulated in float64, so the lights hold the
-        map's power to 1e-9 relative) for CPU budgets; W/width and H/height of the map must
-        be one and the same integer factor.
+Parameters (:class:`GroundTruthParams`):
+
+    ========== ====================== ======= ==================================================
+    name       type                   default meaning
+    ========== ====================== ======= ==================================================
+    resolution tuple[int, int] | None None    (W, H) of a power-preserving downsampled copy to
+                                              light with (:func:`pipeline.core.envmap.downsample`,
+                                              in float64); the map's width and height must be
+                                              one and the same integer factor of it
+    ========== ====================== ======= ==================================================
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from pipeline.core.envmap import EnvMapBatch, downsample
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, pixel_lights
-from . import register
+from .base import register
 
 
 def downsample_factor(width: int, height: int, resolution) -> int:
@@ -32,10 +39,18 @@ def downsample_factor(width: int, height: int, resolution) -> int:
     return width // target_w
 
 
-@register("ground_truth", "ground truth: every pixel a directional light (optionally of a downsampled map)",
-          "Feng et al., Tone-mapped mean-shift based environment map sampling, sec. 4 (reference renderings)")
-def sample_ground_truth(batch: EnvMapBatch, n: int, seed: int = 0, resolution=None) -> list[LightSet]:
+@dataclass(frozen=True)
+class GroundTruthParams:
+    """The parameters of the ground truth (the module docstring's table); ``resolution`` is
+    checked against the map's size when it is sampled."""
+
+    resolution: tuple[int, int] | None = None
+
+
+def sample_ground_truth(batch: EnvMapBatch, n: int, *, seed: int = 0,
+                        params: GroundTruthParams = GroundTruthParams()) -> list[LightSet]:
     radiance = batch.radiance
+    resolution = params.resolution
     params = {}
     if resolution is not None:
         factor = downsample_factor(batch.width, batch.height, resolution)
@@ -48,3 +63,8 @@ def sample_ground_truth(batch: EnvMapBatch, n: int, seed: int = 0, resolution=No
         lights.params = dict(params)
         out.append(lights)
     return out
+
+
+register("ground_truth", sample_ground_truth, GroundTruthParams, rank=10,
+         description="ground truth: every pixel a directional light (optionally of a downsampled map)",
+         reference="Feng et al., Tone-mapped mean-shift based environment map sampling, sec. 4 (reference renderings)")

@@ -17,7 +17,7 @@ Each point becomes a light of RGB power L(ω) / (N · pdf(ω)), pdf(ω) = w_p / 
 the total power is right only in expectation. Randomised: the Sobol scrambling of
 frame b uses a seed drawn from (seed, b), so the same seed gives bit-identical lights.
 
-Parameters: none besides ``n`` and ``seed``.
+Parameters: none besides ``n`` and ``seed`` (:class:`~pipeline.samplers.base.NoParams`).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import torch
 
 from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.lights import LightSet
-from . import register
+from .base import NoParams, register
 from ._points import estimator_lights, frame_generator, pixel_point_directions, sampling_weights
 
 
@@ -95,8 +95,10 @@ def _scramble_seed(seed: int, frame: int) -> int:
     return int(torch.randint(0, 2**62, (1,), generator=gen))
 
 
-@register("hsw", "hierarchical sample warping of a (0,2)-sequence by the luminance mip-map, power L/(N pdf)",
-          "Clarberg, Jarosz, Akenine-Moller & Jensen 2005, Wavelet importance sampling (paper ref. [4])",
-          conserves_power=False, randomised=True)
-def sample_hsw(batch: EnvMapBatch, n: int, seed: int = 0) -> list[LightSet]:
+def sample_hsw(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams = NoParams()) -> list[LightSet]:
     return [hsw_lights(frame, n, _scramble_seed(seed, b)) for b, frame in enumerate(batch.radiance)]
+
+
+register("hsw", sample_hsw, NoParams, rank=6, conserves_power=False, randomised=True,
+         description="hierarchical sample warping of a (0,2)-sequence by the luminance mip-map, power L/(N pdf)",
+         reference="Clarberg, Jarosz, Akenine-Moller & Jensen 2005, Wavelet importance sampling (paper ref. [4])")

@@ -21,18 +21,28 @@ registry name ``lightcuts``.
 4. One light per cut cluster at its representative's direction with the cluster's total
    RGB power (Σ radiance × Δω over its base strata, so the total is the map's power).
 
-Parameters:
-    base_lights: number of structured lights the tree is built on (default 3000; at
-        least N, at most the map's pixel count).
-    **structured parameters (levels, a, b, max_candidates) for the base lights.
-
 Randomised (the representatives): ``seed`` and the frame index seed a torch.Generator,
 so the same seed gives bit-identical lights.
+
+Parameters (:class:`LightcutsParams`; None: structured's own default, and not recorded):
+
+    ============== ============ ======= ========================================================
+    name           type         default meaning
+    ============== ============ ======= ========================================================
+    base_lights    int          3000    structured lights the tree is built on (at least N, at
+                                        most the map's pixel count)
+    levels         int | None   None    structured's intensity levels for the base lights
+    a              float | None None    structured's exponent of L in Γ
+    b              float | None None    structured's exponent of Δω in Γ
+    max_candidates int | None   None    structured's k-centre candidates per component
+    ============== ============ ======= ========================================================
 """
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -41,11 +51,10 @@ import warp as wp
 from pipeline.core import warp_runtime
 from pipeline.core.envmap import REC709, EnvMapBatch
 from pipeline.core.errors import EnvstrataError
-from pipeline.core.lights import LightSet
-from . import register
+from pipeline.core.lights import LightSet, lights_from_labels
+from .base import register
 from ._points import frame_generator
-from ._regions import region_lights
-from .structured import structured_lights
+from .structured import StructuredParams, structured_lights
 
 
 wp.set_module_options({"enable_backward": False})
@@ -313,12 +322,34 @@ class LightTree:
         return owner
 
 
-def lightcuts_lights(radiance: torch.Tensor, n: int, generator: torch.Generator, base_lights: int = 3000,
-                     **structured_params) -> LightSet:
+@dataclass(frozen=True)
+class LightcutsParams:
+    """The parameters of lightcuts (the module docstring's table)."""
+
+    base_lights: int = 3000
+    levels: int | None = None
+    a: float | None = None
+    b: float | None = None
+    max_candidates: int | None = None
+
+    def __post_init__(self):
+        if isinstance(self.base_lights, bool) or not isinstance(self.base_lights, int) or self.base_lights < 1:
+            raise EnvstrataError(f"lightcuts: base_lights must be a positive integer, got {self.base_lights!r}")
+        StructuredParams(**self.structured())
+
+    def structured(self) -> dict:
+        """The structured parameters given (not None), for the base lights."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(StructuredParams)
+                if getattr(self, f.name) is not None}
+
+
+def lightcuts_lights(radiance: torch.Tensor, n: int, generator: torch.Generator,
+                     params: LightcutsParams = LightcutsParams()) -> LightSet:
     """Lightcuts lights of one (3, H, W) map; ``labels`` maps each pixel to its cluster."""
     _, h, w = radiance.shape
-    count = min(max(base_lights, n), h * w)
-    base = structured_lights(radiance, count, **structured_params)
+    count = min(max(params.base_lights, n), h * w)
+    structured_params = params.structured()
+    base = structured_lights(radiance, count, StructuredParams(**structured_params))
     intensity = (base.power @ torch.tensor(REC709, dtype=torch.float64, device=base.power.device)).cpu().numpy()
     uniforms = torch.rand(max(count - 1, 1), generator=generator, dtype=torch.float64,
                           device=generator.device).cpu().numpy()
@@ -327,15 +358,16 @@ def lightcuts_lights(radiance: torch.Tensor, n: int, generator: torch.Generator,
     owner = torch.from_numpy(tree.cluster_of_lights(cut)).to(radiance.device)
     labels = owner[base.labels.long()]
     reps = torch.from_numpy(tree.rep[cut]).to(radiance.device)
-    params = {"base_lights": count, **structured_params}
-    return region_lights(radiance, labels, n, "lightcuts", light_directions=base.directions[reps], params=params)
+    return lights_from_labels(radiance, labels, "lightcuts", count=n, directions=base.directions[reps],
+                              params={"base_lights": count, **structured_params})
 
 
-@register("lightcuts", "lightcuts: agglomerative light tree over 3000 structured lights, horizontal cut of N clusters",
-          "Walter et al. 2005, Lightcuts: a scalable approach to illumination (paper ref. [12])", randomised=True)
-def sample_lightcuts(batch: EnvMapBatch, n: int, seed: int = 0, base_lights: int = 3000,
-                     **structured_params) -> list[LightSet]:
-    if isinstance(base_lights, bool) or not isinstance(base_lights, int) or base_lights < 1:
-        raise EnvstrataError(f"lightcuts: base_lights must be a positive integer, got {base_lights!r}")
-    return [lightcuts_lights(frame, n, frame_generator(seed, b, batch.device), base_lights, **structured_params)
+def sample_lightcuts(batch: EnvMapBatch, n: int, *, seed: int = 0,
+                     params: LightcutsParams = LightcutsParams()) -> list[LightSet]:
+    return [lightcuts_lights(frame, n, frame_generator(seed, b, batch.device), params)
             for b, frame in enumerate(batch.radiance)]
+
+
+register("lightcuts", sample_lightcuts, LightcutsParams, rank=7, randomised=True,
+         description="lightcuts: agglomerative light tree over 3000 structured lights, horizontal cut of N clusters",
+         reference="Walter et al. 2005, Lightcuts: a scalable approach to illumination (paper ref. [12])")

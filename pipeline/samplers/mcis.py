@@ -11,7 +11,7 @@ The total power equals the map's power only in expectation (an unbiased estimato
 stratification). Randomised: frame b of a batch draws from a ``torch.Generator`` seeded
 with (seed, b), so the same input and seed give bit-identical lights on a device.
 
-Parameters: none besides ``n`` and ``seed``.
+Parameters: none besides ``n`` and ``seed`` (:class:`~pipeline.samplers.base.NoParams`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import torch
 
 from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.lights import LightSet
-from . import register
+from .base import NoParams, register
 from ._points import estimator_lights, frame_generator, pixel_point_directions, sampling_weights
 
 
@@ -56,8 +56,11 @@ def mcis_lights(radiance: torch.Tensor, n: int, generator: torch.Generator) -> L
     return estimator_lights(radiance, weights, rows, cols, dirs, "mcis")
 
 
-@register("mcis", "Monte Carlo importance sampling of the luminance (pbrt-v4 / Mitsuba 3), power L/(N pdf)",
-          "Pharr, Jakob & Humphreys, Physically Based Rendering 4th ed. (2023), sec. 12.5 image infinite lights",
-          conserves_power=False, randomised=True)
-def sample_mcis(batch: EnvMapBatch, n: int, seed: int = 0) -> list[LightSet]:
+def sample_mcis(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams = NoParams()) -> list[LightSet]:
     return [mcis_lights(frame, n, frame_generator(seed, b, batch.device)) for b, frame in enumerate(batch.radiance)]
+
+
+register("mcis", sample_mcis, NoParams, rank=9, conserves_power=False, randomised=True,
+         description="Monte Carlo importance sampling of the luminance (pbrt-v4 / Mitsuba 3), power L/(N pdf)",
+         reference="Pharr, Jakob & Humphreys, Physically Based Rendering 4th ed. (2023), sec. 12.5 image infinite "
+                   "lights")

@@ -17,7 +17,8 @@ Region energies and cut searches use a summed-area table, so a cut costs O(side)
 whole method O(pixels + N·side + N log N). The serial cut loop runs on a host copy of the
 summed-area table; the per-pixel work (table, labels, powers) runs on the map's device.
 
-Parameters: none besides ``n``. Deterministic (``seed`` is ignored).
+Parameters: none besides ``n`` (:class:`~pipeline.samplers.base.NoParams`). Deterministic
+(``seed`` is ignored).
 """
 
 from __future__ import annotations
@@ -29,9 +30,8 @@ import numpy as np
 import torch
 
 from pipeline.core.envmap import EnvMapBatch, weighted_luminance
-from pipeline.core.lights import LightSet
-from . import register
-from ._regions import region_lights
+from pipeline.core.lights import LightSet, lights_from_labels
+from .base import NoParams, register
 
 
 def _summed_area_table(energy: torch.Tensor) -> np.ndarray:
@@ -110,10 +110,13 @@ def median_cut_lights(radiance: torch.Tensor, n: int) -> LightSet:
     for k, (r0, r1, c0, c1) in enumerate(regions):
         labels[r0:r1, c0:c1] = k
     labels_t = torch.from_numpy(labels).to(radiance.device)
-    return region_lights(radiance, labels_t, n, "median_cut")
+    return lights_from_labels(radiance, labels_t, "median_cut", "energy", fallback="area", count=n)
 
 
-@register("median_cut", "median cut: recursive equal-energy cuts of the lat-long map, a light per rectangle",
-          "Debevec 2006, A median cut algorithm for light probe sampling (paper ref. [6])")
-def sample_median_cut(batch: EnvMapBatch, n: int, seed: int = 0) -> list[LightSet]:
+def sample_median_cut(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams = NoParams()) -> list[LightSet]:
     return [median_cut_lights(frame, n) for frame in batch.radiance]
+
+
+register("median_cut", sample_median_cut, NoParams, rank=3,
+         description="median cut: recursive equal-energy cuts of the lat-long map, a light per rectangle",
+         reference="Debevec 2006, A median cut algorithm for light probe sampling (paper ref. [6])")

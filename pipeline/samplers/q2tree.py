@@ -22,7 +22,8 @@ N = 1): the Q²-tree has no coarser level to choose from. A leaf holding no map 
 Only leaves of ≥ 2 pixels are split; if that cannot reach N on a tiny map an
 :class:`EnvstrataError` says so.
 
-Parameters: none besides ``n``. Deterministic (``seed`` is ignored).
+Parameters: none besides ``n`` (:class:`~pipeline.samplers.base.NoParams`). Deterministic
+(``seed`` is ignored).
 """
 
 from __future__ import annotations
@@ -36,10 +37,9 @@ import torch
 
 from pipeline.core.envmap import EnvMapBatch, angles_to_directions, pixel_angles, weighted_luminance
 from pipeline.core.errors import EnvstrataError
-from pipeline.core.lights import LightSet
-from . import register
+from pipeline.core.lights import LightSet, lights_from_labels
+from .base import NoParams, register
 from ._healpix import ang2pix_nest, pix2ang_nest
-from ._regions import region_lights
 
 
 def fine_order(height: int, width: int) -> int:
@@ -129,12 +129,17 @@ def q2tree_lights(radiance: torch.Tensor, n: int) -> LightSet:
     labels = (torch.searchsorted(starts, cells, right=True) - 1).reshape(h, w)
     # Empty leaves point at the fine cell in the middle of their range.
     middle = torch.tensor([(a + b) // 2 for _, a, b in leaves], dtype=torch.int64, device=dev)
-    fallback = angles_to_directions(*pix2ang_nest(order, middle))
+    empty = angles_to_directions(*pix2ang_nest(order, middle))
     params = {"levels": [lv for lv, _, _ in leaves]}
-    return region_lights(radiance, labels, n, "q2tree", fallback=fallback, params=params)
+    return lights_from_labels(radiance, labels, "q2tree", "energy", fallback="area", count=n, empty=empty,
+                              params=params)
 
 
-@register("q2tree", "spherical Q2-tree: equal-area HEALPix quadtree split at the most energetic node, a light per leaf",
-          "Wan, Wong & Leung 2005, Spherical Q2-tree for sampling dynamic environment sequences (paper ref. [3])")
-def sample_q2tree(batch: EnvMapBatch, n: int, seed: int = 0) -> list[LightSet]:
+def sample_q2tree(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams = NoParams()) -> list[LightSet]:
     return [q2tree_lights(frame, n) for frame in batch.radiance]
+
+
+register("q2tree", sample_q2tree, NoParams, rank=5,
+         description="spherical Q2-tree: equal-area HEALPix quadtree split at the most energetic node, a light per leaf",
+         reference="Wan, Wong & Leung 2005, Spherical Q2-tree for sampling dynamic environment sequences "
+                   "(paper ref. [3])")

@@ -24,16 +24,23 @@ name ``structured``.
    surround it and every pixel belongs to one stratum.
 5. One light per stratum with its integrated RGB power Σ radiance × Δω.
 
-Parameters:
-    levels: number of intensity levels (default 5, thresholds μ, μ+σ, μ+2σ, μ+3σ).
-    a, b: exponents of Γ = L^a Δω^b (defaults 1 and 1/4, as in the original).
-    max_candidates: k-centre candidate pixels per component (default 8192; larger is
-        slower and closer to the exact k-centre on every pixel).
+Parameters (:class:`StructuredParams`; deterministic, ``seed`` is ignored):
 
-Deterministic (``seed`` is ignored).
+    ============== ===== ============ ==========================================================
+    name           type  default      meaning
+    ============== ===== ============ ==========================================================
+    levels         int   5            intensity levels (thresholds μ, μ+σ, μ+2σ, μ+3σ)
+    a              float 1.0          exponent of L in Γ = L^a Δω^b, as in the original
+    b              float 0.25         exponent of Δω in Γ
+    max_candidates int   8192         k-centre candidate pixels per component (larger: slower,
+                                      closer to the exact k-centre on every pixel)
+    ============== ===== ============ ==========================================================
 """
 
 from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -45,11 +52,30 @@ from scipy.spatial import cKDTree
 from pipeline.core.envmap import EnvMapBatch, directions, luminance, row_solid_angles
 from pipeline.core.errors import EnvstrataError
 from pipeline.numerics.kcenter import kcenter_sets
-from pipeline.core.lights import LightSet
-from . import register
-from ._regions import region_lights
+from pipeline.core.lights import LightSet, lights_from_labels
+from .base import register
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+
+
+@dataclass(frozen=True)
+class StructuredParams:
+    """The parameters of structured importance sampling (the module docstring's table)."""
+
+    levels: int = 5
+    a: float = 1.0
+    b: float = 0.25
+    max_candidates: int = 8192
+
+    def __post_init__(self):
+        if isinstance(self.max_candidates, bool) or not isinstance(self.max_candidates, int) or self.max_candidates < 1:
+            raise EnvstrataError(f"structured: max_candidates must be a positive integer, got {self.max_candidates!r}")
+        if isinstance(self.levels, bool) or not isinstance(self.levels, int) or self.levels < 1:
+            raise EnvstrataError(f"structured: levels must be a positive integer, got {self.levels!r}")
+        for name in ("a", "b"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise EnvstrataError(f"structured: exponent {name} must be a finite number >= 0, got {value!r}")
 
 
 def intensity_levels(lum: torch.Tensor, omega: torch.Tensor, levels: int) -> torch.Tensor:
@@ -172,9 +198,9 @@ def _nearest(points: np.ndarray, centres: np.ndarray) -> np.ndarray:
     return cKDTree(centres).query(points, workers=-1)[1].astype(np.int64)
 
 
-def structured_lights(radiance: torch.Tensor, n: int, levels: int = 5, a: float = 1.0, b: float = 0.25,
-                      max_candidates: int = 8192) -> LightSet:
+def structured_lights(radiance: torch.Tensor, n: int, params: StructuredParams = StructuredParams()) -> LightSet:
     """Structured-importance lights of one (3, H, W) map; ``labels`` maps pixels to strata."""
+    levels, a, b, max_candidates = params.levels, params.a, params.b, params.max_candidates
     _, h, w = radiance.shape
     dev = radiance.device
     omega = row_solid_angles(h, w, device=dev)[:, None].expand(h, w)
@@ -211,10 +237,9 @@ def structured_lights(radiance: torch.Tensor, n: int, levels: int = 5, a: float 
         labels[pix] = _nearest(dirs_np[pix], dirs_np[centre_pix[mine]]) + first_label[s]
     labels[centre_pix] = np.arange(n)
     labels = _absorb_unsampled(labels.reshape(h, w)).reshape(-1)
-    params = {"levels": levels, "a": a, "b": b, "max_candidates": max_candidates}
     centre_dirs = dirs[torch.from_numpy(centre_pix).to(dev)]
-    return region_lights(radiance, torch.from_numpy(labels.reshape(h, w)).to(dev), n, "structured",
-                         light_directions=centre_dirs, params=params)
+    return lights_from_labels(radiance, torch.from_numpy(labels.reshape(h, w)).to(dev), "structured", count=n,
+                              directions=centre_dirs, params=dataclasses.asdict(params))
 
 
 def _absorb_unsampled(labels: np.ndarray) -> np.ndarray:
@@ -235,19 +260,12 @@ def _absorb_unsampled(labels: np.ndarray) -> np.ndarray:
     return np.where(missing, nearest, labels)
 
 
-def _check(levels, a, b, max_candidates):
-    if isinstance(max_candidates, bool) or not isinstance(max_candidates, int) or max_candidates < 1:
-        raise EnvstrataError(f"structured: max_candidates must be a positive integer, got {max_candidates!r}")
-    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 1:
-        raise EnvstrataError(f"structured: levels must be a positive integer, got {levels!r}")
-    for name, value in (("a", a), ("b", b)):
-        if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-            raise EnvstrataError(f"structured: exponent {name} must be a finite number >= 0, got {value!r}")
+def sample_structured(batch: EnvMapBatch, n: int, *, seed: int = 0,
+                      params: StructuredParams = StructuredParams()) -> list[LightSet]:
+    return [structured_lights(frame, n, params) for frame in batch.radiance]
 
 
-@register("structured", "structured importance sampling: intensity levels, components by L*dw^(1/4), k-centre strata",
-          "Agarwal, Ramamoorthi, Belongie & Jensen 2003, Structured importance sampling of environment maps (paper ref. [2])")
-def sample_structured(batch: EnvMapBatch, n: int, seed: int = 0, levels: int = 5, a: float = 1.0,
-                      b: float = 0.25, max_candidates: int = 8192) -> list[LightSet]:
-    _check(levels, a, b, max_candidates)
-    return [structured_lights(frame, n, levels, a, b, max_candidates) for frame in batch.radiance]
+register("structured", sample_structured, StructuredParams, rank=4,
+         description="structured importance sampling: intensity levels, components by L*dw^(1/4), k-centre strata",
+         reference="Agarwal, Ramamoorthi, Belongie & Jensen 2003, Structured importance sampling of environment maps "
+                   "(paper ref. [2])")

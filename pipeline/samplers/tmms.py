@@ -20,13 +20,52 @@ rotates the lights exactly; the result is rolled / rotated back to the input's f
 float tie-breaks and the mean-shift block grid then depend on the seam position).
 
 The segmentation of steps 1–2 is cached per frame, keyed by a hash of the frame's
-radiance and the segmentation parameters, so a sweep over N reruns only steps 3–4.
+radiance and the parameters steps 1–2 depend on (:class:`Segmentation`), so a sweep over N
+reruns only steps 3–4.
+
+Placement: the paper collapses a stratum "to a directional light source located at the
+center, by integrating pixel intensities". That sentence allows the geometric centre
+("centre": the solid-angle-weighted mean direction, moved into the stratum when it falls
+outside) and the intensity-weighted one ("energy", the default: the luminance × Δω
+weighted mean direction, which makes a diffuse surface's irradiance from the stratum
+exact to first order); README, "The paper's sampler, measured", compares them.
+
+Parameters (:class:`TmmsParams`; ``seed`` is not used, the method is deterministic):
+
+    ============== ===== ============ ==========================================================
+    name           type  default      meaning
+    ============== ===== ============ ==========================================================
+    h_s            float 1.5          mean-shift spatial bandwidth σ, pixels
+    h_r            float 0.2          mean-shift range bandwidth σ (tone-mapped units, or radiance
+                                      units with ``tonemap=False``)
+    truncation     float 3.0          mean-shift kernel cut-off, in bandwidths
+    tolerance      float 0.1          mean-shift convergence, shift in bandwidth units
+    max_iter       int   20           mean-shift iterations at most
+    grid           int   2            mean-shift block grid (1: every pixel clustered)
+    tonemap        bool  True         cluster the tone-mapped map (Eq. 4); False: raw radiance
+    rho            float -2.0         tone-map exposure ρ of Eq. 4
+    a              float 1.0          exponent of L in Γ = L^a Δω^b (Eq. 5)
+    b              float 0.25         exponent of Δω in Eq. 5
+    zeta           float 0.0004       pruning: fragments below ζ sr join a neighbour
+    alpha          float 2.0          Alg. 1 splits strata with Γ > α Γ_a
+    epsilon        float 0.01         Alg. 1 stops when Γ_a changes by less (relative)
+    canonical_seam bool  True         work at the content-defined seam (above)
+    fusion         str   "chain"      mean-shift mode fusion, "chain" or "bounded"
+                                      (:mod:`pipeline.numerics.meanshift`)
+    cache          bool  True         reuse a frame's cached segmentation
+    placement      str   "energy"     light direction, "energy" or "centre" (above)
+    prune          str   "boundary"   a fragment joins the neighbour of longest shared boundary
+                                      ("boundary") or of closest mean colour ("colour")
+    ============== ===== ============ ==========================================================
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import OrderedDict
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -36,10 +75,89 @@ from pipeline.core.envmap import EnvMapBatch, content_hash, degrees_for_roll, ro
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, lights_from_labels
 from pipeline.core.tonemap import tone_map
-from . import register
+from .base import register
 
 _CACHE_SIZE = 16
 _segment_cache: "OrderedDict[tuple, np.ndarray]" = OrderedDict()
+
+#: Pruning rules: merge a fragment into the neighbour with the longest shared boundary (the
+#: paper's "merge them into their nearby regions"), or into the one of closest mean colour.
+PRUNE_RULES = ("boundary", "colour")
+
+
+def _check_number(name: str, value, positive: bool = True) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or (positive and value <= 0):
+        raise EnvstrataError(f"tmms parameter {name} must be a {'positive ' if positive else ''}number, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """What steps 1–2 depend on, in the types they use: with the frame's content hash, the
+    key of the segmentation cache."""
+
+    h_s: float
+    h_r: float
+    truncation: float
+    tolerance: float
+    max_iter: int
+    grid: int
+    tonemap: bool
+    rho: float
+    canonical_seam: bool
+    fusion: str
+
+
+@dataclass(frozen=True)
+class TmmsParams:
+    """The parameters of tmms (the table of the module docstring), checked on construction."""
+
+    #: The method named in error messages.
+    METHOD: ClassVar[str] = "tmms"
+
+    h_s: float = meanshift.DEFAULT_H_S
+    h_r: float = meanshift.DEFAULT_H_R
+    truncation: float = meanshift.DEFAULT_TRUNCATION
+    tolerance: float = meanshift.DEFAULT_TOLERANCE
+    max_iter: int = meanshift.DEFAULT_MAX_ITER
+    grid: int = meanshift.DEFAULT_GRID
+    tonemap: bool = True
+    rho: float = -2.0
+    a: float = strata.DEFAULT_A
+    b: float = strata.DEFAULT_B
+    zeta: float = strata.DEFAULT_ZETA
+    alpha: float = strata.DEFAULT_ALPHA
+    epsilon: float = strata.DEFAULT_EPSILON
+    canonical_seam: bool = True
+    fusion: str = meanshift.DEFAULT_FUSION
+    cache: bool = True
+    placement: str = "energy"
+    prune: str = "boundary"
+
+    def __post_init__(self):
+        for name in ("h_s", "h_r", "truncation", "tolerance", "a", "alpha", "epsilon"):
+            _check_number(name, getattr(self, name))
+        for name in ("b", "zeta", "rho"):
+            _check_number(name, getattr(self, name), positive=False)
+        if self.placement not in ("centre", "energy"):
+            raise EnvstrataError(f"{self.METHOD} parameter placement must be 'centre' or 'energy', "
+                                 f"got {self.placement!r}")
+        if self.fusion not in meanshift.FUSION_RULES:
+            raise EnvstrataError(f"{self.METHOD} parameter fusion must be one of {', '.join(meanshift.FUSION_RULES)}, "
+                                 f"got {self.fusion!r}")
+        if self.prune not in PRUNE_RULES:
+            raise EnvstrataError(f"{self.METHOD} parameter prune must be one of {', '.join(PRUNE_RULES)}, "
+                                 f"got {self.prune!r}")
+
+    def segmentation(self) -> Segmentation:
+        """The parameters of steps 1–2 (the segmentation cache's key)."""
+        return Segmentation(float(self.h_s), float(self.h_r), float(self.truncation), float(self.tolerance),
+                            int(self.max_iter), int(self.grid), bool(self.tonemap), float(self.rho),
+                            bool(self.canonical_seam), str(self.fusion))
+
+    def record(self) -> dict:
+        """The parameters a LightSet records: tmms's, as given, without ``cache``."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(TmmsParams) if f.name != "cache"}
 
 
 def clear_cache() -> None:
@@ -67,75 +185,27 @@ def canonical_shift(radiance: torch.Tensor) -> int:
     return int(candidates[0])
 
 
-def _frame_key(radiance: torch.Tensor, seg_params: tuple) -> tuple:
-    return (content_hash(radiance), seg_params)
-
-
-def _check_number(name: str, value, positive: bool = True) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or (positive and value <= 0):
-        raise EnvstrataError(f"tmms parameter {name} must be a {'positive ' if positive else ''}number, got {value!r}")
-    return float(value)
-
-
-#: Pruning rules: merge a fragment into the neighbour with the longest shared boundary (the
-#: paper's "merge them into their nearby regions"), or into the one of closest mean colour.
-PRUNE_RULES = ("boundary", "colour")
-
-#: Parameters of the segmentation (steps 1–2): they key the segmentation cache.
-SEGMENT_PARAMS = ("h_s", "h_r", "truncation", "tolerance", "max_iter", "grid", "tonemap", "rho", "canonical_seam",
-                  "fusion")
-
-
-def checked_params(h_s: float = meanshift.DEFAULT_H_S, h_r: float = meanshift.DEFAULT_H_R,
-                   truncation: float = meanshift.DEFAULT_TRUNCATION, tolerance: float = meanshift.DEFAULT_TOLERANCE,
-                   max_iter: int = meanshift.DEFAULT_MAX_ITER, grid: int = meanshift.DEFAULT_GRID,
-                   tonemap: bool = True, rho: float = -2.0, a: float = strata.DEFAULT_A, b: float = strata.DEFAULT_B,
-                   zeta: float = strata.DEFAULT_ZETA, alpha: float = strata.DEFAULT_ALPHA,
-                   epsilon: float = strata.DEFAULT_EPSILON, canonical_seam: bool = True, cache: bool = True,
-                   fusion: str = meanshift.DEFAULT_FUSION, placement: str = "energy", prune: str = "boundary",
-                   method: str = "tmms", **unknown) -> dict:
-    """Every tmms parameter with its default, checked; unknown names are an error."""
-    if unknown:
-        raise EnvstrataError(f"{method}: unknown parameter(s) {', '.join(sorted(unknown))}")
-    for name, value in (("h_s", h_s), ("h_r", h_r), ("truncation", truncation), ("tolerance", tolerance),
-                        ("a", a), ("alpha", alpha), ("epsilon", epsilon)):
-        _check_number(name, value)
-    for name, value in (("b", b), ("zeta", zeta), ("rho", rho)):
-        _check_number(name, value, positive=False)
-    if placement not in ("centre", "energy"):
-        raise EnvstrataError(f"{method} parameter placement must be 'centre' or 'energy', got {placement!r}")
-    if fusion not in meanshift.FUSION_RULES:
-        raise EnvstrataError(f"{method} parameter fusion must be one of {', '.join(meanshift.FUSION_RULES)}, "
-                             f"got {fusion!r}")
-    if prune not in PRUNE_RULES:
-        raise EnvstrataError(f"{method} parameter prune must be one of {', '.join(PRUNE_RULES)}, got {prune!r}")
-    return dict(h_s=h_s, h_r=h_r, truncation=truncation, tolerance=tolerance, max_iter=max_iter, grid=grid,
-                tonemap=tonemap, rho=rho, a=a, b=b, zeta=zeta, alpha=alpha, epsilon=epsilon,
-                canonical_seam=canonical_seam, fusion=fusion, cache=cache, placement=placement, prune=prune)
-
-
-def segment(canon: torch.Tensor, params: dict) -> tuple[list[np.ndarray], dict]:
+def segment(canon: torch.Tensor, params: TmmsParams) -> tuple[list[np.ndarray], dict]:
     """Steps 1–2 for a (B, 3, H, W) batch of canonically rolled frames: mean-shift segments
     per frame (cached), and the seconds per frame of "tonemap" and "meanshift" (0 when cached)."""
-    seg_params = (float(params["h_s"]), float(params["h_r"]), float(params["truncation"]),
-                  float(params["tolerance"]), int(params["max_iter"]), int(params["grid"]), bool(params["tonemap"]),
-                  float(params["rho"]), bool(params["canonical_seam"]), str(params["fusion"]))
-    cache = params["cache"]
-    keys = [_frame_key(f, seg_params) for f in canon]
-    todo = [i for i, k in enumerate(keys) if not (cache and k in _segment_cache)]
+    seg = params.segmentation()
+    keys = [(content_hash(f), seg) for f in canon]
+    todo = [i for i, k in enumerate(keys) if not (params.cache and k in _segment_cache)]
     timing = {"tonemap": 0.0, "meanshift": 0.0}
     fresh: dict[int, np.ndarray] = {}
     if todo:
         clock = time.perf_counter
         t0 = clock()
-        feats = tone_map(canon[todo], rho=params["rho"]) if params["tonemap"] else canon[todo]
+        feats = tone_map(canon[todo], rho=params.rho) if params.tonemap else canon[todo]
         t1 = clock()
-        labels, _ = meanshift.mean_shift_segments(feats, *seg_params[:6], fusion=params["fusion"])
+        labels, _ = meanshift.mean_shift_segments(feats, h_s=seg.h_s, h_r=seg.h_r, truncation=seg.truncation,
+                                                  tolerance=seg.tolerance, max_iter=seg.max_iter, grid=seg.grid,
+                                                  fusion=params.fusion)
         t2 = clock()
         timing = {"tonemap": (t1 - t0) / len(todo), "meanshift": (t2 - t1) / len(todo)}
         for slot, i in enumerate(todo):
             fresh[i] = labels[slot].cpu().numpy()
-            if cache:
+            if params.cache:
                 _segment_cache[keys[i]] = fresh[i]
                 while len(_segment_cache) > _CACHE_SIZE:
                     _segment_cache.popitem(last=False)
@@ -149,57 +219,40 @@ def segment(canon: torch.Tensor, params: dict) -> tuple[list[np.ndarray], dict]:
     return segments, {i: (timing if i in fresh else {"tonemap": 0.0, "meanshift": 0.0}) for i in range(len(keys))}
 
 
-def segment_in_place(frame: torch.Tensor, params: dict, shift: int | None = None) -> tuple[np.ndarray, dict]:
+def segment_in_place(frame: torch.Tensor, params: TmmsParams, shift: int | None = None) -> tuple[np.ndarray, dict]:
     """Mean-shift segments of one (3, H, W) frame in its own column order (computed at the
     canonical seam ``shift`` — found here when None — then rolled back), and the timings."""
     if shift is None:
-        shift = canonical_shift(frame) if params["canonical_seam"] else 0
+        shift = canonical_shift(frame) if params.canonical_seam else 0
     segments, timing = segment(torch.roll(frame, -shift, dims=-1)[None], params)
     return np.roll(segments[0], shift, axis=1), timing[0]
 
 
-@register(
-    "tmms",
-    "tone-mapped mean-shift segmentation + adaptive split and merge (the paper's method)",
-    "Feng et al., Tone-Mapped Mean-shift Based Environment Map Sampling, IEEE TVCG 2016",
-    conserves_power=True,
-    randomised=False,
-)
-def sample_tmms(batch: EnvMapBatch, n: int, seed: int = 0, **params) -> list[LightSet]:
-    """Sample exactly ``n`` lights per frame; ``seed`` is unused (the method is deterministic).
+def stratify(segments: np.ndarray, pix: strata.PixelData, n: int, params: TmmsParams, frame: torch.Tensor,
+             timing: dict, **frozen) -> np.ndarray:
+    """Step 3 with ``params``' pruning, Eq. 5 and Alg. 1 settings (:func:`strata.build_strata`;
+    ``frozen`` passes its ``frozen`` / ``merge_frozen`` on)."""
+    return strata.build_strata(segments, pix, n, a=params.a, b=params.b, zeta=params.zeta, alpha=params.alpha,
+                               epsilon=params.epsilon, timing=timing, prune_colour=prune_features(frame, params),
+                               **frozen)
 
-    Parameters (see :mod:`pipeline.numerics.meanshift` and :mod:`pipeline.numerics.strata`): ``h_s`` spatial
-    bandwidth σ in pixels, ``h_r`` range bandwidth σ (tone-mapped units, or radiance units
-    when ``tonemap=False``), ``truncation``, ``tolerance``, ``max_iter``, ``grid`` (mean-shift
-    block grid), ``rho`` (tone-map exposure), ``a``, ``b`` (Eq. 5), ``zeta`` (pruning, sr),
-    ``alpha``, ``epsilon`` (Alg. 1), ``canonical_seam``, ``cache``, ``fusion`` (mean-shift
-    mode fusion, "chain" or "bounded"), ``prune`` ("boundary": a fragment joins the neighbour
-    with the longest shared boundary; "colour": the one of closest mean colour) and
-    ``placement`` (:func:`pipeline.core.lights.lights_from_labels`).
 
-    Placement: the paper collapses a stratum "to a directional light source located at the
-    center, by integrating pixel intensities". That sentence allows the geometric centre
-    ("centre": the solid-angle-weighted mean direction, moved into the stratum when it falls
-    outside) and the intensity-weighted one ("energy", the default: the luminance × Δω
-    weighted mean direction, which makes a diffuse surface's irradiance from the stratum
-    exact to first order). "energy" measured far lower error (README, "tmms, measured").
-    """
-    params = checked_params(**params)
+def sample_tmms(batch: EnvMapBatch, n: int, *, seed: int = 0, params: TmmsParams = TmmsParams()) -> list[LightSet]:
+    """Exactly ``n`` lights per frame of ``batch`` (steps 1–4 of the module docstring)."""
     clock = time.perf_counter
     frames = batch.radiance
-    shifts = [canonical_shift(f) if params["canonical_seam"] else 0 for f in frames]
+    shifts = [canonical_shift(f) if params.canonical_seam else 0 for f in frames]
     canon = torch.stack([torch.roll(f, -s, dims=-1) for f, s in zip(frames, shifts)])
     segments, timings = segment(canon, params)
     results = []
     for i, frame in enumerate(canon):
         timing = dict(timings[i])
         pix = strata.PixelData.from_radiance(frame)
-        labels = strata.build_strata(segments[i], pix, n, *strata_args(params), timing=timing,
-                                     prune_colour=prune_features(frame, params))
+        labels = stratify(segments[i], pix, n, params, frame, timing)
         t0 = clock()
-        lights = lights_at_seam(frame, labels, shifts[i], "tmms", params["placement"])
+        lights = lights_at_seam(frame, labels, shifts[i], "tmms", params.placement)
         timing["lights"] = clock() - t0
-        lights.params = {k: v for k, v in params.items() if k != "cache"}
+        lights.params = params.record()
         lights.timing_s = timing
         results.append(lights)
     return results
@@ -221,15 +274,15 @@ def lights_at_seam(canon: torch.Tensor, labels: np.ndarray, shift: int, method: 
                     method=method, width=w, height=h)
 
 
-def prune_features(frame: torch.Tensor, params: dict) -> np.ndarray | None:
+def prune_features(frame: torch.Tensor, params: TmmsParams) -> np.ndarray | None:
     """Per-pixel (H·W, 3) colours for colour-aware pruning (the clustering's own features:
     tone-mapped, or raw with ``tonemap=False``), or None for the boundary rule."""
-    if params["prune"] != "colour":
+    if params.prune != "colour":
         return None
-    feats = tone_map(frame, rho=params["rho"]) if params["tonemap"] else frame
+    feats = tone_map(frame, rho=params.rho) if params.tonemap else frame
     return feats.detach().double().cpu().numpy().reshape(3, -1).T.copy()
 
 
-def strata_args(params: dict) -> tuple:
-    """(a, b, zeta, alpha, epsilon) of ``params``, in :func:`strata.build_strata` order."""
-    return params["a"], params["b"], params["zeta"], params["alpha"], params["epsilon"]
+register("tmms", sample_tmms, TmmsParams, rank=1,
+         description="tone-mapped mean-shift segmentation + adaptive split and merge (the paper's method)",
+         reference="Feng et al., Tone-Mapped Mean-shift Based Environment Map Sampling, IEEE TVCG 2016")

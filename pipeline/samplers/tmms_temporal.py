@@ -27,9 +27,8 @@ brightness, which the shadows show.
    ``frozen=``); Algorithm 2 then merges over the whole map down to exactly N, so lights
    move from where importance fell (the least important strata merge first) to where it
    rose. ``resegment=True`` starts the released area from frame t's mean-shift segments
-   instead of the released strata themselves; measured on the flame and on a turning
-   probe it flickered more at the same error (benchmarks/bench_temporal.py), so the
-   default splits the released strata by Algorithm 1's k-centre alone.
+   instead of the released strata themselves; by default Algorithm 1's k-centre alone
+   splits them (README, "Sequences without flicker", says why).
 4. **Lights.** One light per stratum with power Σ radiance × Δω of frame t, so power is
    conserved per frame as in tmms, at the stratum's luminance-weighted mean direction
    (``placement="energy"``, tmms's default too): a carried stratum's light then follows a
@@ -39,15 +38,29 @@ brightness, which the shadows show.
    light k of one frame is light k of the next.
 
 After the first frame there is no tone mapping or mean-shift at all (unless
-``resegment``), and when nothing is released no strata work either, which is why a slowly
-changing sequence costs much less per frame than tmms. The first frame of a sequence (``previous=None``)
-is sampled by tmms. The state is exactly (radiance of t−1, its LightSet), so a resumed run
-that reloads frame t−1 and its lights reproduces an uninterrupted one.
+``resegment``), and when nothing is released no strata work either. The first frame of a
+sequence (``previous=None``) is sampled by tmms. The state is exactly (radiance of t−1,
+its LightSet), so a resumed run that reloads frame t−1 and its lights reproduces an
+uninterrupted one.
+
+Parameters (:class:`TmmsTemporalParams`): every tmms parameter
+(:class:`pipeline.samplers.tmms.TmmsParams`, the same defaults), and
+
+    ============== ===== ============ ==========================================================
+    name           type  default      meaning
+    ============== ===== ============ ==========================================================
+    hysteresis     float 1.5          a carried stratum is released when Γ_k > hysteresis · α Γ_a
+                                      (≥ 1)
+    resegment      bool  False        released strata start from frame t's mean-shift segments
+                                      (True) or are split by Algorithm 1's k-centre alone
+    ============== ===== ============ ==========================================================
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -56,9 +69,8 @@ from pipeline.numerics import strata
 from pipeline.core.envmap import EnvMapBatch, degrees_for_roll, luminance, rotation_matrix_y
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
-from . import register
-from .tmms import (canonical_shift, checked_params, lights_at_seam, prune_features, sample_tmms, segment_in_place,
-                   strata_args)
+from .base import register
+from .tmms import TmmsParams, canonical_shift, lights_at_seam, sample_tmms, segment_in_place, stratify
 
 METHOD = "tmms_temporal"
 #: Release a carried stratum at 1.5× Algorithm 1's split threshold, not at it: a stratum
@@ -66,43 +78,42 @@ METHOD = "tmms_temporal"
 DEFAULT_HYSTERESIS = 1.5
 
 
-@register(
-    METHOD,
-    "tmms that keeps the previous frame's strata where the map has not changed (sequences)",
-    "this project, after Feng et al., IEEE TVCG 2016 (their future work: temporal coherence)",
-    conserves_power=True,
-    randomised=False,
-    temporal=True,
-)
-def sample_tmms_temporal(batch: EnvMapBatch, n: int, seed: int = 0, *, previous=None,
-                         hysteresis: float = DEFAULT_HYSTERESIS, resegment: bool = False, **params) -> list[LightSet]:
-    """Exactly ``n`` lights per frame; the frames of ``batch`` are consecutive.
+@dataclass(frozen=True)
+class TmmsTemporalParams(TmmsParams):
+    """tmms's parameters and the two of the temporal scheme (the module docstring's table)."""
 
-    ``previous``: (radiance, LightSet) of the frame before the batch, or None.
-    ``hysteresis``: a carried stratum is released when Γ_k > hysteresis · α · Γ_a (≥ 1).
-    ``resegment``: released strata start from frame t's mean-shift segments (True) or are
-    split by Algorithm 1's k-centre alone (False, the default: no mean-shift after frame 0).
-    Other parameters are tmms's.
-    """
-    params = checked_params(method=METHOD, **params)
-    if isinstance(hysteresis, bool) or not isinstance(hysteresis, (int, float)) or not hysteresis >= 1:
-        raise EnvstrataError(f"{METHOD} parameter hysteresis must be a number >= 1, got {hysteresis!r}")
+    METHOD: ClassVar[str] = METHOD
+
+    hysteresis: float = DEFAULT_HYSTERESIS
+    resegment: bool = False
+
+    def __post_init__(self):
+        super().__post_init__()
+        h = self.hysteresis
+        if isinstance(h, bool) or not isinstance(h, (int, float)) or not h >= 1:
+            raise EnvstrataError(f"{METHOD} parameter hysteresis must be a number >= 1, got {h!r}")
+
+
+def sample_tmms_temporal(batch: EnvMapBatch, n: int, *, seed: int = 0, params: TmmsTemporalParams = TmmsTemporalParams(),
+                         previous: tuple[torch.Tensor, LightSet] | None = None) -> list[LightSet]:
+    """Exactly ``n`` lights per frame; the frames of ``batch`` are consecutive, ``previous``
+    is (radiance, LightSet) of the frame before the batch, or None."""
     results = []
     for frame in batch.radiance:
         if previous is None:
-            lights = sample_tmms(EnvMapBatch(frame[None], names=["frame"]), n, **params)[0]
+            lights = sample_tmms(EnvMapBatch(frame[None], names=["frame"]), n, params=params)[0]
             lights.timing_s.update(kept=0.0, shift_px=0.0)
         else:
-            lights = follow(frame, previous, n, params, float(hysteresis), resegment)
+            lights = follow(frame, previous, n, params)
         lights.method = METHOD
-        lights.params = {**lights.params, "hysteresis": float(hysteresis), "resegment": resegment}
+        lights.params = {**lights.params, "hysteresis": float(params.hysteresis), "resegment": params.resegment}
         results.append(lights)
         previous = (frame, lights)
     return results
 
 
-def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int, params: dict,
-           hysteresis: float, resegment: bool) -> LightSet:
+def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int,
+           params: TmmsTemporalParams) -> LightSet:
     """Frame t's lights from frame t−1's strata: steps 1–4 of the module docstring."""
     clock = time.perf_counter
     t0 = clock()
@@ -112,16 +123,16 @@ def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int,
     w = frame.shape[-1]
     content_seam = canonical_shift(frame)  # also the motion estimate's, whatever canonical_seam says
     shift = turn(frame, before, content_seam)
-    seam = content_seam if params["canonical_seam"] else 0
+    seam = content_seam if params.canonical_seam else 0
     old = np.roll(before_lights.labels.cpu().numpy().astype(np.int64), shift, axis=1)
     pix = strata.PixelData.from_radiance(frame)
-    released = unbalanced(strata.Regions(old, pix), params["a"], params["b"], hysteresis * params["alpha"])
+    released = unbalanced(strata.Regions(old, pix), params.a, params.b, float(params.hysteresis) * params.alpha)
     frozen = ~released[old]
     timing = {"carry": clock() - t0, "tonemap": 0.0, "meanshift": 0.0, "prune": 0.0, "split": 0.0, "merge": 0.0}
     if frozen.all():
         labels, unchanged = old, np.ones(n, bool)
     else:
-        if resegment:
+        if params.resegment:
             segments, seg_timing = segment_in_place(frame, params, seam)
             timing.update(seg_timing)
             # Kept strata keep their pixels (offset past the segment labels); released pixels
@@ -129,23 +140,22 @@ def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int,
             seeded = np.where(frozen, old + int(segments.max()) + 1, segments)
         else:
             seeded = old
-        labels, unchanged = keep_numbering(strata.build_strata(seeded, pix, n, *strata_args(params), timing=timing,
-                                                               frozen=frozen, merge_frozen=True,
-                                                               prune_colour=prune_features(frame, params)), old)
+        labels, unchanged = keep_numbering(stratify(seeded, pix, n, params, frame, timing, frozen=frozen,
+                                                    merge_frozen=True), old)
     t1 = clock()
     lights = lights_at_seam(torch.roll(frame, -seam, dims=-1), np.roll(labels, -seam, axis=1), seam, METHOD,
-                            params["placement"])
+                            params.placement)
     # With centre placement a stratum carried unchanged has the same direction as before
     # (turned with the map): take it from frame t−1 rather than recompute it, so that
     # neither rounding nor the closest-pixel tie-break of a non-convex stratum moves it.
     carried = torch.from_numpy(unchanged).to(lights.directions.device)
-    if params["placement"] == "centre" and carried.any():
+    if params.placement == "centre" and carried.any():
         directions = before_lights.directions.to(lights.directions.device)
         if shift:
             directions = directions @ rotation_matrix_y(degrees_for_roll(shift, w), device=directions.device).T
         lights.directions[carried] = directions[carried]
     timing["lights"] = clock() - t1
-    lights.params = {k: v for k, v in params.items() if k != "cache"}
+    lights.params = params.record()
     lights.timing_s = {**timing, "kept": float(unchanged[labels].mean()), "shift_px": float(shift)}
     return lights
 
@@ -209,3 +219,8 @@ def log_luminance(radiance: torch.Tensor) -> torch.Tensor:
     """log(Y + 1e-3·mean Y), float64, (H, W): a contrast measure that no pixel dominates."""
     y = luminance(radiance.double())
     return torch.log(y.clamp_min(0.0) + 1e-3 * float(y.mean()) + 1e-30)
+
+
+register(METHOD, sample_tmms_temporal, TmmsTemporalParams, rank=2, temporal=True,
+         description="tmms that keeps the previous frame's strata where the map has not changed (sequences)",
+         reference="this project, after Feng et al., IEEE TVCG 2016 (their future work: temporal coherence)")

@@ -1,10 +1,19 @@
-"""The sampler registry: one interface, validated once for every method."""
+"""The sampler registry: one interface, validated once for every method; documented parameters."""
+
+import ast
+import dataclasses
+import pkgutil
+import re
+import sys
+from pathlib import Path
 
 import pytest
 import torch
 
+from pipeline import samplers
 from pipeline.core.errors import EnvstrataError
 from pipeline.samplers import methods, sample
+from pipeline.samplers.tmms import Segmentation, TmmsParams
 from pipeline.core.synthetic import sky_with_sun
 
 
@@ -31,3 +40,65 @@ def test_non_finite_or_negative_radiance_names_the_frame(bad):
 def test_unknown_method_lists_the_known_ones():
     with pytest.raises(EnvstrataError, match="known methods: tmms"):
         sample(torch.ones(3, 4, 8), 2, method="nope")
+
+
+def test_methods_are_listed_in_the_paper_order_from_the_discovered_modules():
+    assert list(methods()) == ["tmms", "tmms_temporal", "median_cut", "structured", "q2tree", "hsw", "lightcuts",
+                               "fhis", "mcis", "ground_truth"]
+    modules = {info.fn.__module__.rsplit(".", 1)[1] for info in methods().values()}
+    package = Path(samplers.__file__).parent
+    assert modules == {m.name for m in pkgutil.iter_modules([str(package)])} - {"base", "_healpix", "_points"}
+
+
+def _parameter_table(doc: str) -> dict[str, tuple[str, str]]:
+    """name → (type, default) of the parameter table(s) of a module docstring."""
+    lines = doc.splitlines()
+    borders = [i for i, line in enumerate(lines) if line.strip().startswith("====")]
+    rows = {}
+    for top, head, bottom in zip(borders[0::3], borders[1::3], borders[2::3]):
+        spans = [m.span() for m in re.finditer(r"=+", lines[top])]
+        assert lines[head - 1].split() == ["name", "type", "default", "meaning"]
+        for line in lines[head + 1:bottom]:
+            cells = [line[a:b].strip() for a, b in spans[:3]]
+            if cells[0]:
+                rows[cells[0]] = (cells[1], cells[2])
+    return rows
+
+
+@pytest.mark.parametrize("name", list(methods()))
+def test_every_parameter_is_in_its_module_table_with_its_type_and_default(name):
+    info = methods()[name]
+    for field in dataclasses.fields(info.params):
+        # a field is documented by the module of the first class that declares it
+        owner = next(c for c in reversed(info.params.__mro__) if field.name in getattr(c, "__dataclass_fields__", {}))
+        table = _parameter_table(sys.modules[owner.__module__].__doc__)
+        assert field.name in table, f"{name}: {field.name} is not in {owner.__module__}'s table"
+        kind, default = table[field.name]
+        assert kind == field.type and ast.literal_eval(default) == field.default, field.name
+    documented = _parameter_table(sys.modules[info.fn.__module__].__doc__)
+    assert set(documented) <= {f.name for f in dataclasses.fields(info.params)}
+
+
+@pytest.mark.parametrize("name", list(methods()))
+def test_unknown_parameter_names_are_refused_for_every_method(name):
+    with pytest.raises(EnvstrataError, match=f"{name}: unknown parameter\\(s\\) nope"):
+        methods()[name].make_params({"nope": 1})
+
+
+def test_dict_overrides_become_the_frozen_parameters():
+    params = methods()["tmms"].make_params({"h_r": 0.1, "placement": "centre"})
+    assert params == TmmsParams(h_r=0.1, placement="centre")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        params.h_r = 0.2
+    with pytest.raises(EnvstrataError, match="tmms parameter h_r must be a positive number"):
+        methods()["tmms"].make_params({"h_r": -1})
+
+
+def test_the_segment_cache_key_holds_every_parameter_of_the_segmentation():
+    steps_3_4 = {"a", "b", "zeta", "alpha", "epsilon", "cache", "placement", "prune"}
+    keyed = {f.name for f in dataclasses.fields(Segmentation)}
+    assert keyed | steps_3_4 == {f.name for f in dataclasses.fields(TmmsParams)} and not keyed & steps_3_4
+    other = {"h_s": 2.0, "h_r": 0.1, "truncation": 2.0, "tolerance": 0.2, "max_iter": 5, "grid": 1, "tonemap": False,
+             "rho": -1.0, "canonical_seam": False, "fusion": "bounded"}
+    for name, value in other.items():
+        assert TmmsParams(**{name: value}).segmentation() != TmmsParams().segmentation(), name
