@@ -188,8 +188,8 @@ def main() -> int:
     args = p.parse_args()
     device = torch.device(args.device)
     sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
-    print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs ({warp_runtime.cpu_workers()} used), torch {torch.__version__}, "
-          f"warp {wp.__version__}, device {device}"
+    print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs ({warp_runtime.cpu_workers()} used), "
+          f"torch {torch.__version__}, warp {wp.__version__}, device {device}"
           + (f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else "") + f" [{load()}]")
     scene = renderers.get_scene("girl")
     lights = random_lights(args.lights).to(device)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from pipeline.core.warp_runtime import launch_tiled  # noqa: F401  (renderers.exact's import, until it takes warp_runtime's)
+from pipeline.core.warp_runtime import launch_tiled  # noqa: F401  (renderers.exact imports it from here)
 from renderers import bvh
 
 wp.set_module_options({"enable_backward": False})  # never differentiated: compile the forward code only
