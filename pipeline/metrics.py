@@ -131,6 +131,137 @@ def relative_rmse(render: torch.Tensor, reference: torch.Tensor, mask: torch.Ten
     return torch.where(mean > 0, error / torch.where(mean > 0, mean, torch.ones_like(mean)), error)
 
 
+# ------------------------------------------------------------- SSIM as the paper applied it
+
+#: Wang et al. 2004's stabilising constants (their ``ssim_index.m``): C1 = (K1 L)², C2 = (K2 L)².
+WANG_K1, WANG_K2 = 0.01, 0.03
+#: Wang et al.'s window: an 11×11 Gaussian of σ = 1.5, normalised to sum 1.
+WANG_SIGMA = 1.5
+#: MATLAB ``rgb2gray`` weights (Rec. 601 luma), applied to 8-bit sRGB codes.
+REC601_LUMA = (0.298936021293775, 0.587043074451121, 0.114020904255103)
+
+
+def gaussian_window(size: int = SSIM_WINDOW, sigma: float = WANG_SIGMA) -> torch.Tensor:
+    """(size, size) float64 Gaussian weights summing to 1 (MATLAB ``fspecial('gaussian')``)."""
+    x = torch.arange(size, dtype=torch.float64) - (size - 1) / 2
+    g = torch.exp(-(x * x) / (2 * sigma * sigma))
+    w = g[:, None] * g[None, :]
+    return w / w.sum()
+
+
+def ssim_wang_map(a: torch.Tensor, b: torch.Tensor, data_range: float) -> torch.Tensor:
+    """Wang et al. 2004's SSIM map of two (B, C, H, W) images, per channel, 'valid' part only.
+
+    Local means, variances and covariance under :func:`gaussian_window` (population
+    moments, no padding: the map is (B, C, H − 10, W − 10) for the 11×11 window), then
+    ((2 μa μb + C1)(2 σab + C2)) / ((μa² + μb² + C1)(σa² + σb² + C2)) with
+    C1 = (0.01 L)², C2 = (0.03 L)² for the dynamic range L = ``data_range``. This is
+    ``ssim_index.m`` (filter2 'valid') and scikit-image's ``structural_similarity`` with
+    ``gaussian_weights=True, sigma=1.5, use_sample_covariance=False`` before its mean.
+    """
+    a, b = a.double(), b.double()
+    channels = a.shape[1]
+    window = gaussian_window().to(a.device)[None, None].expand(channels, 1, -1, -1)
+
+    def blur(x):
+        return torch.nn.functional.conv2d(x, window, groups=channels)
+
+    mu_a, mu_b = blur(a), blur(b)
+    var_a = blur(a * a) - mu_a * mu_a
+    var_b = blur(b * b) - mu_b * mu_b
+    cov = blur(a * b) - mu_a * mu_b
+    c1, c2 = (WANG_K1 * data_range) ** 2, (WANG_K2 * data_range) ** 2
+    return ((2 * mu_a * mu_b + c1) * (2 * cov + c2)) / ((mu_a * mu_a + mu_b * mu_b + c1) * (var_a + var_b + c2))
+
+
+def display_8bit(image: torch.Tensor, exposure=1.0) -> torch.Tensor:
+    """Linear radiance as 8-bit sRGB codes 0..255 (float64): × exposure, clamp to [0, 1],
+    sRGB curve, round — what writing the rendering to a PNG does."""
+    return torch.round(srgb_encode((image.double() * exposure).clamp(0.0, 1.0)) * 255.0)
+
+
+def gray_8bit(codes: torch.Tensor) -> torch.Tensor:
+    """(B, 3, H, W) 8-bit codes to (B, 1, H, W) 8-bit gray, as MATLAB ``rgb2gray`` (rounded)."""
+    w = torch.tensor(REC601_LUMA, dtype=torch.float64, device=codes.device)
+    return torch.round(torch.einsum("bchw,c->bhw", codes.double(), w))[:, None]
+
+
+def _wang_score(ssim_map: torch.Tensor, mask: torch.Tensor, whole_frame: bool) -> SSIMResult:
+    """Mean of a (B, H−10, W−10) 'valid' map over the frame or over the mask's pixels in it;
+    the returned map is padded back to (B, H, W) with 1 on the unscored 5-pixel border."""
+    pad = (SSIM_WINDOW - 1) // 2
+    full = torch.nn.functional.pad(ssim_map, (pad, pad, pad, pad), value=1.0)
+    if whole_frame:
+        score = ssim_map.mean(dim=(1, 2))
+    else:
+        inner = mask[:, pad:-pad, pad:-pad].double()
+        score = (ssim_map * inner).sum(dim=(1, 2)) / inner.sum(dim=(1, 2)).clamp_min(1.0)
+        full = torch.where(mask, full, torch.ones_like(full))
+    return SSIMResult(score.double(), full.float())
+
+
+def _check_wang_size(render: torch.Tensor) -> None:
+    if min(render.shape[-2:]) < SSIM_WINDOW:
+        raise EnvstrataError(f"SSIM needs images of at least {SSIM_WINDOW}x{SSIM_WINDOW} pixels, "
+                             f"got {render.shape[-1]}x{render.shape[-2]}")
+
+
+def ssim_paper(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor | None = None,
+               exposure: float = 1.0) -> SSIMResult:
+    """SSIM as Wang et al. 2004 (the paper's [32]) is applied to saved renderings.
+
+    The paper names SSIM [32] but not how it was applied; this is the protocol of the
+    authors' reference code ``ssim_index.m`` on images written as 8-bit files:
+
+    1. both images to 8-bit sRGB codes: linear radiance × ``exposure`` (default 1, i.e.
+       radiance 1 is white, as a renderer writing a PNG/LDR file does), clamped to
+       [0, 1], the sRGB curve, × 255, rounded (:func:`display_8bit`);
+    2. to 8-bit gray as MATLAB ``rgb2gray`` (Rec. 601 luma, rounded; :func:`gray_8bit`);
+    3. the SSIM map with the 11×11 Gaussian window (σ = 1.5), K1 = 0.01, K2 = 0.03 and
+       L = 255, on the 'valid' part of the frame only (no padding; :func:`ssim_wang_map`);
+    4. its mean over the whole frame, background included, when ``mask`` is None (the
+       default, as ``ssim_index.m`` does), else over the mask's pixels in the valid part.
+
+    Unlike :func:`ssim`, the rendering's background is not replaced by the ground
+    truth's: the frame is scored as rendered (renderers given ``envmap=`` show the same
+    background as the ground truth). On this project's exact ground truth the score
+    stays close to :func:`ssim`'s (see ``benchmarks/bench_ssim_variants.py``): the
+    paper's 0.85–0.99 is not reproduced by any display choice alone.
+
+    Returns:
+        :class:`SSIMResult`: score (B,) float64 and the map (B, H, W), 1 on the 5-pixel
+        border that the valid window does not reach (and off the mask when one is given).
+    """
+    render, reference, mask_b = _prepare(render, reference, mask)
+    _check_wang_size(render)
+    a = gray_8bit(display_8bit(render, exposure))
+    b = gray_8bit(display_8bit(reference, exposure))
+    return _wang_score(ssim_wang_map(a, b, 255.0)[:, 0], mask_b, mask is None)
+
+
+def ssim_hdr(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor | None = None,
+             data_range: float = 1.0) -> SSIMResult:
+    """Wang et al.'s SSIM on linear radiance, as MATLAB's ``ssim`` on double images.
+
+    The Rec. 709 luminance of the linear images (no exposure, no clamp, no curve), the
+    11×11 Gaussian window (σ = 1.5), C1 = (0.01 L)², C2 = (0.03 L)² with L =
+    ``data_range`` (MATLAB's default for floating-point images is 1), on the 'valid' part
+    of the frame; mean over the whole frame when ``mask`` is None, else over the mask's
+    pixels there. The constants are absolute, so the score depends on the map's
+    absolute scale: where the radiance is far above L the constants vanish and SSIM
+    turns into a scale-free correlation that nearly flat regions (floors, dim shadow)
+    pull down for every method alike. Offered to show that dependence, not as a
+    ranking metric.
+    """
+    if not data_range > 0:
+        raise EnvstrataError(f"data_range must be positive, got {data_range!r}")
+    render, reference, mask_b = _prepare(render, reference, mask)
+    _check_wang_size(render)
+    a = luminance(render.double())[:, None]
+    b = luminance(reference.double())[:, None]
+    return _wang_score(ssim_wang_map(a, b, float(data_range))[:, 0], mask_b, mask is None)
+
+
 # --------------------------------------------------------------------------- ColorVideoVDP
 
 #: cvvdp display model: a 30-inch 4K HDR monitor, peak 1500 cd/m², 10 lux ambient, seen from
