@@ -37,7 +37,7 @@ def envstrata(*args: str) -> None:
 def npz_hash(path: Path) -> str:
     h = hashlib.sha256()
     with np.load(path) as z:
-        for key in sorted(z.files):
+        for key in sorted(k for k in z.files if not k.startswith("timing")):  # wall times differ run to run
             h.update(key.encode())
             h.update(np.ascontiguousarray(z[key]).tobytes())
     return h.hexdigest()[:16]
