@@ -27,7 +27,7 @@ from renderers import visibility_store
 from .bvh import build_bvh
 from .camera import Camera
 from .kernels import launch_tiled
-from .map_blocks import BLOCK, GROUP, map_blocks
+from .map_blocks import BLOCK, GROUP, lobe_coefficients, map_blocks
 from .materials import Material
 from .occluder_spheres import MAX_SPHERES, occluder_spheres
 from .raycaster import background, scene_mesh, shadow_bvh, trace_primary_groups, warp_device
@@ -86,6 +86,10 @@ def visibility_key(scene: Scene, camera: Camera, width: int, height: int, grid: 
 
 #: Views whose shadow rays were traced (tests check that kept visibility traces none).
 TRACES = 0
+
+#: Largest whole Phong shininess whose lobe open blocks sum as a polynomial (moments of
+#: degree ns + 1: (ns + 2)(ns + 3)/2 of them per block, and as many coefficients per point).
+MOMENT_SHININESS = 20
 
 
 def exact_render(scene: Scene, light_map: torch.Tensor, camera: Camera, width: int, height: int,
@@ -154,7 +158,7 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
               wp.from_torch(blocks.super_cos), wp.from_torch(sums, dtype=wp.mat33d),
               wp.from_torch(super_sums, dtype=wp.mat33d), 1 if scene.ground else 0,
               float(scene.ground_extent), 1 if shadows else 0, float(material.kd), float(material.ks),
-              float(material.ns), _whole(material.ns), float(geo.offset)]
+              float(material.ns), _whole(material.ns), float(geo.offset)] + _lobe_moments(material, blocks, power, ns, view)
     counts = [torch.zeros(n_pix, dtype=torch.int32, device=device) for _ in range(3)]
     out = torch.zeros(n_pix, 3, dtype=torch.float64, device=device)
     stored_lit = torch.zeros(max(1, lit.numel() if lit is not None else 1), dtype=torch.uint8, device=device)
@@ -183,6 +187,24 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
         n_lights = blocks.pixel.shape[0]
         lit.view(n_pix, n_lights)[:, blocks.pixel] = stored_lit.view(n_pix, n_lights)
     return out, stats
+
+
+def _lobe_moments(material: Material, blocks, power: torch.Tensor, normal: torch.Tensor, view: torch.Tensor) -> list:
+    """The walk's [n_mono, coeffs, block_moments, super_moments]: the Phong lobe of open blocks as
+    a polynomial (see :mod:`renderers.exact_kernels`), or n_mono = 0 (light by light) when its
+    shininess is not a whole number up to :data:`MOMENT_SHININESS`."""
+    device = power.device
+    shininess = _whole(material.ns)
+    if material.ks <= 0.0 or not 1 <= shininess <= MOMENT_SHININESS:
+        empty = wp.from_torch(torch.zeros(1, 3, dtype=torch.float64, device=device), dtype=wp.vec3d)
+        return [0, wp.from_torch(torch.zeros(1, dtype=torch.float64, device=device)), empty, empty]
+    n, v = normal.double(), view.double()
+    mirror = 2.0 * (n * v).sum(1, keepdim=True) * n - v
+    coeffs = lobe_coefficients(mirror, n, shininess)
+    moments = blocks.lobe_moments(power, shininess + 1)
+    as_vec = lambda m: wp.from_torch(m.reshape(-1, 3).contiguous(), dtype=wp.vec3d)  # noqa: E731
+    return [coeffs.shape[1], wp.from_torch(coeffs.reshape(-1).contiguous()), as_vec(moments),
+            as_vec(blocks.super_sums(moments))]
 
 
 def _whole(shininess: float) -> int:

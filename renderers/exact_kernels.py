@@ -14,9 +14,13 @@ over superblocks, then their blocks (:mod:`renderers.map_blocks`) decides per bl
 :func:`walk` does one of three jobs over the same decisions, so that the rows of bits
 line up: count the occluded blocks (and the rays they need), cast their rays, or shade.
 Shading adds each block's lights in float64: an open block (or superblock) wholly above
-both horizons of a diffuse point (no Phong lobe inside it) adds its precomputed
-Σ E_k ω_kᵀ · n at once; any other block adds its lights one by one with the terms of
-:func:`renderers.kernels.shade` (same visibility: bit, geometric horizon, ground square).
+both horizons adds its precomputed diffuse sum Σ E_k ω_kᵀ · n at once, and its Phong term
+either not at all (the lobe is negligible there), or at once as well when the lobe is a
+polynomial (a whole shininess ns, up to :data:`renderers.exact.MOMENT_SHININESS`) and the
+block lies wholly on the lobe's side: Σ_k E_k (ω_k·r)^ns (n·ω_k) = Σ_α c_α M_α, the point's
+coefficients of the degree-(ns + 1) polynomial times the block's moments Σ_k E_k ω_k^α.
+Any other block adds its lights one by one with the terms of :func:`renderers.kernels.shade`
+(same visibility: bit, geometric horizon, ground square).
 """
 
 from __future__ import annotations
@@ -143,6 +147,16 @@ def lobe_negligible(cone: wp.vec4, cos_a: float, mirror: wp.vec3, diffuse: float
     return result
 
 
+@wp.func
+def lobe_sum(coeffs: wp.array(dtype=wp.float64), i: int, moments: wp.array(dtype=wp.vec3d), m: int, n_mono: int):
+    """Σ_k E_k (r·v)^ns (n·ω_k) over the lights of block (or superblock) m, all with r·v > 0:
+    point i's lobe coefficients contracted with the block's moments (:mod:`renderers.map_blocks`)."""
+    acc = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+    for a in range(n_mono):
+        acc = acc + coeffs[i * n_mono + a] * moments[m * n_mono + a]
+    return acc
+
+
 @wp.kernel
 def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), box_lo: wp.vec3,
          box_hi: wp.vec3, pos: wp.array(dtype=wp.vec3), ns: wp.array(dtype=wp.vec3), ng: wp.array(dtype=wp.vec3),
@@ -155,6 +169,8 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
          block_sums: wp.array(dtype=wp.mat33d), super_sums: wp.array(dtype=wp.mat33d), has_ground: int,
          ground_extent: float, shadows: int,
          kd: float, ks: float, shininess: float, whole_shininess: int, offset: float,
+         n_mono: int, coeffs: wp.array(dtype=wp.float64), block_moments: wp.array(dtype=wp.vec3d),
+         super_moments: wp.array(dtype=wp.vec3d),
          row_first: wp.array(dtype=wp.int64),
          start: int, count: int, bits: wp.array(dtype=wp.uint32), rows: wp.array(dtype=wp.int32),
          rays: wp.array(dtype=wp.int32), brute: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.vec3d),
@@ -217,8 +233,10 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
             if s_lobe:
                 s_lobe = not lobe_negligible(sc, super_cos[sb], mirror, diffuse, spec_norm, shininess)
             s_ground = ground and o[1] > 0.0 and not all_above(sc, wp.vec3(0.0, 1.0, 0.0))
-            if not s_lobe and not s_ground:
+            if not s_ground and (not s_lobe or (n_mono > 0 and all_above(sc, mirror))):
                 acc = acc + wp.float64(diffuse) * (super_sums[sb] * nd)
+                if s_lobe:
+                    acc = acc + wp.float64(spec_norm) * lobe_sum(coeffs, i, super_moments, sb, n_mono)
                 continue
         for b in range(super_first[sb], super_first[sb + 1]):
             bc = block_cone[b]
@@ -265,11 +283,14 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
             none_blocked = not occluded
             if occluded:  # rays were cast; none blocked: the block is open after all
                 none_blocked = bits[2 * row] == wp.uint32(0) and bits[2 * row + 1] == wp.uint32(0)
-            if above and none_blocked and not lobe and not may_hit_ground and job == SHADE:
-                acc = acc + wp.float64(diffuse) * (block_sums[b] * nd)
-                if occluded:
-                    row += 1
-                continue
+            if above and none_blocked and not may_hit_ground and job == SHADE:
+                if not lobe or (n_mono > 0 and all_above(bc, mirror)):
+                    acc = acc + wp.float64(diffuse) * (block_sums[b] * nd)
+                    if lobe:
+                        acc = acc + wp.float64(spec_norm) * lobe_sum(coeffs, i, block_moments, b, n_mono)
+                    if occluded:
+                        row += 1
+                    continue
             for k in range(k0, k1):
                 w = light_dir[k]
                 cos_n = wp.dot(n, w)

@@ -41,7 +41,7 @@ from .scenes import Scene, get_scene
 #: Bump when a change to the renderer changes pixels, so stale cache entries are ignored.
 RENDERER_VERSION = 1
 #: The version of the exact ("full") ground truth's pixels, in its cache keys.
-EXACT_VERSION = 1
+EXACT_VERSION = 2  # 2: the Phong lobe of open blocks summed as a polynomial
 #: The GT resolutions of the convergence report, (width, height).
 CONVERGENCE_LEVELS = ((64, 32), (128, 64), (256, 128), (512, 256))
 

@@ -79,11 +79,69 @@ class MapBlocks:
 
 
     def super_sums(self, block_sums: torch.Tensor) -> torch.Tensor:
-        """(S, 3, 3) float64: :meth:`block_sums` added up over each superblock."""
+        """(S, ...) float64: per-block sums (:meth:`block_sums`, :meth:`lobe_moments`) added up over each superblock."""
         counts = torch.diff(self.super_first.long()).to(block_sums.device)
         owner = torch.repeat_interleave(torch.arange(len(counts), device=block_sums.device), counts)
-        out = torch.zeros(len(counts), 3, 3, dtype=torch.float64, device=block_sums.device)
+        out = torch.zeros(len(counts), *block_sums.shape[1:], dtype=torch.float64, device=block_sums.device)
         return out.index_add_(0, owner, block_sums).contiguous()
+
+    def lobe_moments(self, power: torch.Tensor, degree: int, chunk: int = 1 << 15) -> torch.Tensor:
+        """(B, M, 3) float64 moments Σ_k E_k ω_k^α over each block of the (L, 3) light ``power``,
+        for the M monomials ω^α = x^a y^b z^c of ``degree`` (:func:`monomial_exponents`' order)."""
+        dirs = self.directions.to(power.device)
+        sizes = torch.diff(self.block_first.long())
+        out = torch.zeros(self.blocks, (degree + 1) * (degree + 2) // 2, 3, dtype=torch.float64,
+                          device=power.device)
+        if bool((sizes == sizes[0]).all()):  # equal blocks: one batched product per chunk of blocks
+            size = int(sizes[0])
+            for first in range(0, self.blocks, max(1, chunk // size)):
+                last = min(self.blocks, first + max(1, chunk // size))
+                lights = slice(first * size, last * size)
+                mono = monomials(dirs[lights].double(), degree).view(last - first, size, -1)
+                out[first:last] = torch.bmm(mono.transpose(1, 2), power[lights].view(last - first, size, 3))
+            return out
+        block_of = self.block_of.to(power.device)
+        for first in range(0, dirs.shape[0], chunk):  # in chunks: (lights, M, 3) would not fit for big maps
+            mono = monomials(dirs[first:first + chunk].double(), degree)
+            out.index_add_(0, block_of[first:first + chunk], mono[:, :, None] * power[first:first + chunk, None, :])
+        return out
+
+
+def monomial_exponents(degree: int) -> torch.Tensor:
+    """(M, 3) int64 exponents (a, b, c) with a + b + c = ``degree``: M = (degree + 1)(degree + 2)/2 monomials."""
+    return torch.tensor([(a, b, degree - a - b) for a in range(degree, -1, -1) for b in range(degree - a, -1, -1)],
+                        dtype=torch.int64)
+
+
+def monomials(points: torch.Tensor, degree: int) -> torch.Tensor:
+    """(N, M) float64 x^a y^b z^c of (N, 3) ``points``, in the order of :func:`monomial_exponents`."""
+    ones = torch.ones(points.shape[0], 3, 1, dtype=points.dtype, device=points.device)
+    powers = torch.cumprod(torch.cat([ones, points[:, :, None].expand(-1, -1, degree)], dim=2), dim=2)
+    x, y_down, z = powers[:, 0], powers[:, 1].flip(1), powers[:, 2]  # y_down: y^degree .. y^0
+    # For each a (degree down to 0): x^a · y^b z^c with b = degree − a .. 0 and c = 0 .. degree − a.
+    return torch.cat([x[:, a:a + 1] * y_down[:, a:] * z[:, :degree - a + 1] for a in range(degree, -1, -1)], dim=1)
+
+
+def lobe_coefficients(mirror: torch.Tensor, normal: torch.Tensor, shininess: int) -> torch.Tensor:
+    """(P, M) float64 c_α with (m·ω)^ns (n·ω) = Σ_α c_α ω^α over the M monomials of degree ns + 1
+    (:func:`monomial_exponents`' order), for each point's mirror direction m and normal n (P, 3).
+
+    By the multinomial theorem (m·ω)^ns = Σ_{|β| = ns} ns!/β! m^β ω^β; the factor (n·ω) =
+    Σ_j n_j ω_j moves each term up one degree: c_{β + e_j} += n_j ns!/β! m^β.
+    """
+    lower = monomial_exponents(shininess)
+    terms = monomials(mirror, shininess) * torch.tensor(
+        [math.factorial(shininess) / math.prod(math.factorial(e) for e in row) for row in lower.tolist()],
+        dtype=torch.float64, device=mirror.device)
+    index = {tuple(row): k for k, row in enumerate(monomial_exponents(shininess + 1).tolist())}
+    out = torch.zeros(mirror.shape[0], len(index), dtype=torch.float64, device=mirror.device)
+    for j in range(3):
+        step = [0, 0, 0]
+        step[j] = 1
+        target = torch.tensor([index[tuple(b + s for b, s in zip(row, step))] for row in lower.tolist()],
+                              device=mirror.device)
+        out.index_add_(1, target, terms * normal[:, j:j + 1])
+    return out
 
 
 def _cones(dirs: torch.Tensor, member: torch.Tensor, count: int) -> tuple[torch.Tensor, torch.Tensor]:

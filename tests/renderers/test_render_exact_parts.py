@@ -9,9 +9,11 @@ import pytest
 import torch
 
 from pipeline.core.envmap import directions
+from pipeline.core.synthetic import sky_with_sun
 from renderers import exact, raycaster
 from renderers.bvh import build_bvh
-from renderers.map_blocks import CONE_MARGIN, map_blocks
+from renderers.map_blocks import CONE_MARGIN, lobe_coefficients, map_blocks, monomial_exponents, monomials
+from renderers.materials import Material
 from renderers.occluder_spheres import MAX_SPHERES, occluder_spheres
 from renderers.scenes import get_scene
 
@@ -63,3 +65,47 @@ def test_occluder_spheres_hold_their_triangles(name):
     assert count == len(spheres)
     assert (np.linalg.norm(centre - outer[:3], axis=1) + radius <= outer[3] * (1 + 1e-6)).all()
     assert math.isfinite(float(outer[3]))
+
+
+def test_monomials_follow_their_exponents():
+    points = torch.randn(7, 3, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    for degree in (0, 1, 5):
+        exponents = monomial_exponents(degree)
+        want = (points[:, None, :] ** exponents[None].double()).prod(dim=2)
+        assert torch.allclose(monomials(points, degree), want, rtol=1e-13, atol=0)
+
+
+@pytest.mark.parametrize("shininess, h, w", [(1, 16, 32), (10, 16, 32), (20, 16, 32), (10, 18, 36)])
+def test_lobe_moments_sum_the_phong_lobe_of_every_block(shininess, h, w):
+    """Σ_α c_α M_α over a block = Σ_k E_k (m·ω_k)^ns (n·ω_k) summed light by light (the
+    polynomial form the exact ground truth uses for open blocks), for random m, n; an
+    18×36 map has blocks cut short at its edges."""
+    blocks = map_blocks(h, w, "cpu", 4, 2)
+    g = torch.Generator().manual_seed(shininess)
+    power = torch.rand(h * w, 3, generator=g, dtype=torch.float64)
+    m = torch.nn.functional.normalize(torch.randn(5, 3, generator=g, dtype=torch.float64), dim=1)
+    n = torch.nn.functional.normalize(torch.randn(5, 3, generator=g, dtype=torch.float64), dim=1)
+    exponents = monomial_exponents(shininess + 1)
+    assert exponents.shape[0] == (shininess + 2) * (shininess + 3) // 2
+    assert (exponents.sum(1) == shininess + 1).all() and len({tuple(e) for e in exponents.tolist()}) == len(exponents)
+    moments = blocks.lobe_moments(power, shininess + 1, chunk=100)  # several chunks
+    got = torch.einsum("pa,bac->pbc", lobe_coefficients(m, n, shininess), moments)
+    w = blocks.directions.double()
+    term = (w @ m.T).T ** shininess * (w @ n.T).T  # (points, lights)
+    want = torch.zeros(5, blocks.blocks, 3, dtype=torch.float64).index_add_(
+        1, blocks.block_of, term[:, :, None] * power[None])
+    assert torch.allclose(got, want, rtol=1e-10, atol=1e-12 * float(want.abs().max()))
+    super_got = blocks.super_sums(moments)
+    assert torch.allclose(super_got.sum(0), moments.sum(0), rtol=1e-12)
+
+
+def test_exact_phong_with_moments_equals_light_by_light(monkeypatch):
+    """The Phong ground truth with open blocks summed as polynomials agrees with the same
+    ground truth summed light by light (moments switched off) to float64 rounding."""
+    scene, env = get_scene("girl"), sky_with_sun(16)
+    args = (scene, env, scene.camera, 12, 12, Material(ks=0.6, ns=10.0), torch.zeros(3), env, "cpu")
+    fast, mask, _ = exact.exact_render(*args, block=4, group=2)
+    monkeypatch.setattr(exact, "MOMENT_SHININESS", 0)
+    slow, _, _ = exact.exact_render(*args, block=4, group=2)
+    assert mask.any()
+    assert torch.allclose(fast, slow, rtol=1e-6, atol=0)
