@@ -37,7 +37,7 @@ from pipeline.numerics.meanshift import mean_shift_segments  # noqa: E402
 from pipeline.metrics import lighting_error, lighting_reference  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 from pipeline.samplers.tmms import clear_cache  # noqa: E402
-from pipeline.experiments.sequences import ALL_METHODS  # noqa: E402
+from pipeline.experiments.spec import ALL_METHODS  # noqa: E402
 from pipeline.core.tonemap import tone_map  # noqa: E402
 
 LOBES = (1, 20, 100)

@@ -14,7 +14,6 @@ worker runs one torch thread, so on a small machine the speed-up can be small. T
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
@@ -27,6 +26,9 @@ from pathlib import Path
 import torch
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from pipeline.experiments.result_folder import ResultFolder  # noqa: E402
 
 
 def load() -> str:
@@ -34,8 +36,8 @@ def load() -> str:
 
 
 def rows(folder: Path) -> list[dict]:
-    with open(folder / "metrics.csv", newline="") as fh:
-        found = [{k: v for k, v in r.items() if k not in ("sample_s", "render_s")} for r in csv.DictReader(fh)]
+    found = [{k: v for k, v in r.items() if k not in ("sample_s", "render_s")}
+             for r in ResultFolder(folder).read_metrics()]
     return sorted(found, key=lambda r: (r["frame"], r["method"]))
 
 
@@ -52,7 +54,7 @@ def sweep(args, out: Path, extra: list[str]) -> tuple[float, float]:
     wall = time.perf_counter() - start
     if proc.returncode != 0:
         sys.exit(f"sweep failed ({' '.join(extra) or 'in-process'}):\n{proc.stderr[-3000:]}")
-    return wall, json.loads((out / "run" / "timing.json").read_text())["wall_s"]
+    return wall, json.loads(ResultFolder(out / "run").timing_json.read_text())["wall_s"]
 
 
 def main() -> int:

@@ -18,7 +18,6 @@ report (report.html) with the flicker plot. Both print the machine they ran on.
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import platform
 import statistics
@@ -37,7 +36,8 @@ from benchmarks.make_rotating_sequence import turning  # noqa: E402
 from cli.common import frame_sources  # noqa: E402
 from pipeline.core import hdr_io  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
-from pipeline.experiments.sequences import SEQUENCE_METHODS  # noqa: E402
+from pipeline.experiments.result_folder import ResultFolder  # noqa: E402
+from pipeline.experiments.spec import SEQUENCE_METHODS  # noqa: E402
 
 
 def machine() -> str:
@@ -83,22 +83,21 @@ def quality(args) -> None:
     print(machine())
     for label, frames, gt in (("flame (synthetic:flame:64)", "synthetic:flame:64", "128x64"),
                               (f"{args.probe} turning 0.5 px/frame", str(probe), args.gt_resolution)):
-        folder = out / ("flame" if frames.startswith("synthetic") else probe.name + "_run")
-        subprocess.run([sys.executable, "-m", "cli", "sequence", frames, "--out", str(folder), "--methods", methods,
+        folder = ResultFolder(out / ("flame" if frames.startswith("synthetic") else probe.name + "_run"))
+        subprocess.run([sys.executable, "-m", "cli", "sequence", frames, "--out", str(folder.root), "--methods", methods,
                         "-n", str(args.n), "--width", "96", "--height", "96", "--gt-resolution", gt,
                         "--frames", str(args.frames), "--no-progress"], check=True, cwd=ROOT)
-        print(f"\n{label}: n = {args.n}, girl 96x96, GT {gt}, {args.frames} frames — {folder / 'report.html'}")
-        print(summary(folder / "metrics.csv"))
+        print(f"\n{label}: n = {args.n}, girl 96x96, GT {gt}, {args.frames} frames — {folder.report_html}")
+        print(summary(folder))
 
 
-def summary(path: Path) -> str:
+def summary(folder: ResultFolder) -> str:
     """Mean SSIM, relative RMSE, flicker and sampling time per method, lowest flicker first."""
     cells = defaultdict(lambda: defaultdict(list))
-    with open(path, newline="") as fh:
-        for row in csv.DictReader(fh):
-            for key in ("ssim", "rel_rmse", "flicker", "sample_s"):
-                if row.get(key):
-                    cells[row["method"]][key].append(float(row[key]))
+    for row in folder.read_metrics():
+        for key in ("ssim", "rel_rmse", "flicker", "sample_s"):
+            if row.get(key):
+                cells[row["method"]][key].append(float(row[key]))
     mean = {m: {k: statistics.mean(v) for k, v in c.items()} for m, c in cells.items()}
     ref = mean.get("tmms", {})
     lines = [f"{'method':<15}{'SSIM':>9}{'rel RMSE':>10}{'flicker':>10}{'sample s':>10}  vs tmms (SSIM, RMSE)"]

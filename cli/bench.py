@@ -12,26 +12,25 @@ allocations).
 
 from __future__ import annotations
 
-import csv
 import os
 import platform
 from collections import defaultdict
-from types import SimpleNamespace
 
 import numpy as np
 import torch
 
 from pipeline.core import data
-from pipeline.experiments import gt_adequacy
 from pipeline.core.errors import EnvstrataError
+from pipeline.experiments import gt_adequacy
+from pipeline.experiments.bench import bench_frames, timed_sampler_params, warm_up
 from pipeline.experiments.report import write_report
+from pipeline.experiments.result_folder import ResultFolder
+from pipeline.experiments.runner import Runner
+from pipeline.experiments.spec import ALL_METHODS, RunSettings
 from pipeline.samplers import get as get_sampler
-from pipeline.samplers import sample
-from pipeline.experiments.sequences import ALL_METHODS, SequenceRun, SequenceSettings
 
-from .common import (add_executor_arguments, add_gt_resolution_argument, add_render_size_arguments, executor_from_args,
-                     parse_gt_resolution, resolve_device)
-from .sweep import _maps, sweep_frames
+from .common import (add_gt_resolution_argument, add_render_size_arguments, add_run_arguments, executor_from_args,
+                     load_maps, parse_gt_resolution, resolve_device)
 
 
 def add_parser(subparsers) -> None:
@@ -45,18 +44,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("--scene", default="girl", help="scene (default girl)")
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)
-    p.add_argument("--no-jod", action="store_true", help="skip ColorVideoVDP")
-    p.add_argument("--device", help="cpu or cuda (default: cuda when available)")
-    p.add_argument("--cache-dir", help="ground-truth cache folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_executor_arguments(p)
+    add_run_arguments(p)
     p.set_defaults(func=run)
 
 
-def summary(csv_path) -> str:
+def summary(folder: ResultFolder) -> str:
     """Mean sampling time, relative RMSE, SSIM and the exact lighting errors per (method, N), as a table."""
-    with open(csv_path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    rows = folder.read_metrics()
     columns = ("sample_s", "rel_rmse", "ssim", "lighting_diffuse", "lighting_cos20")
     cells = defaultdict(lambda: {key: [] for key in columns})
     for r in rows:
@@ -75,19 +69,6 @@ def summary(csv_path) -> str:
     return "\n".join(lines)
 
 
-#: (method, map size, N, device) already warmed up in this process (a Dask worker outlives a run).
-WARMED: set[tuple] = set()
-
-
-def warm_up(radiance: torch.Tensor, n: int, methods: list[str], sampler_params: dict, device: str) -> None:
-    """Sample ``radiance`` once, untimed, with every method: the timed units start warm."""
-    for method in methods:
-        key = (method, tuple(radiance.shape), n, device)
-        if key not in WARMED:
-            sample(radiance.to(device), n, method=method, **sampler_params.get(method, {}))
-            WARMED.add(key)
-
-
 def run(args) -> int:
     try:
         counts = [int(v) for v in args.n.split(",") if v.strip()]
@@ -100,22 +81,18 @@ def run(args) -> int:
         get_sampler(method)  # an unknown name fails before any map is loaded
     executor = executor_from_args(args)
     specs = args.maps or data.names((1024, 512))
-    maps = _maps(specs, sanitize=False)
-    frames = []
-    for n in counts:
-        unit_args = SimpleNamespace(n_range=f"{n}:{n}:1")
-        frames += sweep_frames("samples", maps, unit_args)[0]
-    settings = SequenceSettings(scene=args.scene, n=counts[0], methods=methods, width=args.width, height=args.height,
-                                gt_resolution=parse_gt_resolution(args.gt_resolution),
-                                jod=not args.no_jod, x_column="n", temporal=False, lighting_error=True,
-                                # Time the whole sampler at every N: no reuse of tmms's segmentation.
-                                sampler_params={"tmms": {"cache": False}})
-    job = SequenceRun(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
+    maps = load_maps(specs, sanitize=False)
+    frames = bench_frames(maps, counts)
+    settings = RunSettings(scene=args.scene, n=counts[0], methods=methods, width=args.width, height=args.height,
+                           gt_resolution=parse_gt_resolution(args.gt_resolution),
+                           jod=not args.no_jod, x_column="n", temporal=False, lighting_error=True,
+                           sampler_params=timed_sampler_params())
+    job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
     with executor:
         executor.run_everywhere(warm_up, maps[0][1], min(counts), methods, settings.sampler_params, str(job.device))
         csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
     gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
     report = write_report(args.out, title=f"run time against error — {args.scene}")
-    print(summary(csv_path))
+    print(summary(job.folder))
     print(f"metrics: {csv_path}\nreport: {report}")
     return 0

@@ -1,4 +1,5 @@
-"""Argument helpers every subcommand shares: what an INPUT may be, sizes, devices, executors."""
+"""Argument helpers every subcommand shares: what an INPUT may be, sizes, devices, executors, and the
+option blocks of the commands that run experiments (declared once here)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import torch
 
 from pipeline.core import data, hdr_io, synthetic
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments.sequences import Frame
+from pipeline.experiments.spec import Frame
 
 #: Height of a built-in synthetic map when the spec gives none.
 DEFAULT_SYNTHETIC_HEIGHT = 128
@@ -46,6 +47,18 @@ def _input_files(spec: str) -> list[Path]:
     if spec in data.manifest() and not Path(spec).exists():
         return [data.resolve(spec)]
     return hdr_io.sequence_files(spec)
+
+
+def load_maps(specs: list[str], sanitize: bool) -> list[tuple[str, torch.Tensor]]:
+    """(name, map) of the first frame of each INPUT in ``specs``, loaded; the names must differ."""
+    maps = []
+    for spec in specs:
+        first = frame_sources(spec, sanitize=sanitize)[0]
+        maps.append((first.name, first.load()))
+    names = [name for name, _ in maps]
+    if len(set(names)) != len(names):
+        raise EnvstrataError(f"two MAP arguments have the same name ({', '.join(names)}); rename one")
+    return maps
 
 
 def input_sizes(spec: str) -> list[tuple[int, int]]:
@@ -166,6 +179,47 @@ def parse_methods(text: str) -> list[str]:
     for method in methods:
         get_sampler(method)
     return methods
+
+
+#: The help of each option of :func:`add_run_arguments`, unless a command words it its own way.
+JOD_HELP = "skip ColorVideoVDP"
+CACHE_DIR_HELP = "ground-truth cache folder"
+PROGRESS_HELP = "no progress bar"
+DEVICE_HELP = "cpu or cuda (default: cuda when available)"
+SANITIZE_HELP = "set NaN/Inf/negative pixels to 0 instead of failing"
+
+
+def add_device_argument(parser) -> None:
+    """--device: where to compute (see :func:`resolve_device`)."""
+    parser.add_argument("--device", help=DEVICE_HELP)
+
+
+def add_cache_dir_argument(parser, help: str = CACHE_DIR_HELP) -> None:
+    """--cache-dir: the ground-truth cache folder."""
+    parser.add_argument("--cache-dir", help=help)
+
+
+def add_sanitize_argument(parser) -> None:
+    """--sanitize, for commands whose maps are not read through :func:`add_input_arguments`."""
+    parser.add_argument("--sanitize", action="store_true", help=SANITIZE_HELP)
+
+
+def add_material_arguments(parser, help: str) -> None:
+    """--material (``help`` says what it applies to), --ks and --ns."""
+    parser.add_argument("--material", default="diffuse", help=help)
+    parser.add_argument("--ks", type=float, help="phong specular coefficient")
+    parser.add_argument("--ns", type=float, help="phong shininess")
+
+
+def add_run_arguments(parser, jod_help: str = JOD_HELP, cache_help: str = CACHE_DIR_HELP,
+                      progress_help: str = PROGRESS_HELP) -> None:
+    """What every command that runs experiments takes (sequence, sweep, bench, paper): --no-jod,
+    --device, --cache-dir, --no-progress, and where the units run (:func:`add_executor_arguments`)."""
+    parser.add_argument("--no-jod", action="store_true", help=jod_help)
+    add_device_argument(parser)
+    add_cache_dir_argument(parser, cache_help)
+    parser.add_argument("--no-progress", action="store_true", help=progress_help)
+    add_executor_arguments(parser)
 
 
 def add_executor_arguments(parser) -> None:

@@ -19,11 +19,10 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.experiments.paper import ABLATIONS, SWEEP_METHODS, PaperConfig, default_maps, experiments
 from pipeline.experiments.paper_direct import ablation_settings, check, machine, run_ablation, run_timing, timing_settings
 from pipeline.experiments.paper_report import build
-from pipeline.experiments.sequences import SequenceRun
+from pipeline.experiments.runner import Runner
 
-from .common import (INPUT_HELP, add_executor_arguments, check_image_size, executor_from_args, frame_sources,
+from .common import (INPUT_HELP, add_run_arguments, check_image_size, executor_from_args, frame_sources, load_maps,
                      parse_gt_resolution, resolve_device)
-from .sweep import _maps
 
 log = logging.getLogger("envstrata")
 
@@ -45,11 +44,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--width", type=int, help="render width (default 256; --quick 32)")
     p.add_argument("--height", type=int, help="render height (default 256; --quick 32)")
     p.add_argument("--gt-resolution", help="full (every map pixel a light, the default) or WxH (--quick: 32x16)")
-    p.add_argument("--no-jod", action="store_true", help="skip ColorVideoVDP (--quick always does)")
-    p.add_argument("--device", help="cpu or cuda (default: cuda when available)")
-    p.add_argument("--cache-dir", help="the ground-truth cache all experiments share (default DIR/gt_cache)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    add_executor_arguments(p)
+    add_run_arguments(p, jod_help="skip ColorVideoVDP (--quick always does)",
+                      cache_help="the ground-truth cache all experiments share (default DIR/gt_cache)",
+                      progress_help="no progress bars")
     p.set_defaults(func=run)
 
 
@@ -100,12 +97,12 @@ def run(args) -> int:
         raise EnvstrataError(f"{out}: parent folder {out.parent} does not exist")
     lists = _map_lists(args)
     specs = list(dict.fromkeys(s for v in lists.values() for s in v))
-    pairs = dict(zip(specs, _maps(specs, sanitize=False)))  # each map loaded once
+    pairs = dict(zip(specs, load_maps(specs, sanitize=False)))  # each map loaded once
     maps = {key: [pairs[s] for s in v] for key, v in lists.items()}
     sequence = frame_sources(config.sequence)[:config.sequence_frames]
     cache_dir = args.cache_dir or str(out / "gt_cache")
     out.mkdir(exist_ok=True)
-    runs = [(e, SequenceRun(out / e.name, e.settings, device=device, cache_dir=cache_dir))
+    runs = [(e, Runner(out / e.name, e.settings, device=device, cache_dir=cache_dir))
             for e in experiments(config, maps, sequence) if e.name.split("_")[0] in only]  # settings checked first
     if "timing" in only:
         check(out / "timing", timing_settings(SWEEP_METHODS, config.n, device))
@@ -119,7 +116,7 @@ def run(args) -> int:
             gt_adequacy.record(job.out, experiment.settings, experiment.frames, job.device, cache_dir)
             if job.failed:
                 raise EnvstrataError(f"{experiment.name}: {len(job.failed)} unit(s) failed (first: {job.failed[0]}); "
-                                     f"see {job.out / 'errors.log'}")
+                                     f"see {job.folder.errors_log}")
     if "timing" in only:
         log.info("timing (Table 5): %d map(s)", len(maps["timing"]))
         run_timing(out / "timing", maps["timing"], SWEEP_METHODS, config.n, device)

@@ -18,8 +18,8 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import read_lights
 from renderers.camera import MAX_ORBIT_VIEW
 
-from .common import (INPUT_HELP, add_gt_resolution_argument, add_render_size_arguments, check_image_size, load_input,
-                     parse_gt_resolution, resolve_device)
+from .common import (INPUT_HELP, add_cache_dir_argument, add_device_argument, add_gt_resolution_argument,
+                     add_render_size_arguments, check_image_size, load_input, parse_gt_resolution, resolve_device)
 
 log = logging.getLogger("envstrata")
 
@@ -43,8 +43,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--rotation", type=float, default=0.0, help="with --ground-truth: rotate the map by degrees about +Y")
     p.add_argument("--convergence", action="store_true", help="with --ground-truth: print the GT convergence report")
     p.add_argument("--no-cache", action="store_true", help="with --ground-truth: neither read nor write the GT cache")
-    p.add_argument("--cache-dir", default=None, help="ground-truth cache folder (default ~/.cache/envstrata/gt)")
-    p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
+    add_cache_dir_argument(p, "ground-truth cache folder (default ~/.cache/envstrata/gt)")
+    add_device_argument(p)
     p.set_defaults(func=run)
 
 

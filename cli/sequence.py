@@ -7,10 +7,12 @@ import logging
 from pipeline.core.errors import EnvstrataError
 from pipeline.experiments import gt_adequacy
 from pipeline.experiments.report import write_report
-from pipeline.experiments.sequences import SEQUENCE_METHODS, SequenceRun, SequenceSettings
+from pipeline.experiments.runner import Runner
+from pipeline.experiments.spec import SEQUENCE_METHODS, RunSettings
 
-from .common import (INPUT_HELP, add_executor_arguments, add_gt_resolution_argument, add_render_size_arguments,
-                     executor_from_args, frame_sources, parse_gt_resolution, parse_methods, resolve_device)
+from .common import (INPUT_HELP, add_gt_resolution_argument, add_material_arguments, add_render_size_arguments,
+                     add_run_arguments, add_sanitize_argument, executor_from_args, frame_sources,
+                     parse_gt_resolution, parse_methods, resolve_device)
 
 log = logging.getLogger("envstrata")
 
@@ -29,23 +31,18 @@ def add_parser(subparsers) -> None:
     add_render_size_arguments(p)
     p.add_argument("--frames", dest="max_frames", type=int, metavar="K", help="only the first K frames")
     add_gt_resolution_argument(p)
-    p.add_argument("--material", default="diffuse", help="diffuse or phong (default diffuse)")
-    p.add_argument("--ks", type=float, help="phong specular coefficient")
-    p.add_argument("--ns", type=float, help="phong shininess")
+    add_material_arguments(p, "diffuse or phong (default diffuse)")
     p.add_argument("--view", type=int, default=0, help="0: the scene's camera; k: the k-th orbit view")
     p.add_argument("--batch", type=int, default=4, help="frames sampled together (default 4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the randomised samplers")
     p.add_argument("--unchanged-tolerance", type=float, default=0.0,
                    help="a frame within this relative max difference of the previous one reuses its results "
                         "(default 0: only bit-identical frames)")
-    p.add_argument("--no-jod", action="store_true", help="skip the ColorVideoVDP metric (the slowest one)")
     p.add_argument("--save-images", action="store_true", help="write every rendering as EXR and PNG")
-    p.add_argument("--device", help="cpu or cuda (default: cuda when available)")
-    p.add_argument("--sanitize", action="store_true", help="set NaN/Inf/negative pixels to 0 instead of failing")
+    add_sanitize_argument(p)
     p.add_argument("--fail-fast", action="store_true", help="stop at the first bad frame instead of skipping it")
-    p.add_argument("--cache-dir", help="ground-truth cache folder (default ~/.cache/envstrata/gt)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_executor_arguments(p)
+    add_run_arguments(p, jod_help="skip the ColorVideoVDP metric (the slowest one)",
+                      cache_help="ground-truth cache folder (default ~/.cache/envstrata/gt)")
     p.set_defaults(func=run)
 
 
@@ -54,7 +51,7 @@ def run(args) -> int:
         raise EnvstrataError(f"-n must be at least 1, got {args.n}")
     executor = executor_from_args(args)
     methods = parse_methods(args.methods)
-    settings = SequenceSettings(
+    settings = RunSettings(
         scene=args.scene, n=args.n, methods=methods, width=args.width, height=args.height,
         gt_resolution=parse_gt_resolution(args.gt_resolution), material=args.material, ks=args.ks,
         ns=args.ns, view=args.view, seed=args.seed, jod=not args.no_jod, save_images=args.save_images,
@@ -67,7 +64,7 @@ def run(args) -> int:
         if args.max_frames < 1:
             raise EnvstrataError(f"--frames must be at least 1, got {args.max_frames}")
         frames = frames[: args.max_frames]
-    job = SequenceRun(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir,
+    job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir,
                       fail_fast=args.fail_fast)
     with executor:
         csv_path = job.run(frames, batch_size=args.batch, progress=not args.no_progress, executor=executor)
@@ -77,6 +74,6 @@ def run(args) -> int:
     if job.failed:
         raise EnvstrataError(
             f"{len(job.failed)} of {len(frames)} frame(s) could not be processed (first: {job.failed[0]}); "
-            f"see {job.out / 'errors.log'} — the other frames are in {csv_path}"
+            f"see {job.folder.errors_log} — the other frames are in {csv_path}"
         )
     return 0

@@ -1,10 +1,10 @@
-"""Where the work units of ``sequence``, ``sweep`` and ``bench`` run: here, or on Dask.
+"""Where the work units of a run (``sequence``, ``sweep``, ``bench``, ``paper``) run: here, or on Dask.
 
-A *unit* is a pure function call (``pipeline.experiments.sequences.compute_unit``: frames in; rows,
-lights and renders out, as objects; it writes nothing but the shared ground-truth
-cache). The client — :class:`pipeline.experiments.sequences.SequenceRun` — submits units, then
-commits their results itself, atomically and, where flicker needs it, in frame order.
-Executors only decide where a unit runs:
+A *unit* is a pure function call (:mod:`pipeline.experiments.units`: frames in; rows, lights
+and renders out, as objects; it writes nothing but the shared ground-truth cache). The
+client — :class:`pipeline.experiments.runner.Runner` — submits units, then commits their
+results itself, atomically and, where flicker needs it, in frame order. An
+:class:`Executor` only decides where a unit runs:
 
 - :class:`InProcess` (the default): calls it at once, in this process, on one device —
   no extra services, and dask is never imported;
@@ -17,7 +17,6 @@ Handles are opaque: ``submit`` returns one, ``result`` turns it into the unit's 
 and a handle may be passed as an argument of a later ``submit`` (Dask resolves futures;
 in-process the value is substituted) — that is how temporal sampling is chained.
 """
-
 from __future__ import annotations
 
 import contextlib
@@ -32,6 +31,7 @@ import uuid
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Callable, Protocol, runtime_checkable
 
 from pipeline.core.atomic import write_text_atomic
 from pipeline.core.errors import EnvstrataError, first_line
@@ -73,7 +73,7 @@ def prepare_worker() -> str:
     return worker
 
 
-def make_executor(scheduler: str | None = None, workers: int | None = None):
+def make_executor(scheduler: str | None = None, workers: int | None = None) -> Executor:
     """The executor for ``--scheduler`` / ``--workers``, checked, not yet started.
 
     ``scheduler``: None (in this process), ``local`` (a local Dask cluster of
@@ -94,6 +94,47 @@ def make_executor(scheduler: str | None = None, workers: int | None = None):
         raise EnvstrataError(f"--scheduler {scheduler!r}: use 'local' or a Dask scheduler address such as "
                              "tcp://host:8786 (port 1 to 65535)")
     return DaskExecutor(scheduler)
+
+
+#: What ``submit`` returns: opaque to the caller (an in-process value, a Dask future).
+Handle = Any
+
+
+@runtime_checkable
+class Executor(Protocol):
+    """Where units run. A context manager: entering starts it (a cluster, a connection), leaving stops it."""
+
+    @property
+    def name(self) -> str:
+        """The executor in a few words, recorded in ``timing.json``."""
+
+    #: True when units run in other processes (they may be on other machines).
+    distributed: bool
+
+    def __enter__(self) -> "Executor": ...
+
+    def __exit__(self, *exc) -> bool: ...
+
+    def capacity(self) -> int:
+        """How many chunks of frames the client keeps in flight."""
+
+    def submit(self, fn: Callable, *args, label: str = "") -> Handle:
+        """Run ``fn(*args)`` as a unit (handles among ``args`` stand for their values)."""
+
+    def done(self, handle: Handle) -> bool:
+        """True when ``handle``'s unit has finished."""
+
+    def wait_any(self, handles: list[Handle]) -> None:
+        """Return once one of ``handles`` has finished."""
+
+    def result(self, handle: Handle, label: str = ""):
+        """The value of ``handle``'s unit (its exception raised here); ``label`` names it in errors."""
+
+    def run_everywhere(self, fn: Callable, *args) -> None:
+        """Call ``fn(*args)`` in every process that runs units."""
+
+    def describe(self) -> str:
+        """Where the units ran, for the timing summary."""
 
 
 @dataclass

@@ -7,7 +7,7 @@ it are compressed and partly random. After a ``sequence``/``sweep``/``bench`` ru
 (:func:`pipeline.metrics.relative_rmse`, over the scene's pixels) between the ground
 truth and the same ground truth at half its resolution — the error of a resolution
 step, an estimate on the high side of the ground truth's own — and writes
-``DIR/gt_adequacy.json``. It warns, in the log and (through that file) in the report,
+``gt_adequacy.json`` in the result folder. It warns, in the log and (through that file) in the report,
 when the ground truth is coarser than the map *and* that error is more than
 :data:`RATIO` of the best method's mean relative RMSE.
 """
@@ -26,9 +26,10 @@ from pipeline.core.atomic import write_text_atomic
 from pipeline.core.envmap import downsample
 from pipeline.metrics import relative_rmse
 
+from .result_folder import ResultFolder
+
 log = logging.getLogger("envstrata")
 
-FILE = "gt_adequacy.json"
 #: Frames the estimate looks at (evenly spread over the run).
 SAMPLE_FRAMES = 3
 #: Warn when the GT's estimated error exceeds this fraction of the best method's error.
@@ -71,21 +72,18 @@ def gt_error(scene, radiance: torch.Tensor, resolution, **kwargs) -> float | Non
     return float(relative_rmse(coarse.permute(2, 0, 1)[None], gt.permute(2, 0, 1), mask)[0])
 
 
-def best_method_error(metrics_csv: Path) -> tuple[str, float] | None:
-    """(method, mean relative RMSE) of the method with the lowest mean relative RMSE."""
-    import csv
-
-    if not metrics_csv.is_file():
+def best_method_error(folder: ResultFolder) -> tuple[str, float] | None:
+    """(method, mean relative RMSE) of the method with the lowest mean relative RMSE in ``folder``."""
+    if not folder.metrics_csv.is_file():
         return None
     sums: dict[str, list[float]] = {}
-    with open(metrics_csv, newline="") as fh:
-        for row in csv.DictReader(fh):
-            try:
-                value = float(row["rel_rmse"])
-            except (KeyError, TypeError, ValueError):
-                continue
-            if math.isfinite(value):
-                sums.setdefault(row["method"], []).append(value)
+    for row in folder.read_metrics():
+        try:
+            value = float(row["rel_rmse"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        if math.isfinite(value):
+            sums.setdefault(row["method"], []).append(value)
     if not sums:
         return None
     method = min(sums, key=lambda m: sum(sums[m]) / len(sums[m]))
@@ -94,8 +92,9 @@ def best_method_error(metrics_csv: Path) -> tuple[str, float] | None:
 
 def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
     """Estimate the run's GT error on a few ``frames``, compare it with the best method, write
-    ``out/gt_adequacy.json`` and warn when the GT is too coarse. Returns what it wrote."""
-    out = Path(out)
+    ``gt_adequacy.json`` in the result folder ``out`` and warn when the GT is too coarse. Returns what
+    it wrote."""
+    folder = ResultFolder(out)
     chosen = list(frames)
     if len(chosen) > SAMPLE_FRAMES:
         step = (len(chosen) - 1) / (SAMPLE_FRAMES - 1)
@@ -115,7 +114,7 @@ def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
             errors[frame.name] = error
     resolution = settings.gt_resolution
     coarser = map_size is not None and resolution != "full" and int(resolution[0]) < map_size[0]
-    best = best_method_error(out / "metrics.csv")
+    best = best_method_error(folder)
     estimate = max(errors.values()) if errors else None
     warn = bool(coarser and estimate is not None and best is not None and estimate > RATIO * best[1])
     data = {
@@ -130,8 +129,8 @@ def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
                            f"is itself about {estimate:.3g} off (relative RMSE against half its resolution), more "
                            f"than {RATIO:g} of the best method's error ({best[0]}: {best[1]:.3g}): rankings may be "
                            f"compressed or random; rerun with --gt-resolution full")
-        log.warning("%s: %s", out, data["warning"])
-    write_text_atomic(out / FILE, json.dumps(data, indent=1) + "\n")
+        log.warning("%s: %s", folder.root, data["warning"])
+    write_text_atomic(folder.gt_adequacy_json, json.dumps(data, indent=1) + "\n")
     return data
 
 
@@ -140,9 +139,9 @@ def _label(resolution) -> str:
 
 
 def read(folder: Path) -> dict | None:
-    """``folder/gt_adequacy.json``, or None when there is none (or it is unreadable)."""
+    """The result folder's ``gt_adequacy.json``, or None when there is none (or it is unreadable)."""
     try:
-        return json.loads((Path(folder) / FILE).read_text())
+        return json.loads(ResultFolder(folder).gt_adequacy_json.read_text())
     except (OSError, ValueError):
         return None
 

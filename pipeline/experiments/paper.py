@@ -1,7 +1,7 @@
 """The paper's Section 4 as experiments: what ``envstrata paper`` runs, and the paper's own numbers.
 
-Each experiment is one :class:`pipeline.experiments.sequences.SequenceRun` (its own sub-folder of the
-output, resumable unit by unit) built from the sweep units of ``cli.sweep``, or, for the two
+Each experiment is one :class:`pipeline.experiments.runner.Runner` (its own sub-folder of the
+output, resumable unit by unit) built from the sweep units of :mod:`pipeline.experiments.sweeps`, or, for the two
 experiments that need no renderer (Table 5's timings, the tmms ablations), a per-map loop
 whose rows are committed one map at a time (:mod:`pipeline.experiments.paper_direct`).
 
@@ -20,11 +20,11 @@ Maps. The paper's maps are not ours; the stand-ins (``default_maps``):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 
 import torch
 
-from .sequences import ALL_METHODS, SEQUENCE_METHODS, Frame, SequenceSettings
+from .spec import ALL_METHODS, SEQUENCE_METHODS, Frame, RunSettings
+from .sweeps import n_values, sweep_frames
 
 #: The paper's six methods, in its tables' column order, and the rows it does not have.
 PAPER_METHODS = ("structured", "hsw", "q2tree", "lightcuts", "fhis", "tmms")
@@ -102,11 +102,11 @@ class PaperConfig:
 
 @dataclass
 class Experiment:
-    """One sub-folder of the output: a SequenceRun's settings and units, and what the paper calls it."""
+    """One sub-folder of the output: a run's settings and units, and what the paper calls it."""
 
     name: str
     paper: str
-    settings: SequenceSettings
+    settings: RunSettings
     frames: list[Frame]
     columns: dict = field(default_factory=dict)  # added to every row when the tables gather them
 
@@ -120,8 +120,8 @@ def default_maps(available: list[str]) -> dict[str, list[str]]:
             "views": [m for m in ("grace", "ennis", "pisa") if m in available] or seven[:3], "timing": large or seven}
 
 
-def _settings(config: PaperConfig, scene: str, methods, x_column: str, **extra) -> SequenceSettings:
-    return SequenceSettings(scene=scene, n=config.n, methods=list(methods), width=config.width, height=config.height,
+def _settings(config: PaperConfig, scene: str, methods, x_column: str, **extra) -> RunSettings:
+    return RunSettings(scene=scene, n=config.n, methods=list(methods), width=config.width, height=config.height,
                             gt_resolution=config.gt_resolution, view=0, seed=config.seed, jod=config.jod,
                             x_column=x_column, temporal=False, lighting_error=True, **extra)
 
@@ -131,15 +131,12 @@ def experiments(config: PaperConfig, maps: dict[str, list[tuple[str, torch.Tenso
     """Every rendered experiment of Section 4, in the report's order. ``maps`` holds the loaded
     maps of each list of :func:`default_maps` ("seven", "all", "views"); ``sequence`` the frames
     of Fig. 12–13."""
-    from cli.sweep import sweep_frames  # the sweep units, shared with `envstrata sweep`
-
-    args = SimpleNamespace(angles=config.angles, views=config.views, n_range=config.n_range)
-    materials = [f for f in sweep_frames("materials", maps["seven"], args)[0]
+    materials = [f for f in sweep_frames("materials", maps["seven"])[0]
                  if config.materials is None or f.columns["material"] in config.materials]
     out = [
         Experiment("materials", "Table 2, Fig. 6", _settings(config, "ball", SWEEP_METHODS, "material"), materials),
         Experiment("rotation", "Table 3, Fig. 7, Fig. 8", _settings(config, "girl", SWEEP_METHODS, "angle"),
-                   sweep_frames("rotation", maps["seven"], args)[0]),
+                   sweep_frames("rotation", maps["seven"], angles=config.angles)[0]),
         Experiment("maps", "Table 4", _settings(config, "tableset", SWEEP_METHODS, ""),
                    [Frame(name, lambda x=x: x, columns={"map": name}) for name, x in maps["all"]]),
     ]
@@ -147,12 +144,12 @@ def experiments(config: PaperConfig, maps: dict[str, list[tuple[str, torch.Tenso
     for k, scene in enumerate(SCENES3):
         chosen = [views[k % len(views)]]
         out.append(Experiment(f"viewpoint_{scene}", "Fig. 10", _settings(config, scene, SWEEP_METHODS, "view"),
-                              sweep_frames("viewpoint", chosen, args)[0], columns={"scene": scene}))
+                              sweep_frames("viewpoint", chosen, views=config.views)[0], columns={"scene": scene}))
     for k, scene in enumerate(SCENES3):
         chosen = [views[k % len(views)]]
         out.append(Experiment(f"samples_{scene}", "Fig. 11",
                               _settings(config, scene, SWEEP_METHODS, "n", runs=config.runs),
-                              sweep_frames("samples", chosen, args)[0], columns={"scene": scene}))
+                              sweep_frames("samples", chosen, counts=n_values(config.n_range))[0], columns={"scene": scene}))
     seq = _settings(config, "girl", SEQUENCE_METHODS, "")
     seq.temporal = True
     out.append(Experiment("sequence", "Fig. 12, Fig. 13", seq, sequence))

@@ -2,7 +2,7 @@
 
 Both loop over maps and commit one map at a time (``DIR/<experiment>/maps/<map>.csv``, written
 atomically: a killed run loses at most the map in flight), under a ``run.json`` of their
-settings that a resume must match, like :class:`pipeline.experiments.sequences.SequenceRun`.
+settings that a resume must match, like :class:`pipeline.experiments.runner.Runner`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ from pipeline.core.envmap import content_hash
 from pipeline.core.errors import EnvstrataError
 from pipeline.metrics import lighting_error, lighting_reference
 from pipeline.samplers import sample
-from .sequences import LIGHTING_COLUMNS, LIGHTING_LOBES
+from .bench import warm_up
+from .units import LIGHTING_COLUMNS, LIGHTING_LOBES
 
 #: Timed samplings per (method, map) after the untimed warm-up; the median is kept.
 TIMING_REPEATS = 3
@@ -102,8 +103,6 @@ def run_timing(folder: Path, maps: list[tuple[str, torch.Tensor]], methods: list
                device: torch.device) -> list[dict]:
     """Table 5: seconds per method to sample ``n`` lights from each map, after one untimed warm-up
     (the median of :data:`TIMING_REPEATS`; tmms without its segmentation cache)."""
-    from cli.bench import warm_up  # the same untimed warm-up as `envstrata bench`
-
     params = {"tmms": {"cache": False}, "tmms_temporal": {"cache": False}}
     folder = _open(folder, timing_settings(methods, n, device))
     for name, radiance in maps:

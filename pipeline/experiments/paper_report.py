@@ -19,7 +19,8 @@ from . import paper_tables as T
 from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
 from .paper import FIG6_MATERIAL, PAPER_MACHINE, SCENES3
 from .paper_direct import gather
-from .report import image_grid, load_renders, metric_plots, read_metrics
+from .report import image_grid, load_renders, metric_plots
+from .result_folder import ResultFolder
 
 #: Every table's CSV (under DIR/tables/) and what of the paper it is.
 TABLES = {
@@ -85,9 +86,10 @@ def _save_figure(img: str, path: Path) -> str:
 
 
 def _rows(folder: Path, extra: dict | None = None) -> list[dict]:
-    if not (folder / "metrics.csv").is_file():
+    results = ResultFolder(folder)
+    if not results.metrics_csv.is_file():
         return []
-    return [{**r, **(extra or {})} for r in read_metrics(folder / "metrics.csv")]
+    return [{**r, **(extra or {})} for r in results.read_metrics()]
 
 
 def _figures(rows: list[dict], x_column: str, stem: Path, title: str) -> list[str]:
@@ -163,7 +165,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         t2 = T.aggregate(rows, "map")
         tables["table2_materials"] = t2 + T.average_rank_row(t2, "map")
         frames = [r["frame"] for r in rows if r.get("material") == FIG6_MATERIAL and r["method"] == rows[0]["method"]]
-        grid = image_grid(load_renders(out / "materials", frames), frames, picks=max(1, len(frames)))
+        grid = image_grid(load_renders(ResultFolder(out / "materials"), frames), frames, picks=max(1, len(frames)))
         if grid:
             body.append("<h3>Fig. 6: SSIM maps, Phong ks = 0.6, ns = 10</h3>"
                         + _save_figure(grid, figures_dir / "fig6_ssim_maps.png"))
@@ -221,7 +223,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         sources["sequence"] = ("fig12_sequence.csv: rank per frame averaged", T.cell_ranks(rows, ("frame",)))
         body += _figures(rows, "", figures_dir / "fig12", "Fig. 12")
         frames = list(dict.fromkeys(r["frame"] for r in rows))
-        grid = image_grid(load_renders(out / "sequence", frames), frames, picks=3)
+        grid = image_grid(load_renders(ResultFolder(out / "sequence"), frames), frames, picks=3)
         if grid:
             body.append("<h3>Fig. 13: three frames, renders and SSIM maps</h3>"
                         + _save_figure(grid, figures_dir / "fig13_sequence_frames.png"))
@@ -244,8 +246,9 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
             ['<p class="note">spread: best minus worst of the paper\'s methods (mean over the cells); noise_sd: the '
              "methods' median standard deviation over the cells (rotations × maps, views × scenes); paired_t: the "
              "best-minus-worst difference per cell over its standard error.</p>"])
-    notes = [f"<tr><th>{html.escape(p.parent.name)}</th><td style='text-align:left'>{gt_adequacy.html_note(d)}</td></tr>"
-             for p in sorted(out.glob(f"*/{gt_adequacy.FILE}")) if (d := gt_adequacy.read(p.parent))]
+    folders = sorted((ResultFolder(p) for p in out.iterdir() if p.is_dir()), key=lambda f: f.gt_adequacy_json)
+    notes = [f"<tr><th>{html.escape(f.root.name)}</th><td style='text-align:left'>{gt_adequacy.html_note(d)}</td></tr>"
+             for f in folders if (d := gt_adequacy.read(f.root))]
     sections.insert(0, "<h2>Ground truth adequacy</h2>" + (f"<table>{''.join(notes)}</table>" if notes else
                                                            "<p><i>Not run yet.</i></p>"))
     tables["claims"] = T.claims(sources)

@@ -10,10 +10,8 @@ can be mailed or opened anywhere.
 from __future__ import annotations
 
 import base64
-import csv
 import html
 import io as stdio
-import json
 import math
 from collections import defaultdict
 from pathlib import Path
@@ -24,7 +22,8 @@ import torch
 from pipeline import metrics
 from . import gt_adequacy
 from pipeline.core.atomic import write_text_atomic
-from pipeline.core.errors import EnvstrataError
+
+from .result_folder import ResultFolder
 
 #: Metric columns, their labels, and whether larger is better.
 METRICS = (("ssim", "SSIM", True), ("rmse", "RMSE", False), ("rel_rmse", "relative RMSE", False),
@@ -32,13 +31,6 @@ METRICS = (("ssim", "SSIM", True), ("rmse", "RMSE", False), ("rel_rmse", "relati
            ("lighting_diffuse", "lighting error, diffuse (exact)", False),
            ("lighting_cos20", "lighting error, cos^20 (exact)", False),
            ("sample_s", "sampling time (s)", False))
-
-
-def read_metrics(path: Path) -> list[dict]:
-    if not path.is_file():
-        raise EnvstrataError(f"{path}: no metrics.csv here; run `envstrata sequence` (or a sweep) first")
-    with open(path, newline="", encoding="utf-8") as fh:
-        return list(csv.DictReader(fh))
 
 
 def _value(row: dict, key: str) -> float | None:
@@ -218,15 +210,9 @@ def pareto_plot(rows: list[dict], methods: list[str], error: str = "rel_rmse") -
     return _img(_png(fig), "error against sampling time")
 
 
-def load_renders(folder: Path, frames: list[str]):
-    """Per frame: (methods, renders (M, H, W, 3), gt (H, W, 3), mask) from ``frames/*.npz``."""
-    out = {}
-    for frame in frames:
-        path = folder / "frames" / f"{frame}.npz"
-        if path.is_file():
-            with np.load(path, allow_pickle=False) as data:
-                out[frame] = (list(data["methods"]), data["renders"], data["gt"], data["mask"])
-    return out
+def load_renders(folder: ResultFolder, frames: list[str]):
+    """Per frame: (methods, renders (M, H, W, 3), gt (H, W, 3), mask) from the frame's stored renders."""
+    return {frame: stored for frame in frames if (stored := folder.read_renders(frame)) is not None}
 
 
 def temporal_change(renders: dict, frames: list[str]) -> dict[str, list[tuple[int, float]]]:
@@ -312,37 +298,26 @@ def image_grid(renders: dict, frames: list[str], picks: int = 3) -> str:
     return _img(_png(fig), "renderings and SSIM maps")
 
 
-def _run_settings(folder: Path) -> dict:
-    path = folder / "run.json"
-    if not path.is_file():
-        return {}
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError:
-        raise EnvstrataError(f"{path}: not valid JSON") from None
-    return data if isinstance(data, dict) else {}
-
-
 def write_report(folder: str | Path, title: str | None = None) -> Path:
     """Write ``folder/report.html`` from ``folder/metrics.csv`` and return its path."""
-    folder = Path(folder)
-    rows = read_metrics(folder / "metrics.csv")
+    folder = ResultFolder(folder)
+    rows = folder.read_metrics()
     methods = list(dict.fromkeys(r["method"] for r in rows))
     frames = list(dict.fromkeys(r["frame"] for r in rows))
     renders = load_renders(folder, frames)
-    parts = [f"<h1>{html.escape(title or folder.name)}</h1>",
+    parts = [f"<h1>{html.escape(title or folder.root.name)}</h1>",
              f"<p>{len(frames)} frame(s) × {len(methods)} method(s), {len(rows)} result row(s).</p>"]
-    errors = folder / "errors.log"
-    if errors.is_file() and errors.read_text().strip():
-        parts.append("<h2>Frames that failed</h2><pre>" + html.escape(errors.read_text()) + "</pre>")
-    adequacy = gt_adequacy.read(folder)
+    errors = folder.errors()
+    if errors.strip():
+        parts.append("<h2>Frames that failed</h2><pre>" + html.escape(errors) + "</pre>")
+    adequacy = gt_adequacy.read(folder.root)
     if adequacy:
         parts.append(gt_adequacy.html_note(adequacy))
     parts.append("<h2>Summary</h2>" + (summary_table(rows, methods) if rows else "<p>No results yet.</p>"))
     parts.append('<p class="note">Each cell: the mean over the rows ± their sample standard deviation. '
                  "<b>bold</b>: best, <i>italics</i>: second best per metric. "
                  "SSIM and JOD: higher is better; RMSE: lower is better.</p>")
-    settings = _run_settings(folder)
+    settings = folder.read_settings()
     x_column = settings.get("x_column", "")
     if rows:
         parts.append("<h2>Rankings</h2>" + rankings_table(rows, methods))
@@ -374,6 +349,5 @@ def write_report(folder: str | Path, title: str | None = None) -> Path:
         "img{max-width:100%;display:block;margin:1em 0}.note{color:#666;font-size:90%}</style></head><body>"
         + "".join(parts) + "</body></html>"
     )
-    path = folder / "report.html"
-    write_text_atomic(path, page)
-    return path
+    write_text_atomic(folder.report_html, page)
+    return folder.report_html

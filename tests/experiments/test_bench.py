@@ -17,8 +17,8 @@ def test_bench_prints_table_and_writes_pareto_plot(tmp_path, capsys):
 
 
 def test_every_method_warms_up_before_the_first_timed_unit(tmp_path, monkeypatch):
-    import cli.bench
-    import pipeline.experiments.sequences
+    import pipeline.experiments.bench
+    import pipeline.experiments.units
 
     calls = []
 
@@ -28,9 +28,10 @@ def test_every_method_warms_up_before_the_first_timed_unit(tmp_path, monkeypatch
             return real(batch, n, method=method, **kwargs)
         return sample
 
-    monkeypatch.setattr(cli.bench, "WARMED", set())  # as in a fresh process (an earlier test may have warmed up)
-    monkeypatch.setattr(cli.bench, "sample", recorder("warm-up", cli.bench.sample))
-    monkeypatch.setattr(pipeline.experiments.sequences, "sample", recorder("unit", pipeline.experiments.sequences.sample))
+    bench, units = pipeline.experiments.bench, pipeline.experiments.units
+    monkeypatch.setattr(bench, "WARMED", set())  # as in a fresh process (an earlier test may have warmed up)
+    monkeypatch.setattr(bench, "sample", recorder("warm-up", bench.sample))
+    monkeypatch.setattr(units, "sample", recorder("unit", units.sample))
     assert main(["bench", "synthetic:sky:16", "-n", "4,8", "--methods", "median_cut,mcis", "--scene", "ball",
                  "--width", "8", "--height", "8", "--gt-resolution", "16x8", "--no-jod", "--no-progress",
                  "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")]) == 0

@@ -265,9 +265,9 @@ def test_a_local_cluster_stopping_as_asked_is_not_reported_but_other_warnings_ar
 
 
 def _warmed():
-    import cli.bench
+    import pipeline.experiments.bench
 
-    return sorted(cli.bench.WARMED)
+    return sorted(pipeline.experiments.bench.WARMED)
 
 
 def test_bench_warms_up_every_worker_before_the_timed_units(tmp_path, cluster):
@@ -277,3 +277,14 @@ def test_bench_warms_up_every_worker_before_the_timed_units(tmp_path, cluster):
                  lc.scheduler_address, "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")]) == 0
     warmed = client.run(_warmed)
     assert len(warmed) == 2 and all(w == [("median_cut", (3, 16, 32), 4, "cpu")] for w in warmed.values()), warmed
+
+
+def test_both_executors_have_the_declared_interface():
+    import inspect
+
+    declared = {name for name, _ in inspect.getmembers(executor_module.Executor) if not name.startswith("_")}
+    declared |= set(executor_module.Executor.__annotations__)
+    for executor in (executor_module.InProcess(), executor_module.DaskExecutor("local", 1)):
+        assert isinstance(executor, executor_module.Executor)
+        assert all(hasattr(executor, name) for name in declared), type(executor).__name__
+    assert {"submit", "result", "capacity", "distributed", "name"} <= declared

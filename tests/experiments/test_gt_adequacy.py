@@ -11,6 +11,7 @@ import torch
 import renderers
 from cli.main import main
 from pipeline.experiments import gt_adequacy
+from pipeline.experiments.result_folder import ResultFolder
 from pipeline.core.envmap import downsample
 from pipeline.core.synthetic import sky_with_sun
 
@@ -43,7 +44,7 @@ def test_a_coarse_gt_warns_in_log_file_and_report(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="envstrata"):
         code = main([*BENCH, "--gt-resolution", "8x4", "--out", str(out), "--cache-dir", str(tmp_path / "gt")])
     assert code == 0
-    data = json.loads((out / gt_adequacy.FILE).read_text())
+    data = json.loads(ResultFolder(out).gt_adequacy_json.read_text())
     assert data["gt_resolution"] == [8, 4] and data["coarser_than_map"] and data["map"] == [64, 32]
     assert data["gt_error"] > gt_adequacy.RATIO * data["best_rel_rmse"] and data["warning"]
     assert any("ground truth" in r.getMessage() and "--gt-resolution full" in r.getMessage() for r in caplog.records)
@@ -53,7 +54,7 @@ def test_a_coarse_gt_warns_in_log_file_and_report(tmp_path, caplog):
 def test_a_full_gt_records_its_error_without_warning(tmp_path):
     out = tmp_path / "full"
     assert main([*BENCH, "--gt-resolution", "full", "--out", str(out), "--cache-dir", str(tmp_path / "gt")]) == 0
-    data = json.loads((out / gt_adequacy.FILE).read_text())
+    data = json.loads(ResultFolder(out).gt_adequacy_json.read_text())
     assert data["gt_resolution"] == "full" and not data["coarser_than_map"] and data["warning"] is None
     assert data["gt_error"] > 0 and data["best_method"] in ("median_cut", "fhis")
     report = (out / "report.html").read_text()

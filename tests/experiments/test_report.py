@@ -132,10 +132,10 @@ def test_categories_are_not_joined_by_lines_and_ssim_maps_have_a_colour_bar(tmp_
 
 
 def test_progress_bar_names_what_it_counts(capsys):
-    from pipeline.experiments.sequences import _progress
+    from pipeline.experiments.progress import progress_bar
 
     for x_column, word in (("", "frames"), ("angle", "angles"), ("view", "views"), ("n", "light counts")):
-        bar = _progress(3, 1, enabled=True, x_column=x_column)
+        bar = progress_bar(3, 1, enabled=True, x_column=x_column)
         bar.close()
         assert bar.desc == word and not (x_column and "frame" in str(bar))
 

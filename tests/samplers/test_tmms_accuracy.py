@@ -18,7 +18,7 @@ from pipeline.core.envmap import downsample
 from pipeline.numerics.meanshift import mean_shift_segments
 from pipeline.metrics import lighting_error, lighting_reference
 from pipeline.samplers import get, sample
-from pipeline.experiments.sequences import ALL_METHODS
+from pipeline.experiments.spec import ALL_METHODS
 from pipeline.core.tonemap import tone_map
 
 from tests.conftest import require_data

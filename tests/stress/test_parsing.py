@@ -20,7 +20,8 @@ import torch
 from pipeline.core import data, hdr_io
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, read_npz, write_npz
-from pipeline.experiments.sequences import Frame, SequenceRun, SequenceSettings
+from pipeline.experiments.runner import Runner as SequenceRun
+from pipeline.experiments.spec import Frame, RunSettings as SequenceSettings
 from tests.stress.corpus import FLOAT16_MAX, write_bad_files
 from tests.conftest import REPO
 

@@ -1,0 +1,233 @@
+"""The result folder of a run: every path in it, and reading and writing its rows.
+
+Layout of a result folder ``DIR``::
+
+    DIR/run.json                      the settings (a rerun must use the same ones)
+    DIR/metrics.csv                   frame,method,n,ssim,rmse,rel_rmse,jod,sample_s,render_s
+    DIR/frames/<frame>.csv            the rows of one frame: written last, atomically — the
+                                      frame's completion marker
+    DIR/frames/<frame>.npz            its renders (methods + GT) and mask, for plots/report
+    DIR/frames/<frame>.input.json     the fingerprint of its input (content hash of the map as
+                                      sampled, sweep overrides): a resume refuses another input
+    DIR/lights/<method>/<frame>.json  the lights of each method
+    DIR/lights/<method>/<frame>.npz   temporal methods in a time sequence: the lights with
+                                      their strata, the state the next frame is sampled from
+    DIR/images/<method>/<frame>.exr   renders, with --save-images (and .png)
+    DIR/errors.log                    frames that could not be processed, one line each
+    DIR/timing.json                   seconds per unit and per worker of the last run
+    DIR/gt_adequacy.json              the ground truth's estimated error (gt_adequacy)
+    DIR/report.html                   the report (pipeline.experiments.report)
+
+The runner writes it, the reports read it; nothing else spells these paths.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as stdio
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.hdr_io import natural_key
+
+#: The standard columns of ``metrics.csv``, in order; sweep columns follow in first-seen order.
+COLUMNS = ("frame", "method", "n", "ssim", "rmse", "rel_rmse", "jod", "sample_s", "render_s")
+
+
+class ResultFolder:
+    """The files of one result folder ``root`` (module docstring)."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    def __repr__(self) -> str:
+        return f"ResultFolder({str(self.root)!r})"
+
+    # ------------------------------------------------------------------ paths
+
+    @property
+    def run_json(self) -> Path:
+        return self.root / "run.json"
+
+    @property
+    def metrics_csv(self) -> Path:
+        return self.root / "metrics.csv"
+
+    @property
+    def frames_dir(self) -> Path:
+        return self.root / "frames"
+
+    @property
+    def errors_log(self) -> Path:
+        return self.root / "errors.log"
+
+    @property
+    def timing_json(self) -> Path:
+        return self.root / "timing.json"
+
+    @property
+    def gt_adequacy_json(self) -> Path:
+        return self.root / "gt_adequacy.json"
+
+    @property
+    def report_html(self) -> Path:
+        return self.root / "report.html"
+
+    def rows_csv(self, frame: str) -> Path:
+        return self.frames_dir / f"{frame}.csv"
+
+    def renders_npz(self, frame: str) -> Path:
+        return self.frames_dir / f"{frame}.npz"
+
+    def input_json(self, frame: str) -> Path:
+        return self.frames_dir / f"{frame}.input.json"
+
+    def lights_json(self, method: str, frame: str) -> Path:
+        return self.root / "lights" / method / f"{frame}.json"
+
+    def state_npz(self, method: str, frame: str) -> Path:
+        return self.root / "lights" / method / f"{frame}.npz"
+
+    def image_exr(self, method: str, frame: str) -> Path:
+        return self.root / "images" / method / f"{frame}.exr"
+
+    # ------------------------------------------------------------------ settings
+
+    def check_settings(self, wanted: dict) -> None:
+        """Refuse a folder that cannot hold a run of the settings ``wanted``; writes nothing."""
+        if self.root.exists() and not self.root.is_dir():
+            raise EnvstrataError(f"{self.root}: exists and is not a folder")
+        if not self.root.parent.is_dir():
+            raise EnvstrataError(f"{self.root}: parent folder {self.root.parent} does not exist")
+        if self.run_json.exists():
+            try:
+                stored = json.loads(self.run_json.read_text())
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                raise EnvstrataError(f"{self.run_json}: not valid JSON; this is not a result folder of envstrata "
+                                     "(or it was damaged): use a new --out folder") from None
+            if stored != wanted:
+                changed = sorted(k for k in {*wanted, *stored} if stored.get(k) != wanted.get(k))
+                raise EnvstrataError(
+                    f"{self.root}: holds a run with other settings ({', '.join(changed)}); use a new --out folder"
+                )
+
+    def create(self, settings: dict) -> None:
+        """Make the folder and record ``settings`` in ``run.json`` (kept when it exists)."""
+        try:
+            self.frames_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise EnvstrataError(f"{self.root}: cannot create the output folder ({exc.strerror})") from None
+        if not self.run_json.exists():
+            write_text_atomic(self.run_json, json.dumps(settings, indent=1))
+
+    def read_settings(self) -> dict:
+        """``run.json`` as a dict; empty when there is none."""
+        if not self.run_json.is_file():
+            return {}
+        try:
+            data = json.loads(self.run_json.read_text())
+        except json.JSONDecodeError:
+            raise EnvstrataError(f"{self.run_json}: not valid JSON") from None
+        return data if isinstance(data, dict) else {}
+
+    # ------------------------------------------------------------------ frames
+
+    def is_complete(self, frame: str, methods: Sequence[str], chained: Sequence[str] = ()) -> bool:
+        """True when ``frame``'s rows, input record, lights of ``methods`` and state of the
+        ``chained`` methods are all written."""
+        if not self.rows_csv(frame).is_file() or not self.input_json(frame).is_file():
+            return False
+        return (all(self.lights_json(m, frame).is_file() for m in methods)
+                and all(self.state_npz(m, frame).is_file() for m in chained))
+
+    def frames_with_rows(self) -> list[str]:
+        """Names of the frames that have a rows file, in natural order."""
+        return sorted((p.name[:-len(".csv")] for p in self.frames_dir.glob("*.csv")), key=natural_key)
+
+    def write_rows(self, frame: str, rows: list[dict]) -> list[dict]:
+        """Write ``frame``'s rows (its completion marker); returns them as reading them back gives them."""
+        fieldnames = _fieldnames(rows)
+        write_text_atomic(self.rows_csv(frame), _csv_text(rows, fieldnames))
+        return [{key: "" if row.get(key) is None else str(row[key]) for key in fieldnames} for row in rows]
+
+    def read_rows(self, frame: str) -> list[dict] | None:
+        """``frame``'s rows, or None when it has none."""
+        path = self.rows_csv(frame)
+        if not path.is_file():
+            return None
+        with open(path, newline="", encoding="utf-8") as fh:
+            return list(csv.DictReader(fh))
+
+    def write_input_record(self, frame: str, record: dict) -> None:
+        write_text_atomic(self.input_json(frame), json.dumps(record, indent=1))
+
+    def read_input_record(self, frame: str) -> dict:
+        try:
+            return json.loads(self.input_json(frame).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            raise EnvstrataError(f"{self.input_json(frame)}: damaged input record; use a new --out "
+                                 "folder") from None
+
+    def write_renders(self, frame: str, npz: bytes) -> None:
+        write_bytes_atomic(self.renders_npz(frame), npz)
+
+    def read_renders(self, frame: str):
+        """``frame``'s renders as (methods, renders (M, H, W, 3), gt (H, W, 3), mask (H, W)), numpy
+        arrays; None when it has none."""
+        path = self.renders_npz(frame)
+        if not path.is_file():
+            return None
+        with np.load(path, allow_pickle=False) as data:
+            return list(data["methods"]), data["renders"], data["gt"], data["mask"]
+
+    def copy_lights(self, source: str, frame: str, methods: Sequence[str], chained: Sequence[str]) -> None:
+        """Give ``frame`` the lights (and chained state) files of frame ``source``."""
+        for method in methods:
+            write_text_atomic(self.lights_json(method, frame), self.lights_json(method, source).read_text())
+            if method in chained:
+                write_bytes_atomic(self.state_npz(method, frame), self.state_npz(method, source).read_bytes())
+
+    def log_error(self, frame: str, exc: Exception) -> None:
+        with open(self.errors_log, "a", encoding="utf-8") as fh:
+            fh.write(f"{frame}: {exc}\n")
+
+    def errors(self) -> str:
+        """The text of ``errors.log`` ("" when there is none)."""
+        return self.errors_log.read_text() if self.errors_log.is_file() else ""
+
+    # ------------------------------------------------------------------ metrics.csv
+
+    def write_metrics(self, rows: list[dict]) -> None:
+        write_text_atomic(self.metrics_csv, _csv_text(rows, _fieldnames(rows)))
+
+    def read_metrics(self) -> list[dict]:
+        if not self.metrics_csv.is_file():
+            raise EnvstrataError(f"{self.metrics_csv}: no metrics.csv here; run `envstrata sequence` (or a sweep) "
+                                 "first")
+        with open(self.metrics_csv, newline="", encoding="utf-8") as fh:
+            return list(csv.DictReader(fh))
+
+
+def ensure_parent(path: Path) -> Path:
+    """``path``, its folder created."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _fieldnames(rows: list[dict]) -> list[str]:
+    """The standard COLUMNS first, then any sweep columns in first-seen order."""
+    extra = [k for k in dict.fromkeys(k for row in rows for k in row) if k not in COLUMNS]
+    return [*COLUMNS, *extra]
+
+
+def _csv_text(rows: list[dict], fieldnames: list[str]) -> str:
+    buffer = stdio.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=fieldnames, lineterminator="\n", restval="")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()

@@ -1,0 +1,237 @@
+"""The pure compute units of a run: loaded frames in; rows, lights and renders out, as objects.
+
+A unit writes nothing but the shared ground-truth cache, so it may run anywhere
+(:mod:`pipeline.experiments.executor`); the runner commits what it returns. Two kinds:
+
+- :func:`compute_unit`: sample a batch of frames with every method, render and score each
+  frame against its ground truth;
+- :func:`sample_temporal`: the lights of the temporal methods (``SamplerInfo.temporal``) for
+  consecutive frames, a chain of small units each given the one before.
+"""
+
+from __future__ import annotations
+
+import io as stdio
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import torch
+
+from pipeline import metrics
+from pipeline.core.envmap import EnvMapBatch
+from pipeline.core.errors import EnvstrataError
+from pipeline.core.lights import LightSet
+from pipeline.samplers import get as get_sampler
+from pipeline.samplers import sample
+
+from .executor import prepare_worker
+from .spec import Frame, RunSettings, unit_label
+
+#: Lobes of the lighting-error columns (diffuse, a Phong-like cos^20) and their names.
+LIGHTING_LOBES = (1, 20)
+LIGHTING_COLUMNS = ("lighting_diffuse", "lighting_cos20")
+
+
+@dataclass(frozen=True)
+class UnitSpec:
+    """What every unit needs besides its frames; picklable, it travels to Dask workers."""
+
+    settings: RunSettings
+    device: str
+    #: Ground-truth cache folder (None: the renderer's default); shared by all workers.
+    cache_dir: str | None
+    #: Temporal methods whose ``previous`` is chained from frame to frame (empty in sweeps).
+    chained: tuple[str, ...] = ()
+
+
+@dataclass
+class FrameResult:
+    """What a unit computed for one frame; the runner commits it (flicker, files)."""
+
+    name: str
+    error: Exception | None = None
+    rows: list[dict] = field(default_factory=list)
+    #: The seed-``seed`` lights of every method (strata kept for chained methods only).
+    lights: dict[str, LightSet] = field(default_factory=dict)
+    #: (method, run) of every render; renders (S, H, W, 3), gt (H, W, 3) and mask (H, W) on
+    #: the CPU, kept only when flicker or --save-images needs them.
+    flat: list[tuple[str, int]] = field(default_factory=list)
+    renders: torch.Tensor | None = None
+    gt: torch.Tensor | None = None
+    mask: torch.Tensor | None = None
+    #: frames/<frame>.npz, ready to write.
+    npz: bytes = b""
+
+
+@dataclass
+class UnitResult:
+    frames: list[FrameResult]
+    worker: str
+    seconds: float
+    #: (label, worker, seconds) of the sample_temporal steps it was given, for the timings.
+    steps: list[tuple[str, str, float]] = field(default_factory=list)
+
+
+@dataclass
+class TemporalResult:
+    """The chained methods' lights of some consecutive frames: frame → method → LightSet."""
+
+    lights: dict[str, dict[str, LightSet]] = field(default_factory=dict)
+    errors: dict[str, Exception] = field(default_factory=dict)
+    label: str = ""
+    worker: str = ""
+    seconds: float = 0.0
+
+
+def sample_temporal(spec: UnitSpec, items: list, previous_radiance: torch.Tensor | None, previous_name: str | None,
+                    previous_result: TemporalResult | None, repeat: bool = False) -> TemporalResult:
+    """Unit: the chained methods' lights for consecutive ``items`` [(Frame, radiance)].
+
+    The frame before them is ``previous_name`` (radiance ``previous_radiance``), whose lights
+    are in ``previous_result`` when its sampling succeeded (else None: no previous). With
+    ``repeat``, ``items`` is one frame that repeats that previous frame and keeps its lights.
+    """
+    out = TemporalResult(label="temporal " + unit_label([f for f, _ in items]), worker=prepare_worker())
+    start = time.perf_counter()
+    prev = None
+    if previous_result is not None and previous_name in previous_result.lights:
+        prev = (previous_radiance, previous_result.lights[previous_name])
+    if repeat and prev is not None:
+        out.lights[items[0][0].name] = prev[1]
+    else:
+        _sample_chained(spec, items, prev, out)
+    out.seconds = time.perf_counter() - start
+    return out
+
+
+def _sample_chained(spec: UnitSpec, items: list, prev, out: TemporalResult) -> None:
+    s = spec.settings
+    if len(items) == 1 or len({(tuple(x.shape), f.setting(s, "n")) for f, x in items}) == 1:
+        try:
+            batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(torch.device(spec.device))
+            if prev is not None and tuple(prev[0].shape) != tuple(items[0][1].shape):
+                prev = None  # another map size: nothing to carry over
+            per_method = {m: sample(batch, items[0][0].setting(s, "n"), method=m, seed=s.seed,
+                                    previous=None if prev is None else (prev[0], prev[1][m]),
+                                    **s.sampler_params.get(m, {}))
+                          for m in spec.chained}
+        except EnvstrataError as exc:
+            if len(items) == 1:
+                out.errors[items[0][0].name] = exc
+                return
+        else:
+            for k, (frame, _) in enumerate(items):
+                out.lights[frame.name] = {m: per_method[m][k].to("cpu") for m in spec.chained}
+            return
+    for frame, radiance in items:  # find the culprit: frame by frame, each after the one before
+        _sample_chained(spec, [(frame, radiance)], prev, out)
+        prev = (radiance, out.lights[frame.name]) if frame.name in out.lights else None
+
+
+def compute_unit(spec: UnitSpec, items: list, temporal: list[TemporalResult]) -> UnitResult:
+    """Unit: sample ``items`` [(Frame, radiance)] with every method — the chained methods'
+    lights come from ``temporal`` — then render and score each frame against its ground
+    truth. Pure: nothing is written but the shared ground-truth cache; a bad frame fails alone."""
+    worker = prepare_worker()
+    start = time.perf_counter()
+    chained, errors = {}, {}
+    for step in temporal:
+        chained.update(step.lights)
+        errors.update(step.errors)
+    results = {name: FrameResult(name, error=exc) for name, exc in errors.items()}
+    for result in _process(spec, [(f, x) for f, x in items if f.name not in errors], chained):
+        results[result.name] = result
+    return UnitResult([results[f.name] for f, _ in items], worker, time.perf_counter() - start,
+                      [(step.label, step.worker, step.seconds) for step in temporal])
+
+
+def _process(spec: UnitSpec, items: list, chained: dict) -> list[FrameResult]:
+    """Results of one batch of loaded frames, in order."""
+    if not items:
+        return []
+    s = spec.settings
+    # Frames of one batch must share a size and a light count to be sampled together.
+    if len({(tuple(x.shape), f.setting(s, "n")) for f, x in items}) != 1:
+        return [r for item in items for r in _process(spec, [item], chained)]
+    n = items[0][0].setting(s, "n")
+    device = torch.device(spec.device)
+    try:
+        batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(device)
+        per_method = {m: [sample(batch, n, method=m, seed=s.seed + r, **s.sampler_params.get(m, {}))
+                          for r in range(_runs(s, m))]
+                      for m in s.methods if m not in spec.chained}
+    except EnvstrataError as exc:
+        if len(items) > 1:  # find the culprit: retry the frames one by one
+            return [r for item in items for r in _process(spec, [item], chained)]
+        return [FrameResult(items[0][0].name, error=exc)]
+    out = []
+    for k, (frame, radiance) in enumerate(items):
+        lights = {m: [chained[frame.name][m]] if m in spec.chained else [runs[k] for runs in per_method[m]]
+                  for m in s.methods}
+        try:
+            out.append(_evaluate(spec, frame, radiance.to(device), lights))
+        except EnvstrataError as exc:
+            out.append(FrameResult(frame.name, error=exc))
+    return out
+
+
+def _runs(settings: RunSettings, method: str) -> int:
+    return settings.runs if get_sampler(method).randomised else 1
+
+
+def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict[str, list]) -> FrameResult:
+    """Render one frame under every method's lights (all runs) and score against its GT."""
+    import renderers  # the renderer is only needed once there is work to do
+
+    s = spec.settings
+    device = torch.device(spec.device)
+    look = {key: frame.setting(s, key) for key in ("view", "material", "ks", "ns")}
+    gt, mask = renderers.ground_truth(s.scene, radiance, resolution=s.gt_resolution, width=s.width,
+                                      height=s.height, device=device, cache_dir=spec.cache_dir, **look)
+    flat = [(m, r) for m in s.methods for r in range(len(lights[m]))]
+    start = time.perf_counter()
+    images, _ = renderers.render(s.scene, [lights[m][r] for m, r in flat], s.width, s.height, look["material"],
+                                 look["ks"], look["ns"], view=look["view"], device=device, envmap=radiance)
+    render_s = (time.perf_counter() - start) / len(flat)
+    ours = images.permute(0, 3, 1, 2)  # (S, 3, H, W)
+    reference = gt.permute(2, 0, 1)
+    scores = {
+        "ssim": metrics.ssim(ours, reference, mask).score,
+        "rmse": metrics.rmse(ours, reference, mask),
+        "rel_rmse": metrics.relative_rmse(ours, reference, mask),
+    }
+    if s.jod:
+        scores["jod"] = metrics.jod(ours, reference, mask)
+    if s.lighting_error:  # the exact reference: every pixel of the frame at its full resolution
+        lighting = metrics.lighting_reference(radiance, lobes=LIGHTING_LOBES)
+        errors = [metrics.lighting_error(lights[m][r], radiance, lobes=LIGHTING_LOBES, reference=lighting)
+                  for m, r in flat]
+        scores.update({key: torch.tensor([e[lobe] for e in errors])
+                       for key, lobe in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)})
+    rows = []
+    firsts = [flat.index((m, 0)) for m in s.methods]  # the seed-`seed` run of each method
+    for method in s.methods:
+        picks = [k for k, (m, _) in enumerate(flat) if m == method]
+        row = {"frame": frame.name, "method": method, "n": len(lights[method][0])}
+        for key, fmt in (("ssim", ".6f"), ("rmse", ".6g"), ("rel_rmse", ".6g"), ("jod", ".4f"),
+                         *((key, ".6g") for key in LIGHTING_COLUMNS if key in scores)):
+            row[key] = format(float(scores[key][picks].mean()), fmt) if key in scores else ""
+        row["sample_s"] = f"{sum(ls.timing_s.get('total', 0.0) for ls in lights[method]) / len(picks):.4f}"
+        row["render_s"] = f"{render_s:.4f}"
+        if s.temporal:
+            row["flicker"] = ""  # the runner fills it in: it needs the previous frame's renders
+        row.update({key: str(value) for key, value in frame.columns.items()})
+        if len(picks) > 1:
+            row["runs"] = str(len(picks))
+        rows.append(row)
+    buffer = stdio.BytesIO()
+    np.savez_compressed(buffer, methods=np.array(s.methods), renders=images[firsts].cpu().numpy(),
+                        gt=gt.cpu().numpy(), mask=mask.cpu().numpy())
+    # Strata are only needed where they are the next frame's state; leave the rest behind.
+    first = {m: (lights[m][0] if m in spec.chained else replace(lights[m][0], labels=None)).to("cpu")
+             for m in s.methods}
+    keep = s.temporal or s.save_images
+    return FrameResult(frame.name, rows=rows, lights=first, flat=flat, npz=buffer.getvalue(),
+                       renders=images.cpu() if keep else None, gt=gt.cpu() if keep else None,
+                       mask=mask.cpu() if keep else None)
