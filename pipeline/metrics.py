@@ -8,6 +8,11 @@ bool (or (B, H, W)); background pixels never count. Results are per image of the
   display mapping fixed by the ground truth: exposure so that the GT's 99th percentile
   of luminance over the mask maps to 1, clamp to [0, 1], then the sRGB curve. Every
   method of a frame sees the same mapping, so none is favoured.
+- :func:`ssim_paper`: Wang et al. 2004's own protocol (``ssim_index.m``) on 8-bit sRGB
+  gray at exposure 1 over the whole frame, as the paper's SSIM [32] would be applied to
+  saved renderings; :func:`ssim_hdr`: the same window and constants on linear luminance
+  (MATLAB ``ssim`` on double images, L = 1), whose score depends on the map's absolute
+  scale. Offered beside :func:`ssim` for comparison with the paper's tables (issue 15).
 - :func:`rmse`: RMSE of linear radiance over the mask (all three channels), and
   :func:`relative_rmse`, RMSE divided by the GT's mean radiance over the mask so that
   values compare across maps.
@@ -250,7 +255,9 @@ def ssim_hdr(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor |
     pixels there. The constants are absolute, so the score depends on the map's
     absolute scale: where the radiance is far above L the constants vanish and SSIM
     turns into a scale-free correlation that nearly flat regions (floors, dim shadow)
-    pull down for every method alike. Offered to show that dependence, not as a
+    pull down for every method alike (``benchmarks/bench_ssim_variants.py``, girl 256²,
+    four maps: method means 0.993–0.998 at L = 1, 0.86–0.89 — the paper's range — with
+    L a tenth of the GT's mean luminance). Offered to show that dependence, not as a
     ranking metric.
     """
     if not data_range > 0:
