@@ -38,6 +38,7 @@ Run:  ENVSTRATA_DATA=../shared/data python benchmarks/bench_ssim_variants.py
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import statistics
@@ -139,7 +140,7 @@ def summary(rows: list[dict], variant: str, rolls: list[int], seeds: list[int]) 
         if len(seeds) > 1 else []
     rot_n = statistics.median(rot) if rot else float("nan")
     seed_n = statistics.median(seed) if seed else float("nan")
-    noise = max(v for v in (rot_n, seed_n) if v == v) if (rot or seed) else float("nan")
+    noise = max(v for v in (rot_n, seed_n) if not math.isnan(v)) if (rot or seed) else float("nan")
     higher_better = not variant.startswith(("rmse", "rel_rmse"))
     best = (max if higher_better else min)(means, key=means.get)
     worst = (min if higher_better else max)(means, key=means.get)

@@ -146,7 +146,7 @@ def test_display_8bit_is_the_rounded_srgb_curve_after_exposure_and_clamp():
 
 
 def test_ssim_paper_scores_the_whole_frame_unless_given_a_mask():
-    image, mask = _scene(size=64)
+    image, _ = _scene(size=64)
     image = image * 0.3
     spoiled = image.clone()
     spoiled[:, :, :8] = 0.0  # a background strip, outside the mask's windows' reach of its centre
@@ -160,7 +160,7 @@ def test_ssim_paper_scores_the_whole_frame_unless_given_a_mask():
 
 
 def test_ssim_hdr_matches_scikit_image_on_linear_luminance():
-    image, mask = _scene(size=64)
+    image, _ = _scene(size=64)
     g = torch.Generator().manual_seed(5)
     test = image * (1 + 0.1 * torch.randn(image.shape, generator=g))
     for data_range in (1.0, 0.05):
