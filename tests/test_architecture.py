@@ -32,15 +32,6 @@ ALLOWED = {
     "cli": {"core", "numerics", "samplers", "renderers", "metrics", "experiments", "cli"},
 }
 
-#: Imports that break the rule today, each (importing module, imported module), and why;
-#: an entry goes when its import does.
-KNOWN_EXCEPTIONS = {
-    # the paper suite runs the sweep/bench helpers that still live in the CLI (issue 16: to move to
-    # pipeline.experiments)
-    ("pipeline.experiments.paper", "cli.sweep"),
-    ("pipeline.experiments.paper_direct", "cli.bench"),
-}
-
 
 def layer(module: str) -> str | None:
     """The layer of a project module, or None for a module outside the project."""
@@ -102,8 +93,7 @@ def test_every_module_has_a_layer():
 
 
 def test_the_layer_rule():
-    broken = [(module, target) for module, target in _imports()
-              if layer(target) not in ALLOWED[layer(module)] and (module, target) not in KNOWN_EXCEPTIONS]
+    broken = [(module, target) for module, target in _imports() if layer(target) not in ALLOWED[layer(module)]]
     assert not broken, "imports against the layer rule:\n" + "\n".join(f"  {m} -> {t}" for m, t in broken)
 
 
