@@ -33,12 +33,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.core import data, hdr_io  # noqa: E402
 from pipeline.core.envmap import downsample  # noqa: E402
-from pipeline.numerics.meanshift import mean_shift_segments  # noqa: E402
+from pipeline.core.tonemap import tone_map  # noqa: E402
+from pipeline.experiments.spec import ALL_METHODS  # noqa: E402
 from pipeline.metrics import lighting_error, lighting_reference  # noqa: E402
+from pipeline.numerics.meanshift import mean_shift_segments  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 from pipeline.samplers.tmms import clear_cache  # noqa: E402
-from pipeline.experiments.spec import ALL_METHODS  # noqa: E402
-from pipeline.core.tonemap import tone_map  # noqa: E402
 
 LOBES = (1, 20, 100)
 
@@ -59,8 +59,10 @@ ABLATIONS = {
 
 
 def machine() -> str:
-    return (f"{platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
-            f"{torch.get_num_threads()} threads, load average {os.getloadavg()[0]:.2f}")
+    return (
+        f"{platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads, load average {os.getloadavg()[0]:.2f}"
+    )
 
 
 def load_maps(factor: int) -> list[tuple[str, torch.Tensor]]:
@@ -96,13 +98,17 @@ def table(rows: dict, labels: list[str], n: int, title: str) -> list[str]:
         order = stacked.argsort(0).argsort(0) + 1
         for i, label in enumerate(labels):
             ranks[label].append(order[i].mean())
-    lines = [f"{title}, N = {n}, {len(next(iter(errs.values())))} maps",
-             f"| {'':<26} | diffuse | cos^20 | cos^100 | mean rank (diffuse / cos^20 / cos^100) | median s |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        f"{title}, N = {n}, {len(next(iter(errs.values())))} maps",
+        f"| {'':<26} | diffuse | cos^20 | cos^100 | mean rank (diffuse / cos^20 / cos^100) | median s |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     for label in sorted(labels, key=lambda lab: errs[lab][:, 0].mean()):
         e, r = errs[label].mean(0), ranks[label]
         t = statistics.median(s for _, s, _ in rows[label, n])
-        lines.append(f"| {label:<26} | {e[0]:.5f} | {e[1]:.5f} | {e[2]:.5f} | {r[0]:.2f} / {r[1]:.2f} / {r[2]:.2f} | {t:.3f} |")
+        lines.append(
+            f"| {label:<26} | {e[0]:.5f} | {e[1]:.5f} | {e[2]:.5f} | {r[0]:.2f} / {r[1]:.2f} / {r[2]:.2f} | {t:.3f} |"
+        )
     return lines
 
 
@@ -121,8 +127,11 @@ def adjusted_rand_index(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def segments(maps) -> list[str]:
-    lines = ["mean-shift segments before pruning (defaults; grid 2 labels per pixel vs grid 1), and seconds",
-             "| map | size | grid 1 | grid 2 (blocks) | ARI | grid 1 s | grid 2 s |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "mean-shift segments before pruning (defaults; grid 2 labels per pixel vs grid 1), and seconds",
+        "| map | size | grid 1 | grid 2 (blocks) | ARI | grid 1 s | grid 2 s |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for name, x in maps:
         features = tone_map(x)
         found = {}
@@ -131,8 +140,10 @@ def segments(maps) -> list[str]:
             labels, _ = mean_shift_segments(features, grid=grid)
             found[grid] = (labels.numpy(), time.perf_counter() - start)
         h, w = x.shape[-2:]
-        lines.append(f"| {name} | {w}×{h} | {found[1][0].max() + 1} | {found[2][0].max() + 1} ({h * w // 4}) | "
-                     f"{adjusted_rand_index(found[1][0], found[2][0]):.3f} | {found[1][1]:.2f} | {found[2][1]:.2f} |")
+        lines.append(
+            f"| {name} | {w}×{h} | {found[1][0].max() + 1} | {found[2][0].max() + 1} ({h * w // 4}) | "
+            f"{adjusted_rand_index(found[1][0], found[2][0]):.3f} | {found[1][1]:.2f} | {found[2][1]:.2f} |"
+        )
     return lines
 
 

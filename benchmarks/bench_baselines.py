@@ -25,8 +25,13 @@ from pipeline.core import data, hdr_io, synthetic  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 
 #: Table 5 of the paper: seconds for 300 samples of a 1024×512 map, 4-core 3.0 GHz i5.
-PAPER = {"structured": (5.303, "Matlab"), "hsw": (10.287, "Matlab"), "q2tree": (0.387, "C/C++"),
-         "lightcuts": (52.916, "C/C++"), "fhis": (1.997, "C/C++")}
+PAPER = {
+    "structured": (5.303, "Matlab"),
+    "hsw": (10.287, "Matlab"),
+    "q2tree": (0.387, "C/C++"),
+    "lightcuts": (52.916, "C/C++"),
+    "fhis": (1.997, "C/C++"),
+}
 METHODS = ["median_cut", "structured", "q2tree", "hsw", "lightcuts", "fhis", "mcis", "ground_truth"]
 
 
@@ -45,8 +50,10 @@ def main() -> int:
     ap.add_argument("--methods", nargs="*", default=METHODS)
     args = ap.parse_args()
     name, radiance = load(args.map, args.device)
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPU(s), "
-          f"torch {torch.__version__}, device {args.device}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPU(s), "
+        f"torch {torch.__version__}, device {args.device}"
+    )
     print(f"map: {name} ({radiance.shape[2]}x{radiance.shape[1]}), N = 300, median of {args.repeats} run(s)")
     print("load average (1, 5, 15 min) before: %.2f %.2f %.2f" % os.getloadavg())
     print(f"{'method':<14}{'ours (s)':>10}{'cpu (s)':>9}{'paper (s)':>11}  paper impl.")

@@ -36,17 +36,43 @@ def load() -> str:
 
 
 def rows(folder: Path) -> list[dict]:
-    found = [{k: v for k, v in r.items() if k not in ("sample_s", "render_s")}
-             for r in ResultFolder(folder).read_metrics()]
+    found = [
+        {k: v for k, v in r.items() if k not in ("sample_s", "render_s")} for r in ResultFolder(folder).read_metrics()
+    ]
     return sorted(found, key=lambda r: (r["frame"], r["method"]))
 
 
 def sweep(args, out: Path, extra: list[str]) -> tuple[float, float]:
     """Run the sweep into ``out``: (seconds of the whole command, seconds of its units)."""
-    command = [sys.executable, "-m", "cli", "sweep", "rotation", args.map, "--angles", str(args.angles),
-               "-n", str(args.n), "--methods", args.methods, "--scene", args.scene, "--width", str(args.size),
-               "--height", str(args.size), "--gt-resolution", args.gt_resolution, "--no-jod", "--no-progress",
-               "--out", str(out / "run"), "--cache-dir", str(out / "gt"), *extra]
+    command = [
+        sys.executable,
+        "-m",
+        "cli",
+        "sweep",
+        "rotation",
+        args.map,
+        "--angles",
+        str(args.angles),
+        "-n",
+        str(args.n),
+        "--methods",
+        args.methods,
+        "--scene",
+        args.scene,
+        "--width",
+        str(args.size),
+        "--height",
+        str(args.size),
+        "--gt-resolution",
+        args.gt_resolution,
+        "--no-jod",
+        "--no-progress",
+        "--out",
+        str(out / "run"),
+        "--cache-dir",
+        str(out / "gt"),
+        *extra,
+    ]
     env = dict(os.environ, PYTHONPATH=str(REPO))
     out.mkdir(parents=True)
     start = time.perf_counter()
@@ -68,11 +94,15 @@ def main() -> int:
     p.add_argument("--size", type=int, default=64, help="render width and height (default 64)")
     p.add_argument("--gt-resolution", default="64x32")
     args = p.parse_args()
-    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"torch {torch.__version__} ({torch.get_num_threads()} threads in-process), python "
-          f"{platform.python_version()}")
-    print(f"work: sweep rotation {args.map} --angles {args.angles} -n {args.n} --methods {args.methods} "
-          f"--scene {args.scene} {args.size}x{args.size}, GT {args.gt_resolution}, no JOD")
+    print(
+        f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+        f"torch {torch.__version__} ({torch.get_num_threads()} threads in-process), python "
+        f"{platform.python_version()}"
+    )
+    print(
+        f"work: sweep rotation {args.map} --angles {args.angles} -n {args.n} --methods {args.methods} "
+        f"--scene {args.scene} {args.size}x{args.size}, GT {args.gt_resolution}, no JOD"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         here, there = Path(tmp) / "here", Path(tmp) / "dask"
         print(f"in-process ...  ({load()})", flush=True)
@@ -82,8 +112,10 @@ def main() -> int:
         t_there, u_there = sweep(args, there, ["--scheduler", "local", "--workers", str(args.workers)])
         print(f"  {t_there:.1f} s command, {u_there:.1f} s units", flush=True)
         same = rows(here / "run") == rows(there / "run")
-    print(f"speed-up (command): {t_here / t_there:.2f}x; (units only): {u_here / u_there:.2f}x; "
-          f"metrics identical: {'yes' if same else 'NO'}  ({load()})")
+    print(
+        f"speed-up (command): {t_here / t_there:.2f}x; (units only): {u_here / u_there:.2f}x; "
+        f"metrics identical: {'yes' if same else 'NO'}  ({load()})"
+    )
     return 0 if same else 1
 
 

@@ -74,8 +74,13 @@ def _format(n: float) -> str:
 
 def measure(map_path: Path, method: str, n: int, do_sample: bool, timeout: float) -> dict:
     """Run one child; return its peak RSS (bytes), wall seconds of sampling and exit status."""
-    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(map_path), method, str(n), "1" if do_sample else "0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env(), text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(map_path), method, str(n), "1" if do_sample else "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=_env(),
+        text=True,
+    )
     start = time.monotonic()
     while True:
         pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
@@ -106,11 +111,16 @@ def main(argv=None) -> int:
     parser.add_argument("-n", type=int, default=300, help="lights (default 300)")
     parser.add_argument("--timeout", type=float, default=3600.0, help="seconds per child (default 3600)")
     args = parser.parse_args(argv)
-    torch_version = subprocess.run([sys.executable, "-c", "import torch; print(torch.__version__)"],
-                                   capture_output=True, text=True).stdout.strip()
-    print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, torch {torch_version}, "
-          f"CPU sampling, method {args.method}, n = {args.n}")
-    print(f"{'size':>10} {'baseline':>11} {'peak RSS':>11} {'sampler':>11} {'B/pixel':>8} {'model':>11} {'seconds':>8}  note")
+    torch_version = subprocess.run(
+        [sys.executable, "-c", "import torch; print(torch.__version__)"], capture_output=True, text=True
+    ).stdout.strip()
+    print(
+        f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, torch {torch_version}, "
+        f"CPU sampling, method {args.method}, n = {args.n}"
+    )
+    print(
+        f"{'size':>10} {'baseline':>11} {'peak RSS':>11} {'sampler':>11} {'B/pixel':>8} {'model':>11} {'seconds':>8}  note"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for size in args.sizes.split(","):
             w, h = (int(v) for v in size.lower().split("x"))
@@ -123,9 +133,12 @@ def main(argv=None) -> int:
             note = "" if run["exit"] == 0 else f"FAILED (exit {run['exit']}): {run.get('error', '')}"
             if (w, h) == (2048, 1024):
                 note += f" target <= 2 GiB: {'met' if run['peak_bytes'] <= TARGET_BYTES else 'NOT met'}"
-            print(f"{size:>10} {_format(base['peak_bytes']):>11} {_format(run['peak_bytes']):>11} "
-                  f"{_format(extra):>11} {extra / (w * h):>8.0f} {_format(run.get('model_bytes', float('nan'))):>11} "
-                  f"{run.get('seconds', float('nan')):>8.1f}  {note}", flush=True)
+            print(
+                f"{size:>10} {_format(base['peak_bytes']):>11} {_format(run['peak_bytes']):>11} "
+                f"{_format(extra):>11} {extra / (w * h):>8.0f} {_format(run.get('model_bytes', float('nan'))):>11} "
+                f"{run.get('seconds', float('nan')):>8.1f}  {note}",
+                flush=True,
+            )
     return 0
 
 

@@ -44,13 +44,16 @@ import warp as wp
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import renderers  # noqa: E402
-from pipeline.core import synthetic  # noqa: E402
-from pipeline.core.lights import LightSet  # noqa: E402
+from pipeline.core import (
+    synthetic,  # noqa: E402
+    warp_runtime,  # noqa: E402
+)
 from pipeline.core.envmap import degrees_for_roll, rotate  # noqa: E402
-from pipeline.core import warp_runtime  # noqa: E402
+from pipeline.core.lights import LightSet  # noqa: E402
 from renderers import exact, kernels, raycaster, visibility_store  # noqa: E402
 from renderers.ground_truth import ground_truth_entry  # noqa: E402
-from renderers.materials import ambient_of_map, material as make_material  # noqa: E402
+from renderers.materials import ambient_of_map  # noqa: E402
+from renderers.materials import material as make_material
 
 
 def random_lights(n: int, seed: int = 0) -> LightSet:
@@ -143,19 +146,35 @@ def full_ground_truth(scene, size: int, map_w: int, device, sync, phong_first: b
         cpu0 = cpu_seconds()
         t0 = time.perf_counter()
         radiance = rotate(env.to(device), rotation) if rotation else env.to(device)
-        _, _, stats = exact.exact_render(scene, radiance, scene.camera, size, size, make_material(mat),
-                                         ambient_of_map(radiance), radiance, device, cache_dir=cache)
+        _, _, stats = exact.exact_render(
+            scene,
+            radiance,
+            scene.camera,
+            size,
+            size,
+            make_material(mat),
+            ambient_of_map(radiance),
+            radiance,
+            device,
+            cache_dir=cache,
+        )
         sync()
         seconds = time.perf_counter() - t0
         cpu = cpu_seconds() - cpu0
-        rays = (f"; {stats.rays / 1e6:.0f} M shadow rays cast of {stats.brute_rays / 1e6:.0f} M for a ray per "
-                f"(pixel, light above both horizons) = {stats.rays / max(stats.brute_rays, 1):.1%}"
-                if stats.visibility == "traced" else "")
-        print(f"  {label}: {seconds:.1f} s, {cpu:.0f} CPU s (visibility {stats.visibility}{rays}) [{load()}]",
-              flush=True)
+        rays = (
+            f"; {stats.rays / 1e6:.0f} M shadow rays cast of {stats.brute_rays / 1e6:.0f} M for a ray per "
+            f"(pixel, light above both horizons) = {stats.rays / max(stats.brute_rays, 1):.1%}"
+            if stats.visibility == "traced"
+            else ""
+        )
+        print(
+            f"  {label}: {seconds:.1f} s, {cpu:.0f} CPU s (visibility {stats.visibility}{rays}) [{load()}]", flush=True
+        )
 
-    print(f"full ground truth girl {size}x{size} at {map_w}x{h} = {map_w * h} lights, with shadows "
-          f"(targets: first <= 150 s, later <= 20 s; goal 60 s / 10 s):")
+    print(
+        f"full ground truth girl {size}x{size} at {map_w}x{h} = {map_w * h} lights, with shadows "
+        f"(targets: first <= 150 s, later <= 20 s; goal 60 s / 10 s):"
+    )
     visibility_store.forget()
     one("diffuse, first of the view", maps[0], "diffuse")
     one("diffuse, another map", maps[1], "diffuse")
@@ -168,9 +187,15 @@ def full_ground_truth(scene, size: int, map_w: int, device, sync, phong_first: b
         for path in cache.rglob("*.npz"):
             path.unlink()
         one("phong, first of the view", maps[0], "phong")
-    print(f"  peak resident memory of this process: {peak_rss_gib():.2f} GiB (target <= 4 GiB)"
-          + (f"; CUDA peak (torch) {torch.cuda.max_memory_allocated(device) / (1 << 30):.2f} GiB"
-             if device.type == "cuda" else "") + f" [{load()}]")
+    print(
+        f"  peak resident memory of this process: {peak_rss_gib():.2f} GiB (target <= 4 GiB)"
+        + (
+            f"; CUDA peak (torch) {torch.cuda.max_memory_allocated(device) / (1 << 30):.2f} GiB"
+            if device.type == "cuda"
+            else ""
+        )
+        + f" [{load()}]"
+    )
 
 
 def main() -> int:
@@ -183,21 +208,36 @@ def main() -> int:
     p.add_argument("--max-gt-seconds", type=float, default=120.0)
     p.add_argument("--full", default="1024x512", help="map size of the exact full GT (WxH), or none")
     p.add_argument("--only-full", action="store_true", help="only the exact full GT")
-    p.add_argument("--no-phong-first", action="store_true",
-                   help="leave out the full GT's Phong first of a view (a second trace of the view)")
+    p.add_argument(
+        "--no-phong-first",
+        action="store_true",
+        help="leave out the full GT's Phong first of a view (a second trace of the view)",
+    )
     args = p.parse_args()
     device = torch.device(args.device)
     sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
-    print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs ({warp_runtime.cpu_workers()} used), "
-          f"torch {torch.__version__}, warp {wp.__version__}, device {device}"
-          + (f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else "") + f" [{load()}]")
+    print(
+        f"machine: {cpu_name()}, {os.cpu_count()} CPUs ({warp_runtime.cpu_workers()} used), "
+        f"torch {torch.__version__}, warp {wp.__version__}, device {device}"
+        + (f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else "")
+        + f" [{load()}]"
+    )
     scene = renderers.get_scene("girl")
     lights = random_lights(args.lights).to(device)
     size = args.size
     if args.full != "none":
         if args.only_full:  # compile / load the kernels, build the BVHs: not part of a GT's time
-            exact.exact_render(scene, synthetic.sky_with_sun(8), scene.camera, 8, 8, make_material("phong"),
-                               torch.zeros(3, dtype=torch.float64), None, device)
+            exact.exact_render(
+                scene,
+                synthetic.sky_with_sun(8),
+                scene.camera,
+                8,
+                8,
+                make_material("phong"),
+                torch.zeros(3, dtype=torch.float64),
+                None,
+                device,
+            )
             full_ground_truth(scene, size, int(args.full.split("x")[0]), device, sync, not args.no_phong_first)
             return 0
     renderers.render(scene, lights, size, size, device=device)  # compile / load kernels, build the BVHs
@@ -205,11 +245,14 @@ def main() -> int:
     print(f"girl {size}x{size}, {args.lights} lights: {rays / 1e6:.2f} M shadow rays per render")
     for material in ("diffuse", "phong"):
         whole, shadow = timed_renders(
-            lambda: renderers.render(scene, lights, size, size, material=material, device=device), args.repeats, sync)
+            lambda: renderers.render(scene, lights, size, size, material=material, device=device), args.repeats, sync
+        )
         w, s = statistics.median(whole), statistics.median(shadow)
-        print(f"  {material}: render {w:.3f} s (best {min(whole):.3f}) = {rays / w / 1e6:.1f} M shadow rays/s; "
-              f"shadow pass {s:.3f} s = {rays / s / 1e6:.1f} M shadow rays/s "
-              f"(median of {args.repeats}; target >= 15 M/s, render <= 1 s) [{load()}]")
+        print(
+            f"  {material}: render {w:.3f} s (best {min(whole):.3f}) = {rays / w / 1e6:.1f} M shadow rays/s; "
+            f"shadow pass {s:.3f} s = {rays / s / 1e6:.1f} M shadow rays/s "
+            f"(median of {args.repeats}; target >= 15 M/s, render <= 1 s) [{load()}]"
+        )
     if device.type == "cpu" and warp_runtime.cpu_workers() > 1:  # for scale: the same on one core
         workers = warp_runtime.cpu_workers
         warp_runtime.cpu_workers = lambda device=None: 1
@@ -217,17 +260,21 @@ def main() -> int:
             whole, shadow = timed_renders(lambda: renderers.render(scene, lights, size, size, device=device), 3, sync)
         finally:
             warp_runtime.cpu_workers = workers
-        print(f"  diffuse on 1 core: render {statistics.median(whole):.3f} s = "
-              f"{rays / statistics.median(whole) / 1e6:.1f} M shadow rays/s; shadow pass "
-              f"{statistics.median(shadow):.3f} s [{load()}]")
+        print(
+            f"  diffuse on 1 core: render {statistics.median(whole):.3f} s = "
+            f"{rays / statistics.median(whole) / 1e6:.1f} M shadow rays/s; shadow pass "
+            f"{statistics.median(shadow):.3f} s [{load()}]"
+        )
     maps = [synthetic.sky_with_sun(256), synthetic.sky_with_sun(256, sun_elevation=20.0)]  # 512x256, every level fits
     per_light = None  # seconds per GT light at the last level run
     for level in args.gt_levels.split(","):
         w, h = (int(v) for v in level.split("x"))
         label = f"ground truth girl {size}x{size} at {w}x{h} = {w * h} lights"
         if per_light is not None and per_light * w * h > args.max_gt_seconds:
-            print(f"{label}: ESTIMATE {per_light * w * h:.0f} s (extrapolated from the previous level, not run; "
-                  f"--max-gt-seconds {args.max_gt_seconds:g})")
+            print(
+                f"{label}: ESTIMATE {per_light * w * h:.0f} s (extrapolated from the previous level, not run; "
+                f"--max-gt-seconds {args.max_gt_seconds:g})"
+            )
             continue
         raycaster.forget_visibility()  # a cold start: no kept shadow rays
         times = []

@@ -55,14 +55,17 @@ import renderers  # noqa: E402
 from pipeline import metrics  # noqa: E402
 from pipeline.core import hdr_io  # noqa: E402
 from pipeline.core.envmap import degrees_for_roll, luminance, rotate  # noqa: E402
-from pipeline.samplers import get as get_sampler, sample  # noqa: E402
+from pipeline.samplers import get as get_sampler  # noqa: E402
+from pipeline.samplers import sample
 
 METHODS = ("tmms", "median_cut", "structured", "q2tree", "hsw", "lightcuts", "fhis", "mcis")
 
 
 def machine() -> str:
-    return (f"{platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
-            f"{torch.get_num_threads()} threads, load average {os.getloadavg()[0]:.2f}")
+    return (
+        f"{platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads, load average {os.getloadavg()[0]:.2f}"
+    )
 
 
 def rgb8_skimage(render: torch.Tensor, reference: torch.Tensor) -> float:
@@ -70,8 +73,11 @@ def rgb8_skimage(render: torch.Tensor, reference: torch.Tensor) -> float:
 
     a = metrics.display_8bit(render).permute(1, 2, 0).numpy()
     b = metrics.display_8bit(reference).permute(1, 2, 0).numpy()
-    return float(structural_similarity(a, b, data_range=255.0, channel_axis=-1, gaussian_weights=True, sigma=1.5,
-                                       use_sample_covariance=False))
+    return float(
+        structural_similarity(
+            a, b, data_range=255.0, channel_axis=-1, gaussian_weights=True, sigma=1.5, use_sample_covariance=False
+        )
+    )
 
 
 def variants(images: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor) -> dict[str, np.ndarray]:
@@ -118,10 +124,21 @@ def run_scene(scene: str, size: int, maps: list[str], rolls: list[int], seeds: l
             render_s = time.perf_counter() - start
             scores = variants(images.permute(0, 3, 1, 2), gt.permute(2, 0, 1), mask)
             for k, (method, seed) in enumerate(labels):
-                rows.append({"scene": scene, "map": name, "roll": roll, "method": method, "seed": seed,
-                             **{v: float(s[k]) for v, s in scores.items()}})
-            print(f"  {scene} {size}² {name} roll {roll}: GT {gt_s:.1f} s, sampling {sample_s:.1f} s, "
-                  f"{len(sets)} renders {render_s:.1f} s ({machine()})", flush=True)
+                rows.append(
+                    {
+                        "scene": scene,
+                        "map": name,
+                        "roll": roll,
+                        "method": method,
+                        "seed": seed,
+                        **{v: float(s[k]) for v, s in scores.items()},
+                    }
+                )
+            print(
+                f"  {scene} {size}² {name} roll {roll}: GT {gt_s:.1f} s, sampling {sample_s:.1f} s, "
+                f"{len(sets)} renders {render_s:.1f} s ({machine()})",
+                flush=True,
+            )
     return rows
 
 
@@ -133,26 +150,37 @@ def summary(rows: list[dict], variant: str, rolls: list[int], seeds: list[int]) 
     no_mcis = [v for m, v in means.items() if m != "mcis"]
     spread_no_mcis = max(no_mcis) - min(no_mcis)
     values = [r[variant] for r in rows]
-    rot = [statistics.fmean(np.ptp(pick(method=m, map=x, seed=seeds[0])) for x in maps) for m in METHODS] \
-        if len(rolls) > 1 else []
+    rot = (
+        [statistics.fmean(np.ptp(pick(method=m, map=x, seed=seeds[0])) for x in maps) for m in METHODS]
+        if len(rolls) > 1
+        else []
+    )
     rand = [m for m in METHODS if get_sampler(m).randomised]
-    seed = [statistics.fmean(np.ptp(pick(method=m, map=x, roll=rolls[0])) for x in maps) for m in rand] \
-        if len(seeds) > 1 else []
+    seed = (
+        [statistics.fmean(np.ptp(pick(method=m, map=x, roll=rolls[0])) for x in maps) for m in rand]
+        if len(seeds) > 1
+        else []
+    )
     rot_n = statistics.median(rot) if rot else float("nan")
     seed_n = statistics.median(seed) if seed else float("nan")
     noise = max(v for v in (rot_n, seed_n) if not math.isnan(v)) if (rot or seed) else float("nan")
     higher_better = not variant.startswith(("rmse", "rel_rmse"))
     best = (max if higher_better else min)(means, key=means.get)
     worst = (min if higher_better else max)(means, key=means.get)
-    return (f"| {variant:<24} | {min(values):.4f} – {max(values):.4f} | {spread:.5f} ({best} / {worst}) | "
-            f"{spread_no_mcis:.5f} | {rot_n:.5f} | {seed_n:.5f} | {spread / noise:.1f} | {spread_no_mcis / noise:.1f} |")
+    return (
+        f"| {variant:<24} | {min(values):.4f} – {max(values):.4f} | {spread:.5f} ({best} / {worst}) | "
+        f"{spread_no_mcis:.5f} | {rot_n:.5f} | {seed_n:.5f} | {spread / noise:.1f} | {spread_no_mcis / noise:.1f} |"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scenes", default="girl:256,tableset:128", help="scene:size pairs")
-    parser.add_argument("--maps", default="studio_small_03,venice_sunset,forest_slope,empty_warehouse_01",
-                        help="maps of the first scene")
+    parser.add_argument(
+        "--maps",
+        default="studio_small_03,venice_sunset,forest_slope,empty_warehouse_01",
+        help="maps of the first scene",
+    )
     parser.add_argument("--table-maps", default="venice_sunset,forest_slope", help="maps of the other scenes")
     parser.add_argument("--rolls", default="0,1", help="whole-pixel rotations of the first scene's maps")
     parser.add_argument("--seeds", default="0,1,2", help="seeds of the randomised methods (at the first roll)")
@@ -167,13 +195,17 @@ def main() -> None:
         scene, size = item.split(":")
         maps = (args.maps if k == 0 else args.table_maps).split(",")
         scene_rolls = rolls if k == 0 else rolls[:1]
-        per_scene.append((f"{scene} {size}²", scene_rolls, run_scene(scene, int(size), maps, scene_rolls, seeds, args.n)))
+        per_scene.append(
+            (f"{scene} {size}²", scene_rolls, run_scene(scene, int(size), maps, scene_rolls, seeds, args.n))
+        )
     keys = [k for k in per_scene[0][2][0] if k not in ("scene", "map", "roll", "method", "seed")]
     for title, scene_rolls, rows in per_scene:
         maps = sorted({r["map"] for r in rows})
         print(f"\n{title}, maps {', '.join(maps)}; rolls {scene_rolls}, seeds {seeds}")
-        print("| variant | range (all images) | spread of method means (best / worst) | spread w/o mcis | "
-              "rotation noise | seed noise | spread / noise | w/o mcis / noise |")
+        print(
+            "| variant | range (all images) | spread of method means (best / worst) | spread w/o mcis | "
+            "rotation noise | seed noise | spread / noise | w/o mcis / noise |"
+        )
         print("| --- | --- | --- | --- | --- | --- | --- | --- |")
         for key in keys:
             print(summary(rows, key, scene_rolls, seeds))
@@ -181,8 +213,12 @@ def main() -> None:
         print("| variant | " + " | ".join(METHODS) + " |")
         print("| --- |" + " --- |" * len(METHODS))
         for key in keys:
-            means = [statistics.fmean(r[key] for r in rows if r["method"] == m and r["roll"] == scene_rolls[0]
-                                      and r["seed"] == seeds[0]) for m in METHODS]
+            means = [
+                statistics.fmean(
+                    r[key] for r in rows if r["method"] == m and r["roll"] == scene_rolls[0] and r["seed"] == seeds[0]
+                )
+                for m in METHODS
+            ]
             print(f"| {key} | " + " | ".join(f"{v:.5f}" for v in means) + " |")
     print(f"\ntotal {time.perf_counter() - start:.0f} s; {machine()}")
 

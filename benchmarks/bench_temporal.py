@@ -35,14 +35,16 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.make_rotating_sequence import turning  # noqa: E402
 from cli.common import frame_sources  # noqa: E402
 from pipeline.core import hdr_io  # noqa: E402
-from pipeline.samplers import sample  # noqa: E402
 from pipeline.experiments.result_folder import ResultFolder  # noqa: E402
 from pipeline.experiments.spec import SEQUENCE_METHODS  # noqa: E402
+from pipeline.samplers import sample  # noqa: E402
 
 
 def machine() -> str:
-    return (f"{platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
-            f"{torch.get_num_threads()} threads, load {os.getloadavg()[0]:.2f}")
+    return (
+        f"{platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads, load {os.getloadavg()[0]:.2f}"
+    )
 
 
 def cost(args) -> None:
@@ -81,12 +83,37 @@ def quality(args) -> None:
             hdr_io.save(probe / f"frame_{k:04d}.exr", frame)
     methods = ",".join(SEQUENCE_METHODS)
     print(machine())
-    for label, frames, gt in (("flame (synthetic:flame:64)", "synthetic:flame:64", "128x64"),
-                              (f"{args.probe} turning 0.5 px/frame", str(probe), args.gt_resolution)):
+    for label, frames, gt in (
+        ("flame (synthetic:flame:64)", "synthetic:flame:64", "128x64"),
+        (f"{args.probe} turning 0.5 px/frame", str(probe), args.gt_resolution),
+    ):
         folder = ResultFolder(out / ("flame" if frames.startswith("synthetic") else probe.name + "_run"))
-        subprocess.run([sys.executable, "-m", "cli", "sequence", frames, "--out", str(folder.root), "--methods", methods,
-                        "-n", str(args.n), "--width", "96", "--height", "96", "--gt-resolution", gt,
-                        "--frames", str(args.frames), "--no-progress"], check=True, cwd=ROOT)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "cli",
+                "sequence",
+                frames,
+                "--out",
+                str(folder.root),
+                "--methods",
+                methods,
+                "-n",
+                str(args.n),
+                "--width",
+                "96",
+                "--height",
+                "96",
+                "--gt-resolution",
+                gt,
+                "--frames",
+                str(args.frames),
+                "--no-progress",
+            ],
+            check=True,
+            cwd=ROOT,
+        )
         print(f"\n{label}: n = {args.n}, girl 96x96, GT {gt}, {args.frames} frames — {folder.report_html}")
         print(summary(folder))
 
@@ -104,9 +131,13 @@ def summary(folder: ResultFolder) -> str:
     for m, v in sorted(mean.items(), key=lambda kv: kv[1].get("flicker", 0.0)):
         versus = ""
         if ref and m != "tmms":
-            versus = f"  {100 * (v['ssim'] / ref['ssim'] - 1):+.2f}%, {100 * (v['rel_rmse'] / ref['rel_rmse'] - 1):+.2f}%"
-        lines.append(f"{m:<15}{v['ssim']:>9.5f}{v['rel_rmse']:>10.5f}{v.get('flicker', float('nan')):>10.5f}"
-                     f"{v['sample_s']:>10.4f}{versus}")
+            versus = (
+                f"  {100 * (v['ssim'] / ref['ssim'] - 1):+.2f}%, {100 * (v['rel_rmse'] / ref['rel_rmse'] - 1):+.2f}%"
+            )
+        lines.append(
+            f"{m:<15}{v['ssim']:>9.5f}{v['rel_rmse']:>10.5f}{v.get('flicker', float('nan')):>10.5f}"
+            f"{v['sample_s']:>10.4f}{versus}"
+        )
     return "\n".join(lines)
 
 

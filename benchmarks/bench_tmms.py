@@ -27,10 +27,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.core import data, hdr_io  # noqa: E402
 from pipeline.core.envmap import downsample  # noqa: E402
+from pipeline.core.tonemap import tone_map  # noqa: E402
 from pipeline.numerics.meanshift import DEFAULT_H_R, DEFAULT_H_S, mean_shift_segments  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 from pipeline.samplers.tmms import clear_cache  # noqa: E402
-from pipeline.core.tonemap import tone_map  # noqa: E402
 
 STAGES = ("tonemap", "meanshift", "prune", "split", "merge", "lights")
 
@@ -74,15 +74,19 @@ def main() -> int:
     if data.data_root() is None:
         print("set ENVSTRATA_DATA (e.g. ../shared/data)")
         return 2
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
-          f"torch threads {torch.get_num_threads()}, load average {os.getloadavg()[0]:.2f}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
+        f"torch threads {torch.get_num_threads()}, load average {os.getloadavg()[0]:.2f}"
+    )
     names = data.names((1024, 512))[: args.maps]
     from pipeline.core.synthetic import sky_with_sun
 
     sample(sky_with_sun(64), 40)  # compile / load every warp kernel before timing
     print(f"\ntmms, N = {args.n}, 1024x512 (seconds, best of {args.repeat})")
-    print(f"{'map':28s}" + "".join(f"{s:>10s}" for s in STAGES) + f"{'total':>10s}{'cpu':>10s}{'opencv':>10s}"
-          f"{'segments':>10s}")
+    print(
+        f"{'map':28s}" + "".join(f"{s:>10s}" for s in STAGES) + f"{'total':>10s}{'cpu':>10s}{'opencv':>10s}"
+        f"{'segments':>10s}"
+    )
     totals = []
     for name in names:
         x = hdr_io.load(data.resolve(name))
@@ -91,21 +95,33 @@ def main() -> int:
         cv = opencv_peer(x, sp=3 * DEFAULT_H_S, sr=3 * DEFAULT_H_R * 255, repeat=args.repeat)
         segments = int(mean_shift_segments(tone_map(x))[0].max()) + 1  # before pruning (untimed)
         totals.append(t["total"])
-        print(f"{name:28s}" + "".join(f"{t[s]:10.3f}" for s in STAGES) + f"{t['total']:10.3f}{t['cpu']:10.3f}"
-              + (f"{cv:10.3f}" if cv is not None else f"{'n/a':>10s}") + f"{segments:10d}")
-    print(f"median total {statistics.median(totals):.3f} s, max {max(totals):.3f} s (target <= 0.8 s, goal 0.5 s); "
-          f"load average now {os.getloadavg()[0]:.2f} (other processes inflate wall times)")
+        print(
+            f"{name:28s}"
+            + "".join(f"{t[s]:10.3f}" for s in STAGES)
+            + f"{t['total']:10.3f}{t['cpu']:10.3f}"
+            + (f"{cv:10.3f}" if cv is not None else f"{'n/a':>10s}")
+            + f"{segments:10d}"
+        )
+    print(
+        f"median total {statistics.median(totals):.3f} s, max {max(totals):.3f} s (target <= 0.8 s, goal 0.5 s); "
+        f"load average now {os.getloadavg()[0]:.2f} (other processes inflate wall times)"
+    )
 
     print(f"\nscaling on {names[0]} (N = {args.n})")
     x = hdr_io.load(data.resolve(names[0]))
-    sizes = {"512x256": downsample(x, 2), "1024x512": x,
-             "2048x1024": x.repeat_interleave(2, dim=1).repeat_interleave(2, dim=2)}
+    sizes = {
+        "512x256": downsample(x, 2),
+        "1024x512": x,
+        "2048x1024": x.repeat_interleave(2, dim=1).repeat_interleave(2, dim=2),
+    }
     base = None
     for label, m in sizes.items():
         t = best_of(m, args.n, args.repeat)
         base = base or t["total"] / m[0].numel()
-        print(f"  {label:10s} total {t['total']:7.3f} s  meanshift {t['meanshift']:6.3f} s  "
-              f"per-pixel cost x{t['total'] / m[0].numel() / base:.2f} of 512x256")
+        print(
+            f"  {label:10s} total {t['total']:7.3f} s  meanshift {t['meanshift']:6.3f} s  "
+            f"per-pixel cost x{t['total'] / m[0].numel() / base:.2f} of 512x256"
+        )
     return 0
 
 

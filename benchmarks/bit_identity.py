@@ -24,14 +24,20 @@ from pathlib import Path
 import numpy as np
 
 DATA = Path(os.environ.get("ENVSTRATA_DATA", "../shared/data")) / "envmaps"
-MAPS = [DATA / "polyhaven_1k/adams_place_bridge_1k.hdr", DATA / "polyhaven_1k/studio_small_03_1k.hdr",
-        DATA / "probes_256/grace.hdr", "synthetic:sky:64", "synthetic:studio:64"]
+MAPS = [
+    DATA / "polyhaven_1k/adams_place_bridge_1k.hdr",
+    DATA / "polyhaven_1k/studio_small_03_1k.hdr",
+    DATA / "probes_256/grace.hdr",
+    "synthetic:sky:64",
+    "synthetic:studio:64",
+]
 TIMING = ("time", "seconds", "_s")
 
 
 def envstrata(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "cli", *map(str, args)], check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(
+        [sys.executable, "-m", "cli", *map(str, args)], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
 
 
 def npz_hash(path: Path) -> str:
@@ -45,6 +51,7 @@ def npz_hash(path: Path) -> str:
 
 def exr_hash(path: Path) -> str:
     import OpenImageIO as oiio
+
     return hashlib.sha256(oiio.ImageBuf(str(path)).get_pixels(oiio.FLOAT).tobytes()).hexdigest()[:16]
 
 
@@ -71,24 +78,67 @@ def main() -> None:
                 except subprocess.CalledProcessError as e:
                     hashes[f"lights/{out.stem}"] = f"exit {e.returncode}"
         seq = tmp / "flame"
-        envstrata("sequence", "--out", seq, "-n", 300, "--width", 64, "--height", 64, "--gt-resolution", "64x32",
-                  "--no-progress")
+        envstrata(
+            "sequence",
+            "--out",
+            seq,
+            "-n",
+            300,
+            "--width",
+            64,
+            "--height",
+            64,
+            "--gt-resolution",
+            "64x32",
+            "--no-progress",
+        )
         with open(seq / "metrics.csv", newline="") as f:
             rows = list(csv.DictReader(f))
         keep = [k for k in rows[0] if not any(t in k for t in TIMING)]
         hashes["make_run/metrics.csv"] = hashlib.sha256(
-            json.dumps([[r[k] for k in keep] for r in rows]).encode()).hexdigest()[:16]
+            json.dumps([[r[k] for k in keep] for r in rows]).encode()
+        ).hexdigest()[:16]
         hashes["make_run/columns"] = ",".join(keep)
         grace = DATA / "probes_256/grace.hdr"
         envstrata("sample", grace, "-n", 300, "--out", tmp / "g.npz")
         for mat in ("diffuse", "phong"):
-            envstrata("render", "--scene", "girl", "--lights", tmp / "g.npz", "--envmap", grace, "--material", mat,
-                      "--width", 64, "--height", 64, "--out", tmp / f"l_{mat}.exr")
+            envstrata(
+                "render",
+                "--scene",
+                "girl",
+                "--lights",
+                tmp / "g.npz",
+                "--envmap",
+                grace,
+                "--material",
+                mat,
+                "--width",
+                64,
+                "--height",
+                64,
+                "--out",
+                tmp / f"l_{mat}.exr",
+            )
             hashes[f"render/lights_{mat}"] = exr_hash(tmp / f"l_{mat}.exr")
             for res in ("64x32", "full"):
-                envstrata("render", "--scene", "girl", "--ground-truth", grace, "--material", mat,
-                          "--gt-resolution", res, "--width", 64, "--height", 64, "--no-cache",
-                          "--out", tmp / f"gt_{mat}_{res}.exr")
+                envstrata(
+                    "render",
+                    "--scene",
+                    "girl",
+                    "--ground-truth",
+                    grace,
+                    "--material",
+                    mat,
+                    "--gt-resolution",
+                    res,
+                    "--width",
+                    64,
+                    "--height",
+                    64,
+                    "--no-cache",
+                    "--out",
+                    tmp / f"gt_{mat}_{res}.exr",
+                )
                 hashes[f"render/gt_{mat}_{res}"] = exr_hash(tmp / f"gt_{mat}_{res}.exr")
     Path(args.out).write_text(json.dumps(hashes, indent=1, sort_keys=True))
     print(f"{len(hashes)} hashes -> {args.out}")

@@ -29,18 +29,29 @@ from pipeline.experiments.runner import Runner
 from pipeline.experiments.spec import ALL_METHODS, RunSettings
 from pipeline.samplers import get as get_sampler
 
-from .common import (add_gt_resolution_argument, add_render_size_arguments, add_run_arguments, executor_from_args,
-                     load_maps, parse_gt_resolution, resolve_device)
+from .common import (
+    add_gt_resolution_argument,
+    add_render_size_arguments,
+    add_run_arguments,
+    executor_from_args,
+    load_maps,
+    parse_gt_resolution,
+    resolve_device,
+)
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("bench", help="sampling time against rendering error for every method and N")
     p.add_argument("maps", metavar="MAP", nargs="*", help="maps (default: the 1024x512 maps of data_manifest.yaml)")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
-    p.add_argument("-n", "--n", dest="n", default="80,160,300,400",
-                   help="light counts, comma-separated (default 80,160,300,400)")
-    p.add_argument("--methods", default=",".join(ALL_METHODS),
-                   help=f"comma-separated sampler names (default: all of {', '.join(ALL_METHODS)})")
+    p.add_argument(
+        "-n", "--n", dest="n", default="80,160,300,400", help="light counts, comma-separated (default 80,160,300,400)"
+    )
+    p.add_argument(
+        "--methods",
+        default=",".join(ALL_METHODS),
+        help=f"comma-separated sampler names (default: all of {', '.join(ALL_METHODS)})",
+    )
     p.add_argument("--scene", default="girl", help="scene (default girl)")
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)
@@ -58,14 +69,18 @@ def summary(folder: ResultFolder) -> str:
         for key in columns:
             if r.get(key):
                 bucket[key].append(float(r[key]))
-    lines = [f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, "
-             f"torch {torch.__version__}, {'CUDA ' + torch.cuda.get_device_name() if torch.cuda.is_available() else 'CPU'}",
-             f"{'method':<13}{'N':>5}{'sample s':>11}{'rel RMSE':>11}{'SSIM':>9}{'light diff':>12}{'light cos20':>12}"]
+    lines = [
+        f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, "
+        f"torch {torch.__version__}, {'CUDA ' + torch.cuda.get_device_name() if torch.cuda.is_available() else 'CPU'}",
+        f"{'method':<13}{'N':>5}{'sample s':>11}{'rel RMSE':>11}{'SSIM':>9}{'light diff':>12}{'light cos20':>12}",
+    ]
     for (method, n), c in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1])):
         digits = {"sample_s": 4, "rel_rmse": 4, "ssim": 5, "lighting_diffuse": 5, "lighting_cos20": 5}
         mean = {key: f"{np.mean(c[key]):.{digits[key]}f}" if c[key] else "-" for key in columns}
-        lines.append(f"{method:<13}{n:>5}{mean['sample_s']:>11}{mean['rel_rmse']:>11}{mean['ssim']:>9}"
-                     f"{mean['lighting_diffuse']:>12}{mean['lighting_cos20']:>12}")
+        lines.append(
+            f"{method:<13}{n:>5}{mean['sample_s']:>11}{mean['rel_rmse']:>11}{mean['ssim']:>9}"
+            f"{mean['lighting_diffuse']:>12}{mean['lighting_cos20']:>12}"
+        )
     return "\n".join(lines)
 
 
@@ -83,10 +98,19 @@ def run(args) -> int:
     specs = args.maps or data.names((1024, 512))
     maps = load_maps(specs, sanitize=False)
     frames = bench_frames(maps, counts)
-    settings = RunSettings(scene=args.scene, n=counts[0], methods=methods, width=args.width, height=args.height,
-                           gt_resolution=parse_gt_resolution(args.gt_resolution),
-                           jod=not args.no_jod, x_column="n", temporal=False, lighting_error=True,
-                           sampler_params=timed_sampler_params())
+    settings = RunSettings(
+        scene=args.scene,
+        n=counts[0],
+        methods=methods,
+        width=args.width,
+        height=args.height,
+        gt_resolution=parse_gt_resolution(args.gt_resolution),
+        jod=not args.no_jod,
+        x_column="n",
+        temporal=False,
+        lighting_error=True,
+        sampler_params=timed_sampler_params(),
+    )
     job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
     with executor:
         executor.run_everywhere(warm_up, maps[0][1], min(counts), methods, settings.sampler_params, str(job.device))

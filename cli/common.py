@@ -37,6 +37,7 @@ def frame_sources(spec: str, sanitize: bool = False, layer: str | None = None) -
             radiance = hdr_io.load(path, sanitize=sanitize, layer=layer)
             hdr_io.check_same_size(path, radiance, first_size, spec)
             return radiance
+
         return load
 
     return [Frame(path.stem, loader(path)) for path in files]
@@ -90,8 +91,9 @@ def _synthetic(spec: str) -> list[Frame]:
     name, height = _synthetic_name(spec)
     if name == "flame":
         count = synthetic.FLAME_FRAMES
-        return [Frame(f"flame_{k:04d}", lambda k=k: synthetic.flame_frame(height, k / (count - 1)))
-                for k in range(count)]
+        return [
+            Frame(f"flame_{k:04d}", lambda k=k: synthetic.flame_frame(height, k / (count - 1))) for k in range(count)
+        ]
     return [Frame(name, lambda: synthetic.SYNTHETIC[name](height))]
 
 
@@ -112,8 +114,10 @@ MAX_IMAGE_PIXELS = 8192 * 8192
 def check_image_size(width: int, height: int) -> None:
     """Refuse a --width/--height that is not positive or would not fit in memory."""
     if not (1 <= width <= MAX_IMAGE_SIDE and 1 <= height <= MAX_IMAGE_SIDE) or width * height > MAX_IMAGE_PIXELS:
-        raise EnvstrataError(f"image size {width}x{height}: each side must be 1..{MAX_IMAGE_SIDE} and the image at "
-                             f"most {MAX_IMAGE_PIXELS} pixels ({MAX_IMAGE_SIDE // 2}x{MAX_IMAGE_SIDE // 2})")
+        raise EnvstrataError(
+            f"image size {width}x{height}: each side must be 1..{MAX_IMAGE_SIDE} and the image at "
+            f"most {MAX_IMAGE_PIXELS} pixels ({MAX_IMAGE_SIDE // 2}x{MAX_IMAGE_SIDE // 2})"
+        )
 
 
 #: One render size and ground truth for every command that renders (render, sequence,
@@ -125,15 +129,23 @@ DEFAULT_GT_RESOLUTION = "full"
 def add_render_size_arguments(parser) -> None:
     """--width and --height of the rendering, with the shared default."""
     for side in ("width", "height"):
-        parser.add_argument(f"--{side}", type=int, default=DEFAULT_RENDER_SIZE,
-                            help=f"render {side} in pixels (default {DEFAULT_RENDER_SIZE})")
+        parser.add_argument(
+            f"--{side}",
+            type=int,
+            default=DEFAULT_RENDER_SIZE,
+            help=f"render {side} in pixels (default {DEFAULT_RENDER_SIZE})",
+        )
 
 
 def add_gt_resolution_argument(parser) -> None:
     """--gt-resolution, with the shared default (the exact full ground truth)."""
-    parser.add_argument("--gt-resolution", metavar="full|WxH", default=DEFAULT_GT_RESOLUTION,
-                        help="ground-truth lights: full (every pixel of the map a light, exact; the default) or WxH "
-                             "of a power-preserving downsampled map (faster, approximate)")
+    parser.add_argument(
+        "--gt-resolution",
+        metavar="full|WxH",
+        default=DEFAULT_GT_RESOLUTION,
+        help="ground-truth lights: full (every pixel of the map a light, exact; the default) or WxH "
+        "of a power-preserving downsampled map (faster, approximate)",
+    )
 
 
 def parse_gt_resolution(text: str) -> "str | tuple[int, int]":
@@ -143,8 +155,9 @@ def parse_gt_resolution(text: str) -> "str | tuple[int, int]":
     try:
         return parse_size(text, "--gt-resolution")
     except EnvstrataError:
-        raise EnvstrataError(f"--gt-resolution must be full or look like WIDTHxHEIGHT (e.g. 256x128), "
-                             f"got {text!r}") from None
+        raise EnvstrataError(
+            f"--gt-resolution must be full or look like WIDTHxHEIGHT (e.g. 256x128), got {text!r}"
+        ) from None
 
 
 def resolve_device(name: str | None) -> torch.device:
@@ -162,11 +175,17 @@ def resolve_device(name: str | None) -> torch.device:
 def add_input_arguments(parser, many: bool = False) -> None:
     """INPUT (or INPUT... with ``many``) and --sanitize."""
     parser.add_argument("input", metavar="INPUT", nargs="+" if many else None, help=INPUT_HELP)
-    parser.add_argument("--sanitize", action="store_true",
-                        help="set NaN, Inf and negative pixels to 0 (reporting how many) instead of failing")
-    parser.add_argument("--layer", metavar="NAME",
-                        help="the layer of a multi-layer EXR to read (NAME.R, NAME.G, NAME.B); default: the "
-                             "top-level R, G, B, or the only layer that has them")
+    parser.add_argument(
+        "--sanitize",
+        action="store_true",
+        help="set NaN, Inf and negative pixels to 0 (reporting how many) instead of failing",
+    )
+    parser.add_argument(
+        "--layer",
+        metavar="NAME",
+        help="the layer of a multi-layer EXR to read (NAME.R, NAME.G, NAME.B); default: the "
+        "top-level R, G, B, or the only layer that has them",
+    )
 
 
 def parse_methods(text: str) -> list[str]:
@@ -211,8 +230,9 @@ def add_material_arguments(parser, help: str) -> None:
     parser.add_argument("--ns", type=float, help="phong shininess")
 
 
-def add_run_arguments(parser, jod_help: str = JOD_HELP, cache_help: str = CACHE_DIR_HELP,
-                      progress_help: str = PROGRESS_HELP) -> None:
+def add_run_arguments(
+    parser, jod_help: str = JOD_HELP, cache_help: str = CACHE_DIR_HELP, progress_help: str = PROGRESS_HELP
+) -> None:
     """What every command that runs experiments takes (sequence, sweep, bench, paper): --no-jod,
     --device, --cache-dir, --no-progress, and where the units run (:func:`add_executor_arguments`)."""
     parser.add_argument("--no-jod", action="store_true", help=jod_help)
@@ -224,12 +244,16 @@ def add_run_arguments(parser, jod_help: str = JOD_HELP, cache_help: str = CACHE_
 
 def add_executor_arguments(parser) -> None:
     """--scheduler and --workers: where the work units run (pipeline.experiments.executor)."""
-    parser.add_argument("--scheduler", metavar="WHERE",
-                        help="run the work units on Dask: 'local' (a cluster of --workers processes on this "
-                             "machine, started and stopped by the command) or a scheduler address such as "
-                             "tcp://host:8786; default: in this process")
-    parser.add_argument("--workers", type=int, metavar="K",
-                        help="worker processes of --scheduler local (default: one per CPU core)")
+    parser.add_argument(
+        "--scheduler",
+        metavar="WHERE",
+        help="run the work units on Dask: 'local' (a cluster of --workers processes on this "
+        "machine, started and stopped by the command) or a scheduler address such as "
+        "tcp://host:8786; default: in this process",
+    )
+    parser.add_argument(
+        "--workers", type=int, metavar="K", help="worker processes of --scheduler local (default: one per CPU core)"
+    )
 
 
 def executor_from_args(args):

@@ -12,7 +12,9 @@ from .common import add_input_arguments, load_input
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("info", help="print size, dynamic range, power, peak direction and tone-mapping parameters")
+    p = subparsers.add_parser(
+        "info", help="print size, dynamic range, power, peak direction and tone-mapping parameters"
+    )
     add_input_arguments(p, many=True)
     p.add_argument("--preview", metavar="PNG", help="write the tone-mapped map (Eq. 4) as an image")
     p.add_argument("--rho", type=float, default=-2.0, help="tone-mapping rho (default -2)")
@@ -32,13 +34,17 @@ def describe(name: str, radiance: torch.Tensor, rho: float = -2.0) -> str:
     lines = [f"{name}: {w}x{h} equirectangular"]
     if positive.numel():
         lo, hi = float(positive.min()), float(positive.max())
-        lines.append(f"  luminance: min>0 {lo:.4g}, max {hi:.4g}, dynamic range {hi / lo:.3g}:1 "
-                     f"({math.log2(hi / lo):.1f} stops); {int((lum <= 0).sum())} black pixel(s)")
+        lines.append(
+            f"  luminance: min>0 {lo:.4g}, max {hi:.4g}, dynamic range {hi / lo:.3g}:1 "
+            f"({math.log2(hi / lo):.1f} stops); {int((lum <= 0).sum())} black pixel(s)"
+        )
     else:
         lines.append("  luminance: all black")
     lines.append(f"  total power (RGB, radiance x sr): {power[0]:.6g} {power[1]:.6g} {power[2]:.6g}")
-    lines.append(f"  peak: pixel (row {row}, col {col}), theta {math.degrees(theta[row]):.2f} deg, "
-                 f"phi {math.degrees(phi[col]):.2f} deg, direction ({direction[0]:.4f}, {direction[1]:.4f}, {direction[2]:.4f})")
+    lines.append(
+        f"  peak: pixel (row {row}, col {col}), theta {math.degrees(theta[row]):.2f} deg, "
+        f"phi {math.degrees(phi[col]):.2f} deg, direction ({direction[0]:.4f}, {direction[1]:.4f}, {direction[2]:.4f})"
+    )
     params = tonemap.tone_map_params(radiance[None], rho=rho)
     lines.append(f"  tone mapping (Eq. 4, rho={rho}):")
     lines += ["    " + row_text for row_text in params.describe().splitlines()]

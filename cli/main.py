@@ -27,8 +27,9 @@ def version() -> str:
     try:
         return metadata.version("envstrata")
     except metadata.PackageNotFoundError:
-        import tomllib
         from pathlib import Path
+
+        import tomllib
 
         with open(Path(__file__).resolve().parent.parent / "pyproject.toml", "rb") as fh:
             return tomllib.load(fh)["project"]["version"]
@@ -67,8 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="envstrata: %(message)s", stream=sys.stderr)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO, format="envstrata: %(message)s", stream=sys.stderr
+    )
     if args.command in WARP_COMMANDS:
         from pipeline.core.quiet import quiet_libraries
 

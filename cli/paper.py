@@ -14,15 +14,30 @@ import time
 from pathlib import Path
 
 from pipeline.core import data
-from pipeline.experiments import gt_adequacy
 from pipeline.core.errors import EnvstrataError
+from pipeline.experiments import gt_adequacy
 from pipeline.experiments.paper import ABLATIONS, SWEEP_METHODS, PaperConfig, default_maps, experiments
-from pipeline.experiments.paper_direct import ablation_settings, check, machine, run_ablation, run_timing, timing_settings
+from pipeline.experiments.paper_direct import (
+    ablation_settings,
+    check,
+    machine,
+    run_ablation,
+    run_timing,
+    timing_settings,
+)
 from pipeline.experiments.paper_report import build
 from pipeline.experiments.runner import Runner
 
-from .common import (INPUT_HELP, add_run_arguments, check_image_size, executor_from_args, frame_sources, load_maps,
-                     parse_gt_resolution, resolve_device)
+from .common import (
+    INPUT_HELP,
+    add_run_arguments,
+    check_image_size,
+    executor_from_args,
+    frame_sources,
+    load_maps,
+    parse_gt_resolution,
+    resolve_device,
+)
 
 log = logging.getLogger("envstrata")
 
@@ -35,18 +50,28 @@ QUICK_MAPS = ["synthetic:sky:32", "synthetic:studio:32"]
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("paper", help="the paper's Section 4: every table and figure, and the claims' verdicts")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
-    p.add_argument("--quick", action="store_true",
-                   help="a smoke run: 2 maps, 4 rotations, 3 views, N in {80, 300}, 32x32 renders, 32x16 GT, no JOD")
-    p.add_argument("--maps", nargs="+", metavar="MAP",
-                   help=INPUT_HELP + " (default: the shared maps of data_manifest.yaml; with --quick two built-in ones)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="a smoke run: 2 maps, 4 rotations, 3 views, N in {80, 300}, 32x32 renders, 32x16 GT, no JOD",
+    )
+    p.add_argument(
+        "--maps",
+        nargs="+",
+        metavar="MAP",
+        help=INPUT_HELP + " (default: the shared maps of data_manifest.yaml; with --quick two built-in ones)",
+    )
     p.add_argument("--sequence", metavar="FRAMES", help="the sequence of Fig. 12-13 (default: the built-in flame)")
     p.add_argument("--only", help=f"comma-separated experiments to run ({', '.join(EXPERIMENTS)}); default all")
     p.add_argument("--width", type=int, help="render width (default 256; --quick 32)")
     p.add_argument("--height", type=int, help="render height (default 256; --quick 32)")
     p.add_argument("--gt-resolution", help="full (every map pixel a light, the default) or WxH (--quick: 32x16)")
-    add_run_arguments(p, jod_help="skip ColorVideoVDP (--quick always does)",
-                      cache_help="the ground-truth cache all experiments share (default DIR/gt_cache)",
-                      progress_help="no progress bars")
+    add_run_arguments(
+        p,
+        jod_help="skip ColorVideoVDP (--quick always does)",
+        cache_help="the ground-truth cache all experiments share (default DIR/gt_cache)",
+        progress_help="no progress bars",
+    )
     p.set_defaults(func=run)
 
 
@@ -99,11 +124,14 @@ def run(args) -> int:
     specs = list(dict.fromkeys(s for v in lists.values() for s in v))
     pairs = dict(zip(specs, load_maps(specs, sanitize=False)))  # each map loaded once
     maps = {key: [pairs[s] for s in v] for key, v in lists.items()}
-    sequence = frame_sources(config.sequence)[:config.sequence_frames]
+    sequence = frame_sources(config.sequence)[: config.sequence_frames]
     cache_dir = args.cache_dir or str(out / "gt_cache")
     out.mkdir(exist_ok=True)
-    runs = [(e, Runner(out / e.name, e.settings, device=device, cache_dir=cache_dir))
-            for e in experiments(config, maps, sequence) if e.name.split("_")[0] in only]  # settings checked first
+    runs = [
+        (e, Runner(out / e.name, e.settings, device=device, cache_dir=cache_dir))
+        for e in experiments(config, maps, sequence)
+        if e.name.split("_")[0] in only
+    ]  # settings checked first
     if "timing" in only:
         check(out / "timing", timing_settings(SWEEP_METHODS, config.n, device))
     if "ablation" in only:
@@ -111,22 +139,30 @@ def run(args) -> int:
     with executor:
         for experiment, job in runs:
             log.info("%s (%s): %d unit(s)", experiment.name, experiment.paper, len(experiment.frames))
-            job.run(experiment.frames, batch_size=4 if experiment.settings.temporal else 1,
-                    progress=not args.no_progress, executor=executor)
+            job.run(
+                experiment.frames,
+                batch_size=4 if experiment.settings.temporal else 1,
+                progress=not args.no_progress,
+                executor=executor,
+            )
             gt_adequacy.record(job.out, experiment.settings, experiment.frames, job.device, cache_dir)
             if job.failed:
-                raise EnvstrataError(f"{experiment.name}: {len(job.failed)} unit(s) failed (first: {job.failed[0]}); "
-                                     f"see {job.folder.errors_log}")
+                raise EnvstrataError(
+                    f"{experiment.name}: {len(job.failed)} unit(s) failed (first: {job.failed[0]}); "
+                    f"see {job.folder.errors_log}"
+                )
     if "timing" in only:
         log.info("timing (Table 5): %d map(s)", len(maps["timing"]))
         run_timing(out / "timing", maps["timing"], SWEEP_METHODS, config.n, device)
     if "ablation" in only:
         log.info("ablation: %d tmms variant(s) x %d map(s)", len(ABLATIONS), len(maps["all"]))
         run_ablation(out / "ablation", maps["all"], ABLATIONS, config.n, config.seed, device)
-    note = (f"{'--quick' if config.quick else 'the full protocol'}: renders {config.width}x{config.height}, GT "
-            f"{config.gt_resolution if isinstance(config.gt_resolution, str) else '%dx%d' % config.gt_resolution}, "
-            f"N = {config.n}, {config.angles} rotations, {config.views} views, N range {config.n_range} "
-            f"({config.runs} runs), sequence {config.sequence}; maps: {', '.join(n for n, _ in maps['all'])}.")
+    note = (
+        f"{'--quick' if config.quick else 'the full protocol'}: renders {config.width}x{config.height}, GT "
+        f"{config.gt_resolution if isinstance(config.gt_resolution, str) else '%dx%d' % config.gt_resolution}, "
+        f"N = {config.n}, {config.angles} rotations, {config.views} views, N range {config.n_range} "
+        f"({config.runs} runs), sequence {config.sequence}; maps: {', '.join(n for n, _ in maps['all'])}."
+    )
     report = build(out, quick=config.quick, machine=machine(), fig8_map=maps["fig8"][0][0], settings_note=note)
     print(f"report: {report}\ntables: {out / 'tables'}\n({time.perf_counter() - started:.0f} s)")
     return 0

@@ -18,8 +18,17 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import read_lights
 from renderers.camera import MAX_ORBIT_VIEW
 
-from .common import (INPUT_HELP, add_cache_dir_argument, add_device_argument, add_gt_resolution_argument,
-                     add_render_size_arguments, check_image_size, load_input, parse_gt_resolution, resolve_device)
+from .common import (
+    INPUT_HELP,
+    add_cache_dir_argument,
+    add_device_argument,
+    add_gt_resolution_argument,
+    add_render_size_arguments,
+    check_image_size,
+    load_input,
+    parse_gt_resolution,
+    resolve_device,
+)
 
 log = logging.getLogger("envstrata")
 
@@ -36,11 +45,14 @@ def add_parser(subparsers) -> None:
     p.add_argument("--material", choices=("diffuse", "phong"), default="diffuse", help="Table 1 material")
     p.add_argument("--ks", type=float, default=None, help="Phong specular coefficient (default 0.6)")
     p.add_argument("--ns", type=float, default=None, help="Phong shininess (default 10)")
-    p.add_argument("--view", type=int, default=0,
-                   help=f"0: the scene's camera; K from 1 to {MAX_ORBIT_VIEW}: the K-th orbit view")
+    p.add_argument(
+        "--view", type=int, default=0, help=f"0: the scene's camera; K from 1 to {MAX_ORBIT_VIEW}: the K-th orbit view"
+    )
     p.add_argument("--envmap", metavar="MAP", help="with --lights: the map for the background and the ambient term")
     add_gt_resolution_argument(p)
-    p.add_argument("--rotation", type=float, default=0.0, help="with --ground-truth: rotate the map by degrees about +Y")
+    p.add_argument(
+        "--rotation", type=float, default=0.0, help="with --ground-truth: rotate the map by degrees about +Y"
+    )
     p.add_argument("--convergence", action="store_true", help="with --ground-truth: print the GT convergence report")
     p.add_argument("--no-cache", action="store_true", help="with --ground-truth: neither read nor write the GT cache")
     add_cache_dir_argument(p, "ground-truth cache folder (default ~/.cache/envstrata/gt)")
@@ -78,32 +90,49 @@ def run(args) -> int:
     if not out.parent.is_dir():
         raise EnvstrataError(f"{out}: output folder {out.parent} does not exist")
     if out.suffix.lower() not in hdr_io.HDR_EXTENSIONS + hdr_io.LDR_EXTENSIONS:
-        raise EnvstrataError(f"{out}: unknown image type {out.suffix.lower() or '(none)'!r} "
-                             f"(use {', '.join(hdr_io.HDR_EXTENSIONS + hdr_io.LDR_EXTENSIONS)})")
+        raise EnvstrataError(
+            f"{out}: unknown image type {out.suffix.lower() or '(none)'!r} "
+            f"(use {', '.join(hdr_io.HDR_EXTENSIONS + hdr_io.LDR_EXTENSIONS)})"
+        )
     check_image_size(args.width, args.height)
     if not math.isfinite(args.rotation):
         raise EnvstrataError(f"--rotation must be a finite number of degrees, got {args.rotation}")
     if not 0 <= args.view <= MAX_ORBIT_VIEW:
-        raise EnvstrataError(f"--view must be 0 (the scene's camera) or an orbit view from 1 to {MAX_ORBIT_VIEW}, "
-                             f"got {args.view}")
+        raise EnvstrataError(
+            f"--view must be 0 (the scene's camera) or an orbit view from 1 to {MAX_ORBIT_VIEW}, got {args.view}"
+        )
     scene = renderers.get_scene(args.scene)
-    common = dict(width=args.width, height=args.height, material=args.material, ks=args.ks, ns=args.ns,
-                  view=args.view, device=device)
+    common = dict(
+        width=args.width,
+        height=args.height,
+        material=args.material,
+        ks=args.ks,
+        ns=args.ns,
+        view=args.view,
+        device=device,
+    )
     if args.lights:
         lights = read_lights(args.lights)
         envmap = _one_map(args.envmap)[1] if args.envmap else None
         image, mask = renderers.render(scene, lights.to(device), envmap=envmap, **common)
-        log.info("%s: %s lit by %d lights from %s, %dx%d", out, scene.name, len(lights), args.lights,
-                 args.width, args.height)
+        log.info(
+            "%s: %s lit by %d lights from %s, %dx%d", out, scene.name, len(lights), args.lights, args.width, args.height
+        )
     else:
         name, radiance = _one_map(args.ground_truth)
-        w = radiance.shape[-1]
         resolution = parse_gt_resolution(args.gt_resolution)
         gt = dict(common, rotation=args.rotation, cache=not args.no_cache, cache_dir=args.cache_dir)
         if args.convergence:
             print(format_convergence(convergence_report(scene, radiance, **gt)))
         image, mask = renderers.ground_truth(scene, radiance, resolution=resolution, **gt)
-        log.info("%s: %s ground truth of %s at %s lights, %dx%d", out, scene.name, name,
-                 resolution_label(resolution, radiance.shape), args.width, args.height)
+        log.info(
+            "%s: %s ground truth of %s at %s lights, %dx%d",
+            out,
+            scene.name,
+            name,
+            resolution_label(resolution, radiance.shape),
+            args.width,
+            args.height,
+        )
     _write(image, out, args.png)
     return 0

@@ -7,9 +7,9 @@ from pathlib import Path
 import torch
 
 from pipeline.core import envmap, hdr_io, tonemap
+from pipeline.core.atomic import write_text_atomic
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, to_mitsuba_xml, to_pbrt, write_npz
-from pipeline.core.atomic import write_text_atomic
 from pipeline.core.memory import check_memory_budget, parse_bytes
 from pipeline.samplers import methods, sample
 
@@ -20,18 +20,27 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("sample", help="turn an environment map into N directional lights")
     add_input_arguments(p)
     p.add_argument("-n", type=int, required=True, help="lights per frame")
-    p.add_argument("--method", default="tmms",
-                   help=f"sampler: {', '.join(methods())} (default tmms, the paper's method; "
-                        "`envstrata methods` says what each is)")
-    p.add_argument("--out", default="lights.json",
-                   help="output: .json, .npz, .xml (Mitsuba 3) or .pbrt; a sequence writes NAME_<frame>.EXT")
+    p.add_argument(
+        "--method",
+        default="tmms",
+        help=f"sampler: {', '.join(methods())} (default tmms, the paper's method; "
+        "`envstrata methods` says what each is)",
+    )
+    p.add_argument(
+        "--out",
+        default="lights.json",
+        help="output: .json, .npz, .xml (Mitsuba 3) or .pbrt; a sequence writes NAME_<frame>.EXT",
+    )
     p.add_argument("--strata", metavar="PNG", help="write the strata over the tone-mapped map (paper Fig. 5)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     p.add_argument("--h-s", type=float, help="tmms spatial bandwidth sigma (pixels)")
     p.add_argument("--h-r", type=float, help="tmms range bandwidth sigma (tone-mapped units)")
     p.add_argument("--seed", type=int, default=0, help="seed of randomised methods")
-    p.add_argument("--max-memory", metavar="SIZE",
-                   help="refuse maps whose estimated peak memory exceeds SIZE (e.g. 2G) instead of risking an OOM kill")
+    p.add_argument(
+        "--max-memory",
+        metavar="SIZE",
+        help="refuse maps whose estimated peak memory exceeds SIZE (e.g. 2G) instead of risking an OOM kill",
+    )
     p.set_defaults(func=run)
 
 
@@ -47,7 +56,8 @@ def strata_image(radiance: torch.Tensor, lights: LightSet, seed: int = 0) -> tor
         palette = torch.rand(int(labels.max()) + 1, 3, generator=g)
         out = 0.5 * tm + 0.5 * palette[labels].permute(2, 0, 1)
         border = (labels != torch.roll(labels, 1, dims=1)) | torch.cat(
-            [torch.zeros(1, labels.shape[1], dtype=torch.bool), labels[1:] != labels[:-1]])
+            [torch.zeros(1, labels.shape[1], dtype=torch.bool), labels[1:] != labels[:-1]]
+        )
         out[:, border] *= 0.3
     h, w = tm.shape[1:]
     row, col = envmap.directions_to_pixels(lights.directions.cpu(), h, w)
@@ -69,8 +79,9 @@ WRITERS = {
 def _check_output(path: Path, what: str, suffixes) -> None:
     """Refuse, before any work, an output whose type is unknown or whose folder is missing."""
     if path.suffix.lower() not in suffixes:
-        raise EnvstrataError(f"{path}: unknown {what} type {path.suffix.lower() or '(none)'!r} "
-                             f"(use {', '.join(suffixes)})")
+        raise EnvstrataError(
+            f"{path}: unknown {what} type {path.suffix.lower() or '(none)'!r} (use {', '.join(suffixes)})"
+        )
     if not path.parent.is_dir():
         raise EnvstrataError(f"{path}: output folder {path.parent} does not exist")
 

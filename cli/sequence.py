@@ -10,9 +10,19 @@ from pipeline.experiments.report import write_report
 from pipeline.experiments.runner import Runner
 from pipeline.experiments.spec import SEQUENCE_METHODS, RunSettings
 
-from .common import (INPUT_HELP, add_gt_resolution_argument, add_material_arguments, add_render_size_arguments,
-                     add_run_arguments, add_sanitize_argument, executor_from_args, frame_sources,
-                     parse_gt_resolution, parse_methods, resolve_device)
+from .common import (
+    INPUT_HELP,
+    add_gt_resolution_argument,
+    add_material_arguments,
+    add_render_size_arguments,
+    add_run_arguments,
+    add_sanitize_argument,
+    executor_from_args,
+    frame_sources,
+    parse_gt_resolution,
+    parse_methods,
+    resolve_device,
+)
 
 log = logging.getLogger("envstrata")
 
@@ -22,8 +32,13 @@ DEFAULT_FRAMES = "synthetic:flame:32"
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("sequence", help="sample, render and score every frame of a sequence with every method")
-    p.add_argument("frames", metavar="FRAMES", nargs="?", default=DEFAULT_FRAMES,
-                   help=f"{INPUT_HELP}; default: the built-in flame sequence ({DEFAULT_FRAMES})")
+    p.add_argument(
+        "frames",
+        metavar="FRAMES",
+        nargs="?",
+        default=DEFAULT_FRAMES,
+        help=f"{INPUT_HELP}; default: the built-in flame sequence ({DEFAULT_FRAMES})",
+    )
     p.add_argument("--scene", default="girl", help="ball, girl, tableset, tree or a mesh file (default girl)")
     p.add_argument("-n", type=int, default=300, help="lights per frame (default 300)")
     p.add_argument("--methods", default=",".join(SEQUENCE_METHODS), help="comma-separated sampler names")
@@ -35,14 +50,21 @@ def add_parser(subparsers) -> None:
     p.add_argument("--view", type=int, default=0, help="0: the scene's camera; k: the k-th orbit view")
     p.add_argument("--batch", type=int, default=4, help="frames sampled together (default 4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the randomised samplers")
-    p.add_argument("--unchanged-tolerance", type=float, default=0.0,
-                   help="a frame within this relative max difference of the previous one reuses its results "
-                        "(default 0: only bit-identical frames)")
+    p.add_argument(
+        "--unchanged-tolerance",
+        type=float,
+        default=0.0,
+        help="a frame within this relative max difference of the previous one reuses its results "
+        "(default 0: only bit-identical frames)",
+    )
     p.add_argument("--save-images", action="store_true", help="write every rendering as EXR and PNG")
     add_sanitize_argument(p)
     p.add_argument("--fail-fast", action="store_true", help="stop at the first bad frame instead of skipping it")
-    add_run_arguments(p, jod_help="skip the ColorVideoVDP metric (the slowest one)",
-                      cache_help="ground-truth cache folder (default ~/.cache/envstrata/gt)")
+    add_run_arguments(
+        p,
+        jod_help="skip the ColorVideoVDP metric (the slowest one)",
+        cache_help="ground-truth cache folder (default ~/.cache/envstrata/gt)",
+    )
     p.set_defaults(func=run)
 
 
@@ -52,9 +74,19 @@ def run(args) -> int:
     executor = executor_from_args(args)
     methods = parse_methods(args.methods)
     settings = RunSettings(
-        scene=args.scene, n=args.n, methods=methods, width=args.width, height=args.height,
-        gt_resolution=parse_gt_resolution(args.gt_resolution), material=args.material, ks=args.ks,
-        ns=args.ns, view=args.view, seed=args.seed, jod=not args.no_jod, save_images=args.save_images,
+        scene=args.scene,
+        n=args.n,
+        methods=methods,
+        width=args.width,
+        height=args.height,
+        gt_resolution=parse_gt_resolution(args.gt_resolution),
+        material=args.material,
+        ks=args.ks,
+        ns=args.ns,
+        view=args.view,
+        seed=args.seed,
+        jod=not args.no_jod,
+        save_images=args.save_images,
         unchanged_tolerance=args.unchanged_tolerance,
     )
     if not args.unchanged_tolerance >= 0:
@@ -64,8 +96,9 @@ def run(args) -> int:
         if args.max_frames < 1:
             raise EnvstrataError(f"--frames must be at least 1, got {args.max_frames}")
         frames = frames[: args.max_frames]
-    job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir,
-                      fail_fast=args.fail_fast)
+    job = Runner(
+        args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir, fail_fast=args.fail_fast
+    )
     with executor:
         csv_path = job.run(frames, batch_size=args.batch, progress=not args.no_progress, executor=executor)
     gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)

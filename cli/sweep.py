@@ -28,9 +28,19 @@ from pipeline.experiments.runner import Runner
 from pipeline.experiments.spec import ALL_METHODS, RunSettings
 from pipeline.experiments.sweeps import SWEEPS, n_values, sweep_frames
 
-from .common import (INPUT_HELP, add_gt_resolution_argument, add_material_arguments, add_render_size_arguments,
-                     add_run_arguments, add_sanitize_argument, executor_from_args, load_maps, parse_gt_resolution,
-                     parse_methods, resolve_device)
+from .common import (
+    INPUT_HELP,
+    add_gt_resolution_argument,
+    add_material_arguments,
+    add_render_size_arguments,
+    add_run_arguments,
+    add_sanitize_argument,
+    executor_from_args,
+    load_maps,
+    parse_gt_resolution,
+    parse_methods,
+    resolve_device,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -48,7 +58,9 @@ def add_parser(subparsers) -> None:
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)
     add_material_arguments(p, "material of the non-material sweeps (default diffuse)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the randomised samplers (views are orbit_views(scene, K, seed=0))")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the randomised samplers (views are orbit_views(scene, K, seed=0))"
+    )
     add_sanitize_argument(p)
     add_run_arguments(p)
     p.set_defaults(func=run)
@@ -64,10 +76,21 @@ def run(args) -> int:
     counts = n_values(args.n_range) if args.kind == "samples" else ()
     frames, x_column = sweep_frames(args.kind, maps, angles=args.angles, views=args.views, counts=counts)
     settings = RunSettings(
-        scene=scene, n=args.n, methods=methods, width=args.width, height=args.height,
-        gt_resolution=parse_gt_resolution(args.gt_resolution), material=args.material, ks=args.ks,
-        ns=args.ns, view=0, seed=args.seed, jod=not args.no_jod,
-        runs=args.runs if args.kind == "samples" else 1, x_column=x_column, temporal=False,
+        scene=scene,
+        n=args.n,
+        methods=methods,
+        width=args.width,
+        height=args.height,
+        gt_resolution=parse_gt_resolution(args.gt_resolution),
+        material=args.material,
+        ks=args.ks,
+        ns=args.ns,
+        view=0,
+        seed=args.seed,
+        jod=not args.no_jod,
+        runs=args.runs if args.kind == "samples" else 1,
+        x_column=x_column,
+        temporal=False,
     )
     job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
     with executor:
@@ -76,8 +99,9 @@ def run(args) -> int:
     report = write_report(args.out, title=f"{args.kind} sweep — {', '.join(n for n, _ in maps)} — {scene}")
     print(f"metrics: {csv_path}\nreport: {report}")
     if job.failed:
-        raise EnvstrataError(f"{len(job.failed)} sweep unit(s) failed (first: {job.failed[0]}); "
-                             f"see {job.folder.errors_log}")
+        raise EnvstrataError(
+            f"{len(job.failed)} sweep unit(s) failed (first: {job.failed[0]}); see {job.folder.errors_log}"
+        )
     return 0
 
 

@@ -17,7 +17,6 @@ import torch
 
 from pipeline.core import data, hdr_io, tonemap
 from pipeline.core.errors import EnvstrataError
-
 from renderers.ground_truth import ground_truth
 from renderers.scenes import SCENES
 

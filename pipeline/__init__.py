@@ -20,7 +20,19 @@ from .core.lights import LightSet
 from .core.tonemap import tone_map
 
 __all__ = [
-    "EnvMapBatch", "EnvstrataError", "LightSet", "directions", "downsample", "load", "load_sequence",
-    "luminance", "probe_to_equirect", "rotate", "rotation_matrix_y", "save", "solid_angles", "tone_map",
+    "EnvMapBatch",
+    "EnvstrataError",
+    "LightSet",
+    "directions",
+    "downsample",
+    "load",
+    "load_sequence",
+    "luminance",
+    "probe_to_equirect",
+    "rotate",
+    "rotation_matrix_y",
+    "save",
+    "solid_angles",
+    "tone_map",
     "total_power",
 ]

@@ -50,7 +50,9 @@ def _prepare(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor |
     if reference.shape[0] == 1 and render.shape[0] > 1:
         reference = reference.expand_as(render)
     if reference.shape != render.shape:
-        raise EnvstrataError(f"rendering {tuple(render.shape)} and ground truth {tuple(reference.shape)} differ in size")
+        raise EnvstrataError(
+            f"rendering {tuple(render.shape)} and ground truth {tuple(reference.shape)} differ in size"
+        )
     b, _, h, w = render.shape
     if mask is None:
         mask = torch.ones(h, w, dtype=torch.bool, device=render.device)
@@ -207,12 +209,15 @@ def _wang_score(ssim_map: torch.Tensor, mask: torch.Tensor, whole_frame: bool) -
 
 def _check_wang_size(render: torch.Tensor) -> None:
     if min(render.shape[-2:]) < SSIM_WINDOW:
-        raise EnvstrataError(f"SSIM needs images of at least {SSIM_WINDOW}x{SSIM_WINDOW} pixels, "
-                             f"got {render.shape[-1]}x{render.shape[-2]}")
+        raise EnvstrataError(
+            f"SSIM needs images of at least {SSIM_WINDOW}x{SSIM_WINDOW} pixels, "
+            f"got {render.shape[-1]}x{render.shape[-2]}"
+        )
 
 
-def ssim_paper(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor | None = None,
-               exposure: float = 1.0) -> SSIMResult:
+def ssim_paper(
+    render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor | None = None, exposure: float = 1.0
+) -> SSIMResult:
     """SSIM as Wang et al. 2004 (the paper's [32]) is applied to saved renderings.
 
     The paper names SSIM [32] but not how it was applied; this is the protocol of the
@@ -244,8 +249,9 @@ def ssim_paper(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor
     return _wang_score(ssim_wang_map(a, b, 255.0)[:, 0], mask_b, mask is None)
 
 
-def ssim_hdr(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor | None = None,
-             data_range: float = 1.0) -> SSIMResult:
+def ssim_hdr(
+    render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor | None = None, data_range: float = 1.0
+) -> SSIMResult:
     """Wang et al.'s SSIM on linear radiance, as MATLAB's ``ssim`` on double images.
 
     The Rec. 709 luminance of the linear images (no exposure, no clamp, no curve), the
@@ -317,8 +323,13 @@ def jod(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor | None
 # --------------------------------------------------------------------------- temporal
 
 
-def flicker(render: torch.Tensor, previous_render: torch.Tensor, reference: torch.Tensor,
-            previous_reference: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+def flicker(
+    render: torch.Tensor,
+    previous_render: torch.Tensor,
+    reference: torch.Tensor,
+    previous_reference: torch.Tensor,
+    mask: torch.Tensor,
+) -> torch.Tensor:
     """Temporal error: how much more (or less) a rendering changes between frames than its GT.
 
     Per pixel the frame-to-frame change of the rendering minus that of the ground truth,
@@ -360,7 +371,7 @@ def fibonacci_sphere(count: int, device=None) -> torch.Tensor:
     k = torch.arange(count, dtype=torch.float64, device=device)
     y = 1.0 - 2.0 * (k + 0.5) / count
     r = torch.sqrt((1.0 - y * y).clamp_min(0.0))
-    phi = k * (torch.pi * (3.0 - 5.0 ** 0.5))
+    phi = k * (torch.pi * (3.0 - 5.0**0.5))
     return torch.stack([r * torch.sin(phi), y, -r * torch.cos(phi)], dim=1)
 
 
@@ -378,8 +389,9 @@ class CapOccluder:
         return (directions.double() @ axis) < torch.cos(torch.deg2rad(torch.tensor(float(self.half_angle))))
 
 
-def lobe_integrals(directions: torch.Tensor, power: torch.Tensor, normals: torch.Tensor,
-                   lobes=DEFAULT_LOBES) -> torch.Tensor:
+def lobe_integrals(
+    directions: torch.Tensor, power: torch.Tensor, normals: torch.Tensor, lobes=DEFAULT_LOBES
+) -> torch.Tensor:
     """Σ_k power_k · max(0, n · d_k)^e for every normal n and lobe exponent e.
 
     Args:
@@ -395,15 +407,21 @@ def lobe_integrals(directions: torch.Tensor, power: torch.Tensor, normals: torch
     directions = directions.to(device=normals.device, dtype=torch.float64)
     power = power.to(device=normals.device, dtype=torch.float64)
     for start in range(0, directions.shape[0], _PIXEL_CHUNK):
-        cos = (normals @ directions[start:start + _PIXEL_CHUNK].T).clamp_min(0.0)
-        chunk_power = power[start:start + _PIXEL_CHUNK]
+        cos = (normals @ directions[start : start + _PIXEL_CHUNK].T).clamp_min(0.0)
+        chunk_power = power[start : start + _PIXEL_CHUNK]
         for slot, e in enumerate(lobes):
             out[slot] += (cos if e == 1 else cos.pow(e)) @ chunk_power
     return out
 
 
-def lighting_error(lights, envmap: torch.Tensor, normals: int = 256, lobes=DEFAULT_LOBES,
-                   occluder: CapOccluder | None = None, reference: torch.Tensor | None = None) -> dict[int, float]:
+def lighting_error(
+    lights,
+    envmap: torch.Tensor,
+    normals: int = 256,
+    lobes=DEFAULT_LOBES,
+    occluder: CapOccluder | None = None,
+    reference: torch.Tensor | None = None,
+) -> dict[int, float]:
     """How well N lights reproduce a map's lighting, without a renderer: relative RMSE per lobe.
 
     For ``normals`` normals n on a Fibonacci sphere and each lobe exponent e, the integral
@@ -431,8 +449,10 @@ def lighting_error(lights, envmap: torch.Tensor, normals: int = 256, lobes=DEFAU
     if reference is None:
         reference = lighting_reference(envmap, normals, lobes, occluder)
     elif tuple(reference.shape) != (len(lobes), normals, 3):
-        raise EnvstrataError(f"lighting_error: the reference is {tuple(reference.shape)}, these queries need "
-                             f"({len(lobes)}, {normals}, 3)")
+        raise EnvstrataError(
+            f"lighting_error: the reference is {tuple(reference.shape)}, these queries need "
+            f"({len(lobes)}, {normals}, 3)"
+        )
     directions = lights.directions.to(device=device, dtype=torch.float64)
     power = lights.power.to(device=device, dtype=torch.float64)
     if occluder is not None:
@@ -446,8 +466,9 @@ def lighting_error(lights, envmap: torch.Tensor, normals: int = 256, lobes=DEFAU
     return result
 
 
-def lighting_reference(envmap: torch.Tensor, normals: int = 256, lobes=DEFAULT_LOBES,
-                       occluder: CapOccluder | None = None) -> torch.Tensor:
+def lighting_reference(
+    envmap: torch.Tensor, normals: int = 256, lobes=DEFAULT_LOBES, occluder: CapOccluder | None = None
+) -> torch.Tensor:
     """The map's own lobe integrals, every pixel a light: (len(lobes), normals, 3) float64."""
     from .core.lights import pixel_lights
 

@@ -15,6 +15,20 @@ from .raycaster import Skips
 from .scenes import SCENES, Scene, get_scene, load_mesh
 
 __all__ = [
-    "render", "ground_truth", "ground_truth_lights", "convergence_report", "orbit_views", "get_scene", "load_mesh",
-    "Scene", "SCENES", "Camera", "Material", "material", "table1", "ambient_of_map", "resolve_ambient", "Skips",
+    "render",
+    "ground_truth",
+    "ground_truth_lights",
+    "convergence_report",
+    "orbit_views",
+    "get_scene",
+    "load_mesh",
+    "Scene",
+    "SCENES",
+    "Camera",
+    "Material",
+    "material",
+    "table1",
+    "ambient_of_map",
+    "resolve_ambient",
+    "Skips",
 ]

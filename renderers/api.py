@@ -12,10 +12,10 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
 
 from .camera import Camera, view_camera
-from .materials import Material, ambient_of_map, material as make_material
+from .materials import Material, ambient_of_map
+from .materials import material as make_material
 from .raycaster import Skips, render_view, upload_lights
 from .scenes import Scene, get_scene
-
 
 #: Largest light power the float32 kernels can shade without overflowing.
 FLOAT32_MAX = float(torch.finfo(torch.float32).max)
@@ -54,15 +54,27 @@ def _check_lights(lights) -> tuple[list[LightSet], bool]:
             raise EnvstrataError(f"light set {ls.method or k!r} holds negative power")
         if (ls.power > FLOAT32_MAX).any():
             # The kernels shade in float32: such a light would turn pixels into Inf.
-            raise EnvstrataError(f"light set {ls.method or k!r} holds power above {FLOAT32_MAX:.3g}, "
-                                 "beyond the renderer's float32 range")
+            raise EnvstrataError(
+                f"light set {ls.method or k!r} holds power above {FLOAT32_MAX:.3g}, beyond the renderer's float32 range"
+            )
     return sets, batched
 
 
-def render(scene: "str | Scene", lights: "LightSet | Sequence[LightSet]", width: int = 256, height: int = 256,
-           material: "str | Material" = "diffuse", ks: float | None = None, ns: float | None = None,
-           view: "int | Camera" = 0, device=None, envmap: torch.Tensor | None = None, ambient=None,
-           skips: Skips = Skips(), reuse_visibility: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+def render(
+    scene: "str | Scene",
+    lights: "LightSet | Sequence[LightSet]",
+    width: int = 256,
+    height: int = 256,
+    material: "str | Material" = "diffuse",
+    ks: float | None = None,
+    ns: float | None = None,
+    view: "int | Camera" = 0,
+    device=None,
+    envmap: torch.Tensor | None = None,
+    ambient=None,
+    skips: Skips = Skips(),
+    reuse_visibility: bool = False,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Ray-cast ``scene`` lit by ``lights``.
 
     Args:
@@ -86,8 +98,14 @@ def render(scene: "str | Scene", lights: "LightSet | Sequence[LightSet]", width:
     scene = get_scene(scene)
     sets, batched = _check_lights(lights)
     mat = make_material(material, ks, ns)
-    if isinstance(width, bool) or isinstance(height, bool) or int(width) != width or int(height) != height \
-            or width < 1 or height < 1:
+    if (
+        isinstance(width, bool)
+        or isinstance(height, bool)
+        or int(width) != width
+        or int(height) != height
+        or width < 1
+        or height < 1
+    ):
         raise EnvstrataError(f"image size must be positive integers, got {width}x{height}")
     device = torch.device(device) if device is not None else sets[0].directions.device
     if envmap is not None:
@@ -98,6 +116,7 @@ def render(scene: "str | Scene", lights: "LightSet | Sequence[LightSet]", width:
     camera = view_camera(scene, view)
     upload = upload_lights(sets, device)
     amb = resolve_ambient(ambient, envmap, upload.total_power)
-    images, mask = render_view(scene, upload, camera, int(width), int(height), mat, amb, envmap, device, skips,
-                               reuse_visibility)
+    images, mask = render_view(
+        scene, upload, camera, int(width), int(height), mat, amb, envmap, device, skips, reuse_visibility
+    )
     return (images if batched else images[0]), mask

@@ -136,8 +136,15 @@ class _Nodes:
     def append(self, lo, hi, group, left, right, first, count) -> np.ndarray:
         """Add nodes (arrays, one entry each); returns their ids."""
         ids = np.arange(len(self.left), len(self.left) + len(group))
-        for name, value in (("lo", lo), ("hi", hi), ("group", group), ("left", left), ("right", right),
-                            ("first", first), ("count", count)):
+        for name, value in (
+            ("lo", lo),
+            ("hi", hi),
+            ("group", group),
+            ("left", left),
+            ("right", right),
+            ("first", first),
+            ("count", count),
+        ):
             setattr(self, name, np.concatenate([getattr(self, name), np.asarray(value, getattr(self, name).dtype)]))
         return ids
 
@@ -147,8 +154,9 @@ def _empty_nodes() -> _Nodes:
     return _Nodes(np.zeros((0, 3)), np.zeros((0, 3)), i(), i(), i(), i(), i())
 
 
-def _build_levels(nodes: _Nodes, lo, hi, weight, perm, starts, ends, groups, leaf_max: int,
-                  median: bool = False) -> tuple[np.ndarray, int]:
+def _build_levels(
+    nodes: _Nodes, lo, hi, weight, perm, starts, ends, groups, leaf_max: int, median: bool = False
+) -> tuple[np.ndarray, int]:
     """SAH subtrees over each segment perm[starts[k]:ends[k]] of items, level by level.
 
     Items are triangles (weight 1) or, for the top of the tree, whole groups (weight:
@@ -181,8 +189,7 @@ def _build_levels(nodes: _Nodes, lo, hi, weight, perm, starts, ends, groups, lea
         leaf = (lens <= 1) | ((lens <= leaf_max) & (lens <= split_cost))
         if median:
             leaf, pos = lens <= leaf_max, lens // 2
-        ids = nodes.append(box_lo, box_hi, group, np.full(len(a), -1), np.full(len(a), -1), a,
-                           np.where(leaf, lens, 0))
+        ids = nodes.append(box_lo, box_hi, group, np.full(len(a), -1), np.full(len(a), -1), a, np.where(leaf, lens, 0))
         is_root = parent < 0
         roots[side[is_root]] = ids[is_root]
         nodes.left[parent[~is_root & (side == 0)]] = ids[~is_root & (side == 0)]
@@ -222,12 +229,23 @@ def build_bvh(vertices: np.ndarray, faces: np.ndarray, face_group: np.ndarray | 
         perm = np.argsort(face_group, kind="stable")
         starts = np.concatenate([[0], np.cumsum(group_size)[:-1]])
         nodes = _empty_nodes()
-        roots, sub_levels = _build_levels(nodes, lo, hi, np.ones(n_faces), perm, starts, starts + group_size,
-                                          group_ids, LEAF_MAX, median)
+        roots, sub_levels = _build_levels(
+            nodes, lo, hi, np.ones(n_faces), perm, starts, starts + group_size, group_ids, LEAF_MAX, median
+        )
         top_first = len(nodes.left)
         order = np.arange(len(roots))
-        _, top_levels = _build_levels(nodes, nodes.lo[roots], nodes.hi[roots], group_size.astype(np.float64), order,
-                                      [0], [len(roots)], [-1], 1, median)
+        _, top_levels = _build_levels(
+            nodes,
+            nodes.lo[roots],
+            nodes.hi[roots],
+            group_size.astype(np.float64),
+            order,
+            [0],
+            [len(roots)],
+            [-1],
+            1,
+            median,
+        )
         if sub_levels + top_levels <= STACK_SIZE:  # the traversal stack holds one entry per level
             break
     else:
@@ -248,8 +266,15 @@ def build_bvh(vertices: np.ndarray, faces: np.ndarray, face_group: np.ndarray | 
 def _flatten(nodes: _Nodes, root: int, triangles: np.ndarray, face: np.ndarray, pad: float) -> FlatBVH:
     """Lay the inner nodes out, root first, as 64-byte two-child nodes (see :class:`FlatBVH`)."""
     if nodes.left[root] < 0:  # the whole mesh is one leaf: a root holding it and an empty leaf
-        empty, root = nodes.append(np.stack([nodes.lo[root]] * 2), np.stack([nodes.hi[root]] * 2),
-                                   [nodes.group[root], -1], [-1, root], [-1, root], [0, 0], [0, 0])
+        empty, root = nodes.append(
+            np.stack([nodes.lo[root]] * 2),
+            np.stack([nodes.hi[root]] * 2),
+            [nodes.group[root], -1],
+            [-1, root],
+            [-1, root],
+            [0, 0],
+            [0, 0],
+        )
         nodes.right[root] = empty
     inner = np.nonzero(nodes.left >= 0)[0]
     inner = np.concatenate([[root], inner[inner != root]])
@@ -259,8 +284,8 @@ def _flatten(nodes: _Nodes, root: int, triangles: np.ndarray, face: np.ndarray, 
     ints = out.view(np.int32)
     for c, links in enumerate((nodes.left, nodes.right)):
         child = links[inner]
-        out[:, 6 * c:6 * c + 3] = nodes.lo[child] - pad
-        out[:, 6 * c + 3:6 * c + 6] = nodes.hi[child] + pad
+        out[:, 6 * c : 6 * c + 3] = nodes.lo[child] - pad
+        out[:, 6 * c + 3 : 6 * c + 6] = nodes.hi[child] + pad
         is_leaf = nodes.left[child] < 0
         ints[:, 12 + c] = np.where(is_leaf, -1 - (nodes.first[child] * 16 + nodes.count[child]), index[child])
         ints[:, 14 + c] = nodes.group[child]
@@ -284,16 +309,39 @@ PACKET_CPU = 32
 PACKET_GPU = 8
 
 #: The traversal's C++ (``bvh_packet.cpp``) with the packet sizes and the stack depth filled in.
-_PACKET_SNIPPET = (_native_body("bvh_packet.cpp").replace("@PACKET_CPU@", str(PACKET_CPU))
-                   .replace("@PACKET_GPU@", str(PACKET_GPU)).replace("@STACK@", str(STACK_SIZE)))
+_PACKET_SNIPPET = (
+    _native_body("bvh_packet.cpp")
+    .replace("@PACKET_CPU@", str(PACKET_CPU))
+    .replace("@PACKET_GPU@", str(PACKET_GPU))
+    .replace("@STACK@", str(STACK_SIZE))
+)
 
 
 @wp.func_native(_PACKET_SNIPPET)
-def occlusion_bits(nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), light_dir: wp.array(dtype=wp.vec3),
-                   light_pow: wp.array(dtype=wp.vec3), order: wp.array(dtype=wp.int32), j0: int, j1: int, k0: int,
-                   start: wp.vec3, ns: wp.vec3, ng: wp.vec3, own: int, cull: int, box_lo: wp.vec3, box_hi: wp.vec3,
-                   cone: wp.vec4, cone_cos: float, bits: wp.array(dtype=wp.uint32), row_index: int, words: int,
-                   ray_count: wp.array(dtype=wp.int32), count_index: int):
+def occlusion_bits(
+    nodes: wp.array(dtype=float),
+    triangles: wp.array(dtype=float),
+    light_dir: wp.array(dtype=wp.vec3),
+    light_pow: wp.array(dtype=wp.vec3),
+    order: wp.array(dtype=wp.int32),
+    j0: int,
+    j1: int,
+    k0: int,
+    start: wp.vec3,
+    ns: wp.vec3,
+    ng: wp.vec3,
+    own: int,
+    cull: int,
+    box_lo: wp.vec3,
+    box_hi: wp.vec3,
+    cone: wp.vec4,
+    cone_cos: float,
+    bits: wp.array(dtype=wp.uint32),
+    row_index: int,
+    words: int,
+    ray_count: wp.array(dtype=wp.int32),
+    count_index: int,
+):
     """Which shadow rays from ``start`` a triangle blocks, as bits (see :func:`renderers.kernels.visibility`).
 
     The lights are ``order[j0:j1]`` (indices into ``light_dir``, all in k0 .. k0 + 32·words);

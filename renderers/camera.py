@@ -46,7 +46,12 @@ class Camera:
             raise EnvstrataError(f"image size must be positive, got {width}x{height}")
         forward, right, up = (torch.as_tensor(a, dtype=torch.float64, device=device) for a in self.basis())
         tan_half = math.tan(math.radians(self.fov_deg) / 2.0)
-        x = ((torch.arange(width, dtype=torch.float64, device=device) + 0.5) * (2.0 / width) - 1.0) * tan_half * width / height
+        x = (
+            ((torch.arange(width, dtype=torch.float64, device=device) + 0.5) * (2.0 / width) - 1.0)
+            * tan_half
+            * width
+            / height
+        )
         y = (1.0 - (torch.arange(height, dtype=torch.float64, device=device) + 0.5) * (2.0 / height)) * tan_half
         d = forward + x[None, :, None] * right + y[:, None, None] * up
         d = d / d.norm(dim=-1, keepdim=True)
@@ -95,8 +100,9 @@ def view_camera(scene, view) -> Camera:
     if isinstance(view, Camera):
         return view
     if isinstance(view, bool) or not isinstance(view, (int, np.integer)) or not 0 <= view <= MAX_ORBIT_VIEW:
-        raise EnvstrataError(f"view must be 0 (default camera), an orbit index from 1 to {MAX_ORBIT_VIEW} or a "
-                             f"Camera, got {view!r}")
+        raise EnvstrataError(
+            f"view must be 0 (default camera), an orbit index from 1 to {MAX_ORBIT_VIEW} or a Camera, got {view!r}"
+        )
     if view == 0:
         return scene.camera
     return orbit_view(scene, int(view) - 1)

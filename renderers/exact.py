@@ -22,11 +22,12 @@ import numpy as np
 import torch
 import warp as wp
 
+from pipeline.core.warp_runtime import launch_tiled
 from renderers import exact_kernels as ek
 from renderers import visibility_store
+
 from .bvh import build_bvh
 from .camera import Camera
-from .kernels import launch_tiled
 from .map_blocks import BLOCK, GROUP, lobe_coefficients, map_blocks
 from .materials import Material
 from .occluder_spheres import MAX_SPHERES, occluder_spheres
@@ -70,18 +71,36 @@ def scene_spheres(scene: Scene, device: str) -> tuple[wp.array, wp.array, int]:
             centre = 0.5 * (lo + hi)
             radius = float((np.linalg.norm(spheres[:, :3] - centre, axis=1) + spheres[:, 3]).max()) if count else 0.0
             enclosing = np.array([[*centre, radius * (1 + 1e-5)]], np.float32)
-            per_device[device] = (wp.array(np.concatenate([spheres, enclosing]), dtype=wp.vec4, device=device),
-                                  wp.array(np.append(groups, -1).astype(np.int32), dtype=wp.int32, device=device),
-                                  count)
+            per_device[device] = (
+                wp.array(np.concatenate([spheres, enclosing]), dtype=wp.vec4, device=device),
+                wp.array(np.append(groups, -1).astype(np.int32), dtype=wp.int32, device=device),
+                count,
+            )
         return per_device[device]
 
 
-def visibility_key(scene: Scene, camera: Camera, width: int, height: int, grid: tuple[int, int],
-                   device: torch.device, block: int, group: int) -> dict:
+def visibility_key(
+    scene: Scene,
+    camera: Camera,
+    width: int,
+    height: int,
+    grid: tuple[int, int],
+    device: torch.device,
+    block: int,
+    group: int,
+) -> dict:
     """What a view's visibility depends on (see :mod:`renderers.visibility_store`)."""
     cam = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(camera).items()}
-    return {"scene": scene.key, "camera": cam, "image": [int(width), int(height)], "grid": list(grid),
-            "block": block, "group": group, "spheres": MAX_SPHERES, "device": torch.device(device).type}
+    return {
+        "scene": scene.key,
+        "camera": cam,
+        "image": [int(width), int(height)],
+        "grid": list(grid),
+        "block": block,
+        "group": group,
+        "spheres": MAX_SPHERES,
+        "device": torch.device(device).type,
+    }
 
 
 #: Views whose shadow rays were traced (tests check that kept visibility traces none).
@@ -92,10 +111,21 @@ TRACES = 0
 MOMENT_SHININESS = 20
 
 
-def exact_render(scene: Scene, light_map: torch.Tensor, camera: Camera, width: int, height: int,
-                 material: Material, ambient: torch.Tensor, background_map: torch.Tensor | None, device,
-                 cache_dir: str | Path | None = None, block: int = BLOCK, group: int = GROUP,
-                 lit: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, ExactStats]:
+def exact_render(
+    scene: Scene,
+    light_map: torch.Tensor,
+    camera: Camera,
+    width: int,
+    height: int,
+    material: Material,
+    ambient: torch.Tensor,
+    background_map: torch.Tensor | None,
+    device,
+    cache_dir: str | Path | None = None,
+    block: int = BLOCK,
+    group: int = GROUP,
+    lit: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, ExactStats]:
     """``scene`` lit by every pixel of ``light_map`` (3, H, W) as a directional light.
 
     Args:
@@ -122,8 +152,9 @@ def exact_render(scene: Scene, light_map: torch.Tensor, camera: Camera, width: i
     stats = ExactStats(0, 0, "traced")
     if idx.numel():
         pix = [t[idx].contiguous() for t in (pos, ns, ng, own)] + [(-dirs[idx]).contiguous()]
-        radiance, stats = _shade(scene, light_map.to(device), material, device, wdev, key, folder, block, group,
-                                 lit, *pix)
+        radiance, stats = _shade(
+            scene, light_map.to(device), material, device, wdev, key, folder, block, group, lit, *pix
+        )
         ka_ambient = material.ka * ambient.to(device=device, dtype=torch.float64)
         image[idx] = (radiance + ka_ambient).float()
     return image.reshape(height, width, 3), mask.reshape(height, width), stats
@@ -141,8 +172,13 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
     cones = wp.empty(n_pix * (n_spheres + 1), dtype=wp.vec4, device=wdev)
     cones_cos = wp.empty(n_pix * (n_spheres + 1), dtype=float, device=wdev)
     point_args = [_vec3(pos), _vec3(ng), wp.from_torch(own)]
-    launch_tiled(ek.sphere_cones, n_pix, point_args + [spheres, sphere_group, n_spheres, float(geo.offset)],
-                 [cones, cones_cos], wdev)
+    launch_tiled(
+        ek.sphere_cones,
+        n_pix,
+        point_args + [spheres, sphere_group, n_spheres, float(geo.offset)],
+        [cones, cones_cos],
+        wdev,
+    )
     power = blocks.power(light_map)
     sums = blocks.block_sums(power)
     super_sums = blocks.super_sums(sums)
@@ -150,24 +186,52 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
     order = torch.arange(blocks.directions.shape[0], dtype=torch.int32, device=device)
     nodes, triangles = (geo.bvh_nodes, geo.bvh_triangles) if shadows else (dummy, dummy)
     # The walk's arguments before [start, count]: everything but the job, the rows' first row and the outputs.
-    shared = [nodes, triangles, wp.vec3(*geo.box_lo.tolist()), wp.vec3(*geo.box_hi.tolist()), _vec3(pos),
-              _vec3(ns), _vec3(ng), _vec3(view), wp.from_torch(own), cones, cones_cos, n_spheres,
-              _vec3(blocks.directions), _vec3(power.float()), wp.from_torch(order), wp.from_torch(blocks.block_first),
-              wp.from_torch(blocks.super_first), wp.from_torch(blocks.block_cone, dtype=wp.vec4),
-              wp.from_torch(blocks.block_cos), wp.from_torch(blocks.super_cone, dtype=wp.vec4),
-              wp.from_torch(blocks.super_cos), wp.from_torch(sums, dtype=wp.mat33d),
-              wp.from_torch(super_sums, dtype=wp.mat33d), 1 if scene.ground else 0,
-              float(scene.ground_extent), 1 if shadows else 0, float(material.kd), float(material.ks),
-              float(material.ns), _whole(material.ns), float(geo.offset)] + _lobe_moments(material, blocks, power, ns, view)
+    shared = [
+        nodes,
+        triangles,
+        wp.vec3(*geo.box_lo.tolist()),
+        wp.vec3(*geo.box_hi.tolist()),
+        _vec3(pos),
+        _vec3(ns),
+        _vec3(ng),
+        _vec3(view),
+        wp.from_torch(own),
+        cones,
+        cones_cos,
+        n_spheres,
+        _vec3(blocks.directions),
+        _vec3(power.float()),
+        wp.from_torch(order),
+        wp.from_torch(blocks.block_first),
+        wp.from_torch(blocks.super_first),
+        wp.from_torch(blocks.block_cone, dtype=wp.vec4),
+        wp.from_torch(blocks.block_cos),
+        wp.from_torch(blocks.super_cone, dtype=wp.vec4),
+        wp.from_torch(blocks.super_cos),
+        wp.from_torch(sums, dtype=wp.mat33d),
+        wp.from_torch(super_sums, dtype=wp.mat33d),
+        1 if scene.ground else 0,
+        float(scene.ground_extent),
+        1 if shadows else 0,
+        float(material.kd),
+        float(material.ks),
+        float(material.ns),
+        _whole(material.ns),
+        float(geo.offset),
+    ] + _lobe_moments(material, blocks, power, ns, view)
     counts = [torch.zeros(n_pix, dtype=torch.int32, device=device) for _ in range(3)]
     out = torch.zeros(n_pix, 3, dtype=torch.float64, device=device)
     stored_lit = torch.zeros(max(1, lit.numel() if lit is not None else 1), dtype=torch.uint8, device=device)
-    outputs = lambda bits: ([bits] + [wp.from_torch(c) for c in counts]  # noqa: E731
-                            + [wp.from_torch(out, dtype=wp.vec3d), wp.from_torch(stored_lit)])
+
+    def outputs(bits):
+        return (
+            [bits]
+            + [wp.from_torch(c) for c in counts]
+            + [wp.from_torch(out, dtype=wp.vec3d), wp.from_torch(stored_lit)]
+        )
 
     def launch(job, row_first, bits):
-        launch_tiled(ek.walk, n_pix, [job] + shared + [wp.from_torch(row_first, dtype=wp.int64)], outputs(bits),
-                     wdev)
+        launch_tiled(ek.walk, n_pix, [job] + shared + [wp.from_torch(row_first, dtype=wp.int64)], outputs(bits), wdev)
 
     vis, source = visibility_store.recall(key, folder, device, wdev)
     stats = ExactStats(0, 0, source)
@@ -203,8 +267,12 @@ def _lobe_moments(material: Material, blocks, power: torch.Tensor, normal: torch
     coeffs = lobe_coefficients(mirror, n, shininess)
     moments = blocks.lobe_moments(power, shininess + 1)
     as_vec = lambda m: wp.from_torch(m.reshape(-1, 3).contiguous(), dtype=wp.vec3d)  # noqa: E731
-    return [coeffs.shape[1], wp.from_torch(coeffs.reshape(-1).contiguous()), as_vec(moments),
-            as_vec(blocks.super_sums(moments))]
+    return [
+        coeffs.shape[1],
+        wp.from_torch(coeffs.reshape(-1).contiguous()),
+        as_vec(moments),
+        as_vec(blocks.super_sums(moments)),
+    ]
 
 
 def _whole(shininess: float) -> int:
@@ -216,4 +284,3 @@ def _row_first(rows: torch.Tensor) -> torch.Tensor:
     """(P,) int64 first row of each pixel's occluded blocks."""
     first = torch.cumsum(rows.long(), 0) - rows.long()
     return first.contiguous()
-

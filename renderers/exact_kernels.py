@@ -28,6 +28,7 @@ from __future__ import annotations
 import warp as wp
 
 from renderers import bvh
+
 from .kernels import blocked, ground_hit
 
 COUNT = 0
@@ -38,10 +39,19 @@ EXPAND = 3
 
 
 @wp.kernel
-def sphere_cones(pos: wp.array(dtype=wp.vec3), ng: wp.array(dtype=wp.vec3), own_group: wp.array(dtype=wp.int32),
-                 spheres: wp.array(dtype=wp.vec4), sphere_group: wp.array(dtype=wp.int32), n_spheres: int,
-                 offset: float, start: int, count: int, cones: wp.array(dtype=wp.vec4),
-                 cones_cos: wp.array(dtype=float)):
+def sphere_cones(
+    pos: wp.array(dtype=wp.vec3),
+    ng: wp.array(dtype=wp.vec3),
+    own_group: wp.array(dtype=wp.int32),
+    spheres: wp.array(dtype=wp.vec4),
+    sphere_group: wp.array(dtype=wp.int32),
+    n_spheres: int,
+    offset: float,
+    start: int,
+    count: int,
+    cones: wp.array(dtype=wp.vec4),
+    cones_cos: wp.array(dtype=float),
+):
     """Cone of every occluder sphere seen from pixel p's shadow-ray origin — axis xyz and sin β
     in ``cones``, cos β in ``cones_cos`` — with sin β = −1 for a sphere of the pixel's own
     convex group (never met) and 2 when the origin is inside the sphere (always met).
@@ -128,8 +138,7 @@ def power(x: wp.float64, shininess: float, whole: int):
 
 
 @wp.func
-def lobe_negligible(cone: wp.vec4, cos_a: float, mirror: wp.vec3, diffuse: float, spec_norm: float,
-                    shininess: float):
+def lobe_negligible(cone: wp.vec4, cos_a: float, mirror: wp.vec3, diffuse: float, spec_norm: float, shininess: float):
     """Whether the Phong term of every light in the cone is below 2e-8 of the diffuse term
     (under half a float32 ulp: the ray caster's float32 sum diffuse + Phong would drop it)."""
     result = bool(False)
@@ -158,23 +167,53 @@ def lobe_sum(coeffs: wp.array(dtype=wp.float64), i: int, moments: wp.array(dtype
 
 
 @wp.kernel
-def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), box_lo: wp.vec3,
-         box_hi: wp.vec3, pos: wp.array(dtype=wp.vec3), ns: wp.array(dtype=wp.vec3), ng: wp.array(dtype=wp.vec3),
-         view: wp.array(dtype=wp.vec3), own_group: wp.array(dtype=wp.int32), cones: wp.array(dtype=wp.vec4),
-         cones_cos: wp.array(dtype=float), n_spheres: int, light_dir: wp.array(dtype=wp.vec3),
-         light_pow: wp.array(dtype=wp.vec3),
-         order: wp.array(dtype=wp.int32), block_first: wp.array(dtype=wp.int32),
-         super_first: wp.array(dtype=wp.int32), block_cone: wp.array(dtype=wp.vec4),
-         block_cos: wp.array(dtype=float), super_cone: wp.array(dtype=wp.vec4), super_cos: wp.array(dtype=float),
-         block_sums: wp.array(dtype=wp.mat33d), super_sums: wp.array(dtype=wp.mat33d), has_ground: int,
-         ground_extent: float, shadows: int,
-         kd: float, ks: float, shininess: float, whole_shininess: int, offset: float,
-         n_mono: int, coeffs: wp.array(dtype=wp.float64), block_moments: wp.array(dtype=wp.vec3d),
-         super_moments: wp.array(dtype=wp.vec3d),
-         row_first: wp.array(dtype=wp.int64),
-         start: int, count: int, bits: wp.array(dtype=wp.uint32), rows: wp.array(dtype=wp.int32),
-         rays: wp.array(dtype=wp.int32), brute: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.vec3d),
-         lit: wp.array(dtype=wp.uint8)):
+def walk(
+    job: int,
+    nodes: wp.array(dtype=float),
+    triangles: wp.array(dtype=float),
+    box_lo: wp.vec3,
+    box_hi: wp.vec3,
+    pos: wp.array(dtype=wp.vec3),
+    ns: wp.array(dtype=wp.vec3),
+    ng: wp.array(dtype=wp.vec3),
+    view: wp.array(dtype=wp.vec3),
+    own_group: wp.array(dtype=wp.int32),
+    cones: wp.array(dtype=wp.vec4),
+    cones_cos: wp.array(dtype=float),
+    n_spheres: int,
+    light_dir: wp.array(dtype=wp.vec3),
+    light_pow: wp.array(dtype=wp.vec3),
+    order: wp.array(dtype=wp.int32),
+    block_first: wp.array(dtype=wp.int32),
+    super_first: wp.array(dtype=wp.int32),
+    block_cone: wp.array(dtype=wp.vec4),
+    block_cos: wp.array(dtype=float),
+    super_cone: wp.array(dtype=wp.vec4),
+    super_cos: wp.array(dtype=float),
+    block_sums: wp.array(dtype=wp.mat33d),
+    super_sums: wp.array(dtype=wp.mat33d),
+    has_ground: int,
+    ground_extent: float,
+    shadows: int,
+    kd: float,
+    ks: float,
+    shininess: float,
+    whole_shininess: int,
+    offset: float,
+    n_mono: int,
+    coeffs: wp.array(dtype=wp.float64),
+    block_moments: wp.array(dtype=wp.vec3d),
+    super_moments: wp.array(dtype=wp.vec3d),
+    row_first: wp.array(dtype=wp.int64),
+    start: int,
+    count: int,
+    bits: wp.array(dtype=wp.uint32),
+    rows: wp.array(dtype=wp.int32),
+    rays: wp.array(dtype=wp.int32),
+    brute: wp.array(dtype=wp.int32),
+    out: wp.array(dtype=wp.vec3d),
+    lit: wp.array(dtype=wp.uint8),
+):
     """One job (COUNT, TRACE, SHADE or EXPAND) for pixel i; see the module docstring.
 
     COUNT writes rows[i] (occluded blocks) and brute[i] (the rays a ray per light above
@@ -271,8 +310,30 @@ def walk(job: int, nodes: wp.array(dtype=float), triangles: wp.array(dtype=float
                 continue
             if job == TRACE:
                 if occluded:
-                    bvh.occlusion_bits(nodes, triangles, light_dir, light_pow, order, k0, k1, k0, o, n, g, own, 1,
-                                       box_lo, box_hi, bc, block_cos[b], bits, row, 2, rays, i)
+                    bvh.occlusion_bits(
+                        nodes,
+                        triangles,
+                        light_dir,
+                        light_pow,
+                        order,
+                        k0,
+                        k1,
+                        k0,
+                        o,
+                        n,
+                        g,
+                        own,
+                        1,
+                        box_lo,
+                        box_hi,
+                        bc,
+                        block_cos[b],
+                        bits,
+                        row,
+                        2,
+                        rays,
+                        i,
+                    )
                     row += 1
                 continue
             # SHADE

@@ -35,7 +35,8 @@ from pipeline.core.lights import LightSet, pixel_lights
 from .api import render
 from .camera import Camera, view_camera
 from .exact import exact_render
-from .materials import ambient_of_map, material as make_material
+from .materials import ambient_of_map
+from .materials import material as make_material
 from .scenes import Scene, get_scene
 
 #: Bump when a change to the renderer changes pixels, so stale cache entries are ignored.
@@ -68,8 +69,9 @@ def _camera_key(camera: Camera) -> dict:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(camera).items()}
 
 
-def ground_truth(scene: "str | Scene", envmap: torch.Tensor, resolution: "str | tuple[int, int]" = (256, 128),
-                 **kwargs) -> tuple[torch.Tensor, torch.Tensor]:
+def ground_truth(
+    scene: "str | Scene", envmap: torch.Tensor, resolution: "str | tuple[int, int]" = (256, 128), **kwargs
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Render ``scene`` lit by every pixel of ``envmap`` at the GT ``resolution``.
 
     Args:
@@ -88,10 +90,21 @@ def ground_truth(scene: "str | Scene", envmap: torch.Tensor, resolution: "str | 
     return image, mask
 
 
-def ground_truth_entry(scene: "str | Scene", envmap: torch.Tensor, resolution: "str | tuple[int, int]" = (256, 128),
-                       width: int = 256, height: int = 256, material="diffuse", ks: float | None = None,
-                       ns: float | None = None, view=0, rotation: float = 0.0, device=None, cache: bool = True,
-                       cache_dir: str | os.PathLike | None = None) -> tuple[torch.Tensor, torch.Tensor, bool]:
+def ground_truth_entry(
+    scene: "str | Scene",
+    envmap: torch.Tensor,
+    resolution: "str | tuple[int, int]" = (256, 128),
+    width: int = 256,
+    height: int = 256,
+    material="diffuse",
+    ks: float | None = None,
+    ns: float | None = None,
+    view=0,
+    rotation: float = 0.0,
+    device=None,
+    cache: bool = True,
+    cache_dir: str | os.PathLike | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, bool]:
     """:func:`ground_truth` plus whether the result came from the disk cache."""
     if not isinstance(envmap, torch.Tensor) or envmap.dim() != 3:
         raise EnvstrataError("ground truth needs one (3, H, W) environment map tensor")
@@ -102,8 +115,13 @@ def ground_truth_entry(scene: "str | Scene", envmap: torch.Tensor, resolution: "
     camera = view_camera(scene, view)
     full = is_full(resolution)
     key = {
-        "version": RENDERER_VERSION, "scene": scene.key, "camera": _camera_key(camera), "material": mat.key(),
-        "image": [int(width), int(height)], "map": content_hash(envmap), "rotation": float(rotation),
+        "version": RENDERER_VERSION,
+        "scene": scene.key,
+        "camera": _camera_key(camera),
+        "material": mat.key(),
+        "image": [int(width), int(height)],
+        "map": content_hash(envmap),
+        "rotation": float(rotation),
         "resolution": "full" if full else [int(resolution[0]), int(resolution[1])],
     }
     if full:
@@ -120,18 +138,40 @@ def ground_truth_entry(scene: "str | Scene", envmap: torch.Tensor, resolution: "
     if rotation:
         radiance = rotate(radiance, float(rotation))
     if full:  # shadow rays kept in memory and, with the cache, on disk
-        image, mask, _ = exact_render(scene, radiance, camera, int(width), int(height), mat,
-                                      ambient_of_map(radiance), radiance, device, folder if cache else None)
+        image, mask, _ = exact_render(
+            scene,
+            radiance,
+            camera,
+            int(width),
+            int(height),
+            mat,
+            ambient_of_map(radiance),
+            radiance,
+            device,
+            folder if cache else None,
+        )
     else:
         lights = ground_truth_lights(radiance, resolution)
         # The GT light directions depend only on the resolution: later ground truths of this
         # view (other maps, rotations, materials) reuse these shadow rays' answers.
-        image, mask = render(scene, lights, width, height, mat, view=camera, device=device, envmap=radiance,
-                             ambient=ambient_of_map(radiance), reuse_visibility=True)
+        image, mask = render(
+            scene,
+            lights,
+            width,
+            height,
+            mat,
+            view=camera,
+            device=device,
+            envmap=radiance,
+            ambient=ambient_of_map(radiance),
+            reuse_visibility=True,
+        )
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         buffer = io.BytesIO()
-        np.savez_compressed(buffer, image=image.cpu().numpy(), mask=mask.cpu().numpy(), key=json.dumps(key, sort_keys=True))
+        np.savez_compressed(
+            buffer, image=image.cpu().numpy(), mask=mask.cpu().numpy(), key=json.dumps(key, sort_keys=True)
+        )
         write_bytes_atomic(path, buffer.getvalue())
     return image, mask, False
 
@@ -175,8 +215,9 @@ class ConvergenceLevel:
     relative_to_previous: float | None  # that RMSE / RMS of this level's scene pixels
 
 
-def convergence_report(scene: "str | Scene", envmap: torch.Tensor, levels=CONVERGENCE_LEVELS,
-                       **kwargs) -> list[ConvergenceLevel]:
+def convergence_report(
+    scene: "str | Scene", envmap: torch.Tensor, levels=CONVERGENCE_LEVELS, **kwargs
+) -> list[ConvergenceLevel]:
     """Ground truth at increasing resolutions and the RMSE between successive ones.
 
     Levels the map cannot be downsampled to (larger than it, or not a divisor) are left

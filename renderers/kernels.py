@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import warp as wp
 
-from pipeline.core.warp_runtime import launch_tiled  # noqa: F401  (renderers.exact imports it from here)
 from renderers import bvh
 
 wp.set_module_options({"enable_backward": False})  # never differentiated: compile the forward code only
@@ -38,11 +37,23 @@ def ground_hit(o: wp.vec3, d: wp.vec3, extent: float, max_t: float):
 
 
 @wp.kernel
-def intersect(mesh: wp.uint64, corner_normals: wp.array(dtype=wp.vec3), origin: wp.vec3,
-              dirs: wp.array(dtype=wp.vec3), has_ground: int, ground_extent: float,
-              face_group: wp.array(dtype=wp.int32), group_convex: wp.array(dtype=wp.int32), start: int, count: int,
-              out_hit: wp.array(dtype=wp.int32), out_pos: wp.array(dtype=wp.vec3),
-              out_ns: wp.array(dtype=wp.vec3), out_ng: wp.array(dtype=wp.vec3), out_group: wp.array(dtype=wp.int32)):
+def intersect(
+    mesh: wp.uint64,
+    corner_normals: wp.array(dtype=wp.vec3),
+    origin: wp.vec3,
+    dirs: wp.array(dtype=wp.vec3),
+    has_ground: int,
+    ground_extent: float,
+    face_group: wp.array(dtype=wp.int32),
+    group_convex: wp.array(dtype=wp.int32),
+    start: int,
+    count: int,
+    out_hit: wp.array(dtype=wp.int32),
+    out_pos: wp.array(dtype=wp.vec3),
+    out_ns: wp.array(dtype=wp.vec3),
+    out_ng: wp.array(dtype=wp.vec3),
+    out_group: wp.array(dtype=wp.int32),
+):
     """Closest hit of each primary ray; normals are turned to face the camera.
 
     ``out_group`` is the hit face's occluder group when that group is convex and the
@@ -75,8 +86,9 @@ def intersect(mesh: wp.uint64, corner_normals: wp.array(dtype=wp.vec3), origin: 
         ng = wp.normalize(q.normal)
         f = q.face * 3
         # Barycentrics as warp defines them: p = u·p0 + v·p1 + (1 − u − v)·p2.
-        ns = wp.normalize(q.u * corner_normals[f] + q.v * corner_normals[f + 1]
-                          + (1.0 - q.u - q.v) * corner_normals[f + 2])
+        ns = wp.normalize(
+            q.u * corner_normals[f] + q.v * corner_normals[f + 1] + (1.0 - q.u - q.v) * corner_normals[f + 2]
+        )
         g = face_group[q.face]
         if group_convex[g] != 0 and wp.dot(ng, d) <= 0.0:
             group = g
@@ -92,12 +104,29 @@ def intersect(mesh: wp.uint64, corner_normals: wp.array(dtype=wp.vec3), origin: 
 
 
 @wp.kernel
-def visibility(nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), box_lo: wp.vec3, box_hi: wp.vec3,
-               pos: wp.array(dtype=wp.vec3), ns: wp.array(dtype=wp.vec3), ng: wp.array(dtype=wp.vec3),
-               own_group: wp.array(dtype=wp.int32), light_dir: wp.array(dtype=wp.vec3),
-               light_pow: wp.array(dtype=wp.vec3), order: wp.array(dtype=wp.int32),
-               set_start: wp.array(dtype=wp.int32), chunk_first: int, chunk_len: int, words: int, offset: float,
-               cull: int, start: int, count: int, n_pix: int, bits: wp.array(dtype=wp.uint32)):
+def visibility(
+    nodes: wp.array(dtype=float),
+    triangles: wp.array(dtype=float),
+    box_lo: wp.vec3,
+    box_hi: wp.vec3,
+    pos: wp.array(dtype=wp.vec3),
+    ns: wp.array(dtype=wp.vec3),
+    ng: wp.array(dtype=wp.vec3),
+    own_group: wp.array(dtype=wp.int32),
+    light_dir: wp.array(dtype=wp.vec3),
+    light_pow: wp.array(dtype=wp.vec3),
+    order: wp.array(dtype=wp.int32),
+    set_start: wp.array(dtype=wp.int32),
+    chunk_first: int,
+    chunk_len: int,
+    words: int,
+    offset: float,
+    cull: int,
+    start: int,
+    count: int,
+    n_pix: int,
+    bits: wp.array(dtype=wp.uint32),
+):
     """Shadow rays of pixel p under the lights of set s in one chunk: thread (s·n_pix + p).
 
     The chunk is the set's lights chunk_first .. chunk_first + chunk_len − 1, traced in
@@ -112,9 +141,30 @@ def visibility(nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), b
     k0 = set_start[s] + chunk_first
     k1 = wp.min(set_start[s + 1], k0 + chunk_len)
     g = ng[p]
-    bvh.occlusion_bits(nodes, triangles, light_dir, light_pow, order, k0, k1, k0, pos[p] + offset * g, ns[p], g,
-                       own_group[p], cull, box_lo, box_hi, wp.vec4(0.0, 0.0, 0.0, 0.0), -2.0, bits, i, words,
-                       set_start, -1)
+    bvh.occlusion_bits(
+        nodes,
+        triangles,
+        light_dir,
+        light_pow,
+        order,
+        k0,
+        k1,
+        k0,
+        pos[p] + offset * g,
+        ns[p],
+        g,
+        own_group[p],
+        cull,
+        box_lo,
+        box_hi,
+        wp.vec4(0.0, 0.0, 0.0, 0.0),
+        -2.0,
+        bits,
+        i,
+        words,
+        set_start,
+        -1,
+    )
 
 
 @wp.func
@@ -125,12 +175,34 @@ def blocked(bits: wp.array(dtype=wp.uint32), row: int, words: int, b: int):
 
 
 @wp.kernel
-def shade(has_ground: int, ground_extent: float, pos: wp.array(dtype=wp.vec3), ns: wp.array(dtype=wp.vec3),
-          ng: wp.array(dtype=wp.vec3), view: wp.array(dtype=wp.vec3), light_dir: wp.array(dtype=wp.vec3),
-          light_pow: wp.array(dtype=wp.vec3), set_start: wp.array(dtype=wp.int32), ambient: wp.array(dtype=wp.vec3),
-          kd: float, ks: float, shininess: float, offset: float, shadows: int, cull: int, specular: int,
-          chunk_first: int, chunk_len: int, words: int, bits: wp.array(dtype=wp.uint32), last: int,
-          start: int, count: int, n_pix: int, out: wp.array(dtype=wp.vec3)):
+def shade(
+    has_ground: int,
+    ground_extent: float,
+    pos: wp.array(dtype=wp.vec3),
+    ns: wp.array(dtype=wp.vec3),
+    ng: wp.array(dtype=wp.vec3),
+    view: wp.array(dtype=wp.vec3),
+    light_dir: wp.array(dtype=wp.vec3),
+    light_pow: wp.array(dtype=wp.vec3),
+    set_start: wp.array(dtype=wp.int32),
+    ambient: wp.array(dtype=wp.vec3),
+    kd: float,
+    ks: float,
+    shininess: float,
+    offset: float,
+    shadows: int,
+    cull: int,
+    specular: int,
+    chunk_first: int,
+    chunk_len: int,
+    words: int,
+    bits: wp.array(dtype=wp.uint32),
+    last: int,
+    start: int,
+    count: int,
+    n_pix: int,
+    out: wp.array(dtype=wp.vec3),
+):
     """Radiance of pixel p under light set s: thread (s·n_pix + p) writes out[s·n_pix + p].
 
     One call covers one chunk of each set's lights (see :func:`visibility`, whose bits

@@ -77,7 +77,6 @@ class MapBlocks:
         out = torch.zeros(self.blocks, 3, 3, dtype=torch.float64, device=power.device)
         return out.index_add_(0, self.block_of.to(power.device), terms).contiguous()
 
-
     def super_sums(self, block_sums: torch.Tensor) -> torch.Tensor:
         """(S, ...) float64: per-block sums (:meth:`block_sums`, :meth:`lobe_moments`) added up over each superblock."""
         counts = torch.diff(self.super_first.long()).to(block_sums.device)
@@ -90,8 +89,7 @@ class MapBlocks:
         for the M monomials ω^α = x^a y^b z^c of ``degree`` (:func:`monomial_exponents`' order)."""
         dirs = self.directions.to(power.device)
         sizes = torch.diff(self.block_first.long())
-        out = torch.zeros(self.blocks, (degree + 1) * (degree + 2) // 2, 3, dtype=torch.float64,
-                          device=power.device)
+        out = torch.zeros(self.blocks, (degree + 1) * (degree + 2) // 2, 3, dtype=torch.float64, device=power.device)
         if bool((sizes == sizes[0]).all()):  # equal blocks: one batched product per chunk of blocks
             size = int(sizes[0])
             for first in range(0, self.blocks, max(1, chunk // size)):
@@ -102,15 +100,16 @@ class MapBlocks:
             return out
         block_of = self.block_of.to(power.device)
         for first in range(0, dirs.shape[0], chunk):  # in chunks: (lights, M, 3) would not fit for big maps
-            mono = monomials(dirs[first:first + chunk].double(), degree)
-            out.index_add_(0, block_of[first:first + chunk], mono[:, :, None] * power[first:first + chunk, None, :])
+            mono = monomials(dirs[first : first + chunk].double(), degree)
+            out.index_add_(0, block_of[first : first + chunk], mono[:, :, None] * power[first : first + chunk, None, :])
         return out
 
 
 def monomial_exponents(degree: int) -> torch.Tensor:
     """(M, 3) int64 exponents (a, b, c) with a + b + c = ``degree``: M = (degree + 1)(degree + 2)/2 monomials."""
-    return torch.tensor([(a, b, degree - a - b) for a in range(degree, -1, -1) for b in range(degree - a, -1, -1)],
-                        dtype=torch.int64)
+    return torch.tensor(
+        [(a, b, degree - a - b) for a in range(degree, -1, -1) for b in range(degree - a, -1, -1)], dtype=torch.int64
+    )
 
 
 def monomials(points: torch.Tensor, degree: int) -> torch.Tensor:
@@ -119,7 +118,7 @@ def monomials(points: torch.Tensor, degree: int) -> torch.Tensor:
     powers = torch.cumprod(torch.cat([ones, points[:, :, None].expand(-1, -1, degree)], dim=2), dim=2)
     x, y_down, z = powers[:, 0], powers[:, 1].flip(1), powers[:, 2]  # y_down: y^degree .. y^0
     # For each a (degree down to 0): x^a · y^b z^c with b = degree − a .. 0 and c = 0 .. degree − a.
-    return torch.cat([x[:, a:a + 1] * y_down[:, a:] * z[:, :degree - a + 1] for a in range(degree, -1, -1)], dim=1)
+    return torch.cat([x[:, a : a + 1] * y_down[:, a:] * z[:, : degree - a + 1] for a in range(degree, -1, -1)], dim=1)
 
 
 def lobe_coefficients(mirror: torch.Tensor, normal: torch.Tensor, shininess: int) -> torch.Tensor:
@@ -132,15 +131,18 @@ def lobe_coefficients(mirror: torch.Tensor, normal: torch.Tensor, shininess: int
     lower = monomial_exponents(shininess)
     terms = monomials(mirror, shininess) * torch.tensor(
         [math.factorial(shininess) / math.prod(math.factorial(e) for e in row) for row in lower.tolist()],
-        dtype=torch.float64, device=mirror.device)
+        dtype=torch.float64,
+        device=mirror.device,
+    )
     index = {tuple(row): k for k, row in enumerate(monomial_exponents(shininess + 1).tolist())}
     out = torch.zeros(mirror.shape[0], len(index), dtype=torch.float64, device=mirror.device)
     for j in range(3):
         step = [0, 0, 0]
         step[j] = 1
-        target = torch.tensor([index[tuple(b + s for b, s in zip(row, step))] for row in lower.tolist()],
-                              device=mirror.device)
-        out.index_add_(1, target, terms * normal[:, j:j + 1])
+        target = torch.tensor(
+            [index[tuple(b + s for b, s in zip(row, step))] for row in lower.tolist()], device=mirror.device
+        )
+        out.index_add_(1, target, terms * normal[:, j : j + 1])
     return out
 
 
@@ -151,7 +153,8 @@ def _cones(dirs: torch.Tensor, member: torch.Tensor, count: int) -> tuple[torch.
     axis = axis / axis.norm(dim=1, keepdim=True).clamp_min(1e-300)
     cos = (d * axis[member]).sum(dim=1).clamp(-1.0, 1.0)
     angle = torch.zeros(count, dtype=torch.float64, device=d.device).scatter_reduce_(
-        0, member, torch.acos(cos), reduce="amax", include_self=True)
+        0, member, torch.acos(cos), reduce="amax", include_self=True
+    )
     angle = angle + CONE_MARGIN
     too_wide = angle >= WIDEST
     sin_a = torch.where(too_wide, 2.0, torch.sin(angle))
@@ -170,12 +173,15 @@ def map_blocks(height: int, width: int, device, block: int = BLOCK, group: int =
         raise ValueError(f"block must be 1..8 pixels (64 lights at most) and group >= 1, got {block}, {group}")
     rows, cols = torch.meshgrid(torch.arange(height), torch.arange(width), indexing="ij")
     bi, bj = rows // block, cols // block
-    nbi, nbj = -(-height // block), -(-width // block)
+    nbj = -(-width // block)
     si, sj = bi // group, bj // group
     nsj = -(-nbj // group)
     # Sort pixels by (superblock, block inside it, row, column).
-    sort_key = (((si * nsj + sj) * (group * group) + (bi % group) * group + (bj % group)) * (block * block)
-                + (rows % block) * block + (cols % block))
+    sort_key = (
+        ((si * nsj + sj) * (group * group) + (bi % group) * group + (bj % group)) * (block * block)
+        + (rows % block) * block
+        + (cols % block)
+    )
     order = torch.argsort(sort_key.reshape(-1))
     block_id = (bi * nbj + bj).reshape(-1)[order]
     super_id = (si * nsj + sj).reshape(-1)[order]
@@ -195,9 +201,21 @@ def map_blocks(height: int, width: int, device, block: int = BLOCK, group: int =
     block_cone, block_cos = _cones(dirs, block_of, n_blocks)
     super_cone, super_cos = _cones(dirs, super_index[block_of], int(super_index[-1]) + 1)
     device = torch.device(device)
-    out = MapBlocks(height, width, block, group, order.to(device), dirs.contiguous().to(device),
-                    block_first.to(device), super_first.to(device), block_cone.to(device), block_cos.to(device),
-                    super_cone.to(device), super_cos.to(device), block_of.to(device))
+    out = MapBlocks(
+        height,
+        width,
+        block,
+        group,
+        order.to(device),
+        dirs.contiguous().to(device),
+        block_first.to(device),
+        super_first.to(device),
+        block_cone.to(device),
+        block_cos.to(device),
+        super_cone.to(device),
+        super_cos.to(device),
+        block_of.to(device),
+    )
     with _LOCK:
         _CACHE[key] = out
     return out

@@ -36,8 +36,13 @@ CONVEX_TOL_FRACTION = 0.1
 
 
 @wp.kernel
-def _above_planes(points: wp.array(dtype=wp.vec3), normal: wp.array(dtype=wp.vec3), height: wp.array(dtype=float),
-                  tol: float, out: wp.array(dtype=wp.int32)):
+def _above_planes(
+    points: wp.array(dtype=wp.vec3),
+    normal: wp.array(dtype=wp.vec3),
+    height: wp.array(dtype=float),
+    tol: float,
+    out: wp.array(dtype=wp.int32),
+):
     """out[f] = 1 when some point lies more than ``tol`` above the plane n_f·x = h_f."""
     f = wp.tid()
     n = normal[f]
@@ -94,26 +99,35 @@ def is_convex(vertices: np.ndarray, faces: np.ndarray, tol: float) -> bool:
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     height = np.einsum("fx,fx->f", normal, tri.mean(axis=1))
     out = wp.zeros(len(faces), dtype=wp.int32, device="cpu")
-    wp.launch(_above_planes, dim=len(faces), device="cpu",
-              inputs=[wp.array(pts.astype(np.float32), dtype=wp.vec3, device="cpu"),
-                      wp.array(normal.astype(np.float32), dtype=wp.vec3, device="cpu"),
-                      wp.array(height.astype(np.float32), dtype=float, device="cpu"), float(tol), out])
+    wp.launch(
+        _above_planes,
+        dim=len(faces),
+        device="cpu",
+        inputs=[
+            wp.array(pts.astype(np.float32), dtype=wp.vec3, device="cpu"),
+            wp.array(normal.astype(np.float32), dtype=wp.vec3, device="cpu"),
+            wp.array(height.astype(np.float32), dtype=float, device="cpu"),
+            float(tol),
+            out,
+        ],
+    )
     return not out.numpy().any()
 
 
-def occluder_groups(vertices: np.ndarray, faces: np.ndarray, offset: float,
-                    max_groups: int = MAX_GROUPS) -> OccluderGroups:
+def occluder_groups(
+    vertices: np.ndarray, faces: np.ndarray, offset: float, max_groups: int = MAX_GROUPS
+) -> OccluderGroups:
     """Cut the mesh into at most ``max_groups`` groups; ``offset`` is the shadow-ray offset (m)."""
     label = face_components(faces, len(vertices))
     n_comp = int(label.max()) + 1 if len(label) else 0
     order = np.argsort(label, kind="stable")
     bounds = np.searchsorted(label[order], np.arange(n_comp + 1))
-    comp_faces = [order[bounds[c]:bounds[c + 1]] for c in range(n_comp)]
+    comp_faces = [order[bounds[c] : bounds[c + 1]] for c in range(n_comp)]
     sizes = np.array([len(cf) for cf in comp_faces])
     if n_comp > max_groups:
         # Keep the largest components on their own; pool the rest by position along the
         # scene's longest axis into the remaining groups (neighbours share a box).
-        keep = np.argsort(-sizes, kind="stable")[:max_groups // 2]
+        keep = np.argsort(-sizes, kind="stable")[: max_groups // 2]
         rest = np.setdiff1d(np.arange(n_comp), keep)
         lo, hi = vertices.min(axis=0), vertices.max(axis=0)
         axis = int(np.argmax(hi - lo))

@@ -52,8 +52,11 @@ def rotation_from_y(direction) -> np.ndarray:
     return np.eye(3) + s * kx + (1.0 - c) * (kx @ kx)
 
 
-def lathe(profile: Sequence[Sequence[float]], segments: int = 48,
-          wobble: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> Part:
+def lathe(
+    profile: Sequence[Sequence[float]],
+    segments: int = 48,
+    wobble: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+) -> Part:
     """Surface of revolution about +Y of a (K, 2) profile of (radius, height) points.
 
     The profile runs from bottom to top for an outward-facing surface; points with
@@ -97,8 +100,22 @@ def limb(start, end, r0: float, r1: float, segments: int = 24, rings: int = 6) -
 def box(center, size) -> Part:
     """An axis-aligned box of full extents ``size`` (x, y, z) centred at ``center``."""
     corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
-    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    faces = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
+    )
     return Part(corners, faces).transformed(translation=center, scale=size)
 
 
@@ -120,8 +137,15 @@ def torus_arc(radius: float, tube: float, arc_deg: float = 360.0, segments: int 
     return Part(verts, faces)
 
 
-def displaced_blob(center, radius: float, rng: np.random.Generator, amplitude: float = 0.18,
-                   waves: int = 6, rings: int = 24, segments: int = 48) -> Part:
+def displaced_blob(
+    center,
+    radius: float,
+    rng: np.random.Generator,
+    amplitude: float = 0.18,
+    waves: int = 6,
+    rings: int = 24,
+    segments: int = 48,
+) -> Part:
     """A lumpy sphere: radius × (1 + amplitude·Σ random plane waves of the direction)."""
     unit = ellipsoid((0, 0, 0), (1, 1, 1), rings, segments)
     d = unit.vertices / np.linalg.norm(unit.vertices, axis=1, keepdims=True)
@@ -142,8 +166,9 @@ def merge(parts: Sequence[Part], weld_tol: float = 1e-7) -> tuple[np.ndarray, np
     verts = np.concatenate([p.vertices for p in parts])
     faces = np.concatenate([p.faces + off for p, off in zip(parts, offsets[:-1])])
     # Weld coincident vertices (lathe poles, shared seams) so smooth normals are continuous.
-    _, first, inverse = np.unique(np.round(verts / weld_tol).astype(np.int64), axis=0,
-                                  return_index=True, return_inverse=True)
+    _, first, inverse = np.unique(
+        np.round(verts / weld_tol).astype(np.int64), axis=0, return_index=True, return_inverse=True
+    )
     verts = verts[first]
     faces = inverse.reshape(-1)[faces]
     faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])]

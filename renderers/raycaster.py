@@ -25,8 +25,8 @@ import warp as wp
 from pipeline.core import warp_runtime
 from pipeline.core.envmap import directions_to_pixels
 from pipeline.core.lights import LightSet
-
 from renderers import kernels
+
 from .bvh import build_bvh
 from .camera import Camera
 from .materials import Material
@@ -121,20 +121,27 @@ def scene_mesh(scene: Scene, device: str) -> DeviceScene:
             if scene.occluders:
                 groups = occluder_groups(scene.vertices, scene.faces, offset)
                 face_group = groups.face_group
-                mesh = wp.Mesh(points=points, indices=indices,
-                               groups=wp.array(face_group, dtype=wp.int32, device=device))
+                mesh = wp.Mesh(
+                    points=points, indices=indices, groups=wp.array(face_group, dtype=wp.int32, device=device)
+                )
                 convex = groups.convex.astype(np.int32)
             else:  # no shadow rays unless asked for (Skips.occluder_free off): one group, never convex
                 face_group = np.zeros(n_faces, dtype=np.int32)
                 mesh = wp.Mesh(points=points, indices=indices)
                 convex = np.zeros(1, dtype=np.int32)
             per_device[device] = DeviceScene(
-                mesh=mesh, corner_normals=wp.array(np.asarray(scene.corner_normals, np.float32).reshape(-1, 3),
-                                                   dtype=wp.vec3, device=device),
-                offset=offset, box_lo=lo - pad, box_hi=hi + pad,
+                mesh=mesh,
+                corner_normals=wp.array(
+                    np.asarray(scene.corner_normals, np.float32).reshape(-1, 3), dtype=wp.vec3, device=device
+                ),
+                offset=offset,
+                box_lo=lo - pad,
+                box_hi=hi + pad,
                 face_group=wp.array(face_group, dtype=wp.int32, device=device),
                 group_convex=wp.array(convex, dtype=wp.int32, device=device),
-                no_convex=wp.zeros(len(convex), dtype=wp.int32, device=device), groups=face_group)
+                no_convex=wp.zeros(len(convex), dtype=wp.int32, device=device),
+                groups=face_group,
+            )
         return per_device[device]
 
 
@@ -169,8 +176,10 @@ class LightUpload:
         """(L,) int32 light indices, each set's chunks of ``chunk_len`` lights sorted by
         direction within themselves (see :func:`direction_order`); cached per chunk size."""
         if chunk_len not in self._orders:
-            set_of = torch.repeat_interleave(torch.arange(self.count, device=self.directions.device),
-                                             torch.as_tensor(self.sizes, device=self.directions.device))
+            set_of = torch.repeat_interleave(
+                torch.arange(self.count, device=self.directions.device),
+                torch.as_tensor(self.sizes, device=self.directions.device),
+            )
             local = torch.arange(len(set_of), device=set_of.device) - self.set_start[:-1].long()[set_of]
             self._orders[chunk_len] = direction_order(self.directions, set_of * (1 << 20) + local // chunk_len)
         return self._orders[chunk_len]
@@ -217,8 +226,9 @@ def upload_lights(light_sets: Sequence[LightSet], device: torch.device) -> Light
     LightSet's tensors in place triggers a fresh upload.
     """
     global UPLOAD_COUNT
-    key = (str(device),) + tuple((id(ls.directions), ls.directions._version, id(ls.power), ls.power._version)
-                                 for ls in light_sets)
+    key = (str(device),) + tuple(
+        (id(ls.directions), ls.directions._version, id(ls.power), ls.power._version) for ls in light_sets
+    )
     with _LOCK:
         if key in _UPLOADS:
             _UPLOADS.move_to_end(key)
@@ -228,8 +238,14 @@ def upload_lights(light_sets: Sequence[LightSet], device: torch.device) -> Light
     dirs = torch.cat([ls.directions.to(device) for ls in light_sets]).float().contiguous()
     power = torch.cat([ls.power.to(device) for ls in light_sets])
     total = torch.stack([ls.power.to(device).sum(dim=0) for ls in light_sets])
-    upload = LightUpload(dirs, power.float().contiguous(), start, total,
-                         tuple((ls.directions, ls.power) for ls in light_sets), tuple(counts))
+    upload = LightUpload(
+        dirs,
+        power.float().contiguous(),
+        start,
+        total,
+        tuple((ls.directions, ls.power) for ls in light_sets),
+        tuple(counts),
+    )
     with _LOCK:
         UPLOAD_COUNT += 1
         _UPLOADS[key] = upload
@@ -264,8 +280,9 @@ def trace_primary(scene: Scene, camera: Camera, width: int, height: int, device:
     return trace_primary_groups(scene, camera, width, height, device, convex_groups=False)[:5]
 
 
-def trace_primary_groups(scene: Scene, camera: Camera, width: int, height: int, device: torch.device,
-                         convex_groups: bool = True):
+def trace_primary_groups(
+    scene: Scene, camera: Camera, width: int, height: int, device: torch.device, convex_groups: bool = True
+):
     """:func:`trace_primary` plus own (P,) int32: the convex occluder group the pixel's point
     lies on, seen from outside, or −1 (always −1 without ``convex_groups``); see
     :func:`renderers.kernels.intersect`."""
@@ -275,11 +292,22 @@ def trace_primary_groups(scene: Scene, camera: Camera, width: int, height: int, 
     n = dirs.shape[0]
     hit, own = (torch.empty(n, dtype=torch.int32, device=device) for _ in range(2))
     pos, ns, ng = (torch.empty(n, 3, dtype=torch.float32, device=device) for _ in range(3))
-    warp_runtime.launch_tiled(kernels.intersect, n,
-                              [geo.mesh.id, geo.corner_normals, wp.vec3(*origin.tolist()), _vec3(dirs),
-                               1 if scene.ground else 0, float(scene.ground_extent), geo.face_group,
-                               geo.group_convex if convex_groups else geo.no_convex],
-                              [wp.from_torch(hit), _vec3(pos), _vec3(ns), _vec3(ng), wp.from_torch(own)], wdev)
+    warp_runtime.launch_tiled(
+        kernels.intersect,
+        n,
+        [
+            geo.mesh.id,
+            geo.corner_normals,
+            wp.vec3(*origin.tolist()),
+            _vec3(dirs),
+            1 if scene.ground else 0,
+            float(scene.ground_extent),
+            geo.face_group,
+            geo.group_convex if convex_groups else geo.no_convex,
+        ],
+        [wp.from_torch(hit), _vec3(pos), _vec3(ns), _vec3(ng), wp.from_torch(own)],
+        wdev,
+    )
     return dirs, hit, pos, ns, ng, own
 
 
@@ -290,9 +318,19 @@ def chunk_length(rows: int, max_set: int) -> int:
     return max(32, min(-(-max_set // 32) * 32, fit))
 
 
-def render_view(scene: Scene, lights: LightUpload, camera: Camera, width: int, height: int, material: Material,
-                ambient: torch.Tensor, envmap: torch.Tensor | None, device: torch.device,
-                skips: Skips = Skips(), reuse_visibility: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+def render_view(
+    scene: Scene,
+    lights: LightUpload,
+    camera: Camera,
+    width: int,
+    height: int,
+    material: Material,
+    ambient: torch.Tensor,
+    envmap: torch.Tensor | None,
+    device: torch.device,
+    skips: Skips = Skips(),
+    reuse_visibility: bool = False,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Render one view under every uploaded light set.
 
     Args:
@@ -306,8 +344,9 @@ def render_view(scene: Scene, lights: LightUpload, camera: Camera, width: int, h
         images (S, height, width, 3) float32 linear radiance, mask (height, width) bool
         (True where the pixel sees the scene, False for background).
     """
-    dirs, hit, pos, ns, ng, own = trace_primary_groups(scene, camera, width, height, device,
-                                                       convex_groups=skips.own_convex_group)
+    dirs, hit, pos, ns, ng, own = trace_primary_groups(
+        scene, camera, width, height, device, convex_groups=skips.own_convex_group
+    )
     n = dirs.shape[0]
     mask = hit.bool()
     shade_idx = mask.nonzero().squeeze(1) if skips.background else torch.arange(n, device=device)
@@ -317,18 +356,51 @@ def render_view(scene: Scene, lights: LightUpload, camera: Camera, width: int, h
         key = None
         if reuse_visibility:
             digest = hashlib.sha1(lights.directions.cpu().numpy().tobytes()).hexdigest()
-            key = (scene.key, astuple(camera), width, height, str(device), skips.background, skips.horizon,
-                   lights.sizes, digest)
+            key = (
+                scene.key,
+                astuple(camera),
+                width,
+                height,
+                str(device),
+                skips.background,
+                skips.horizon,
+                lights.sizes,
+                digest,
+            )
         gather = lambda t: t[shade_idx].contiguous()  # noqa: E731
-        out = _shade_pixels(scene, lights, material, ambient, device, skips, gather(pos), gather(ns), gather(ng),
-                            gather(own), (-dirs[shade_idx]).contiguous(), key)
+        out = _shade_pixels(
+            scene,
+            lights,
+            material,
+            ambient,
+            device,
+            skips,
+            gather(pos),
+            gather(ns),
+            gather(ng),
+            gather(own),
+            (-dirs[shade_idx]).contiguous(),
+            key,
+        )
         hit_rows = mask[shade_idx]
         images[:, shade_idx[hit_rows]] = out[:, hit_rows]
     return images.reshape(s_count, height, width, 3), mask.reshape(height, width)
 
 
-def _shade_pixels(scene: Scene, lights: LightUpload, material: Material, ambient: torch.Tensor,
-                  device: torch.device, skips: Skips, pos, ns, ng, own, view, key) -> torch.Tensor:
+def _shade_pixels(
+    scene: Scene,
+    lights: LightUpload,
+    material: Material,
+    ambient: torch.Tensor,
+    device: torch.device,
+    skips: Skips,
+    pos,
+    ns,
+    ng,
+    own,
+    view,
+    key,
+) -> torch.Tensor:
     """(S, P, 3) radiance of P shaded points under every light set.
 
     Lights go in chunks (usually one): per chunk, :func:`kernels.visibility` casts the
@@ -366,20 +438,50 @@ def _shade_pixels(scene: Scene, lights: LightUpload, material: Material, ambient
         if shadows and kept is None:
             VISIBILITY_LAUNCHES += 1
             warp_runtime.launch_tiled(
-                kernels.visibility, rows,
+                kernels.visibility,
+                rows,
                 [geo.bvh_nodes, geo.bvh_triangles, wp.vec3(*geo.box_lo.tolist()), wp.vec3(*geo.box_hi.tolist())]
-                + point_args + [wp.from_torch(own)] + light_args
-                + [wp.from_torch(lights.order(chunk)), wp.from_torch(lights.set_start), first, chunk, words,
-                   float(geo.offset), ray_cull],
-                [n_pix, chunk_bits], wdev)
+                + point_args
+                + [wp.from_torch(own)]
+                + light_args
+                + [
+                    wp.from_torch(lights.order(chunk)),
+                    wp.from_torch(lights.set_start),
+                    first,
+                    chunk,
+                    words,
+                    float(geo.offset),
+                    ray_cull,
+                ],
+                [n_pix, chunk_bits],
+                wdev,
+            )
         warp_runtime.launch_tiled(
-            kernels.shade, rows,
-            [1 if scene.ground else 0, float(scene.ground_extent)] + point_args + [_vec3(view)] + light_args
-            + [wp.from_torch(lights.set_start), _vec3(ka_ambient), float(material.kd), float(material.ks),
-               float(material.ns), float(geo.offset), 1 if shadows else 0, cull,
-               1 if (material.ks > 0 or not skips.specular) else 0, first, chunk, words, chunk_bits,
-               1 if first + chunk >= max_set else 0],
-            [n_pix, _vec3(out)], wdev)
+            kernels.shade,
+            rows,
+            [1 if scene.ground else 0, float(scene.ground_extent)]
+            + point_args
+            + [_vec3(view)]
+            + light_args
+            + [
+                wp.from_torch(lights.set_start),
+                _vec3(ka_ambient),
+                float(material.kd),
+                float(material.ks),
+                float(material.ns),
+                float(geo.offset),
+                1 if shadows else 0,
+                cull,
+                1 if (material.ks > 0 or not skips.specular) else 0,
+                first,
+                chunk,
+                words,
+                chunk_bits,
+                1 if first + chunk >= max_set else 0,
+            ],
+            [n_pix, _vec3(out)],
+            wdev,
+        )
     if kept is None and key is not None:
         _keep_visibility(key, bits)
     return out.reshape(s_count, n_pix, 3)

@@ -26,8 +26,7 @@ import numpy as np
 from pipeline.core.errors import EnvstrataError, first_line
 
 from .camera import Camera
-from .primitives import (Part, box, displaced_blob, ellipsoid, lathe, limb, merge, rotation_from_y, rotation_y,
-                         torus_arc)
+from .primitives import Part, box, displaced_blob, ellipsoid, lathe, limb, merge, rotation_y, torus_arc
 
 #: Names :func:`get_scene` accepts.
 SCENES = ("ball", "girl", "tableset", "tree")
@@ -111,8 +110,11 @@ def build_girl(seed: int = 0) -> Scene:
         parts.append(limb((x, 0.07, 0.0), (x * 1.03, 0.40, 0.005), 0.036, 0.043, 24, 6))
         parts.append(limb((x * 1.03, 0.40, 0.005), (x * 0.95, 0.70, 0.0), 0.045, 0.062, 24, 6))
         # Socks' cuffs.
-        parts.append(lathe([(0.0, 0.0), (0.041, 0.0), (0.043, 0.02), (0.041, 0.04), (0.0, 0.04)], 24)
-                     .transformed(translation=(x, 0.09, 0.0)))
+        parts.append(
+            lathe([(0.0, 0.0), (0.041, 0.0), (0.043, 0.02), (0.041, 0.04), (0.0, 0.04)], 24).transformed(
+                translation=(x, 0.09, 0.0)
+            )
+        )
         # Arms: puff sleeve, upper arm, forearm, hand.
         shoulder = np.array([0.165 * side, 1.06, 0.0])
         elbow = np.array([0.215 * side, 0.83, 0.03])
@@ -131,8 +133,9 @@ def build_girl(seed: int = 0) -> Scene:
     skirt = [(0.0, 0.47), (0.29, 0.47), (0.305, 0.49), (0.26, 0.58), (0.2, 0.7), (0.15, 0.8), (0.135, 0.86)]
     bodice = [(0.135, 0.86), (0.13, 0.9), (0.145, 0.98), (0.15, 1.04), (0.13, 1.09), (0.07, 1.12), (0.0, 1.125)]
     profile = np.array(skirt + bodice[1:])
-    fine = np.stack([np.interp(np.linspace(0, len(profile) - 1, 60), np.arange(len(profile)), profile[:, c])
-                     for c in range(2)], -1)
+    fine = np.stack(
+        [np.interp(np.linspace(0, len(profile) - 1, 60), np.arange(len(profile)), profile[:, c]) for c in range(2)], -1
+    )
     parts.append(lathe(fine, 112, wobble=pleats).transformed(scale=(1.0, 1.0, 0.8)))
     # Neck and head; the face points along +Z.
     parts.append(limb((0.0, 1.08, 0.0), (0.0, 1.19, 0.0), 0.038, 0.04, 20, 4))
@@ -167,8 +170,17 @@ def _chair(angle_deg: float, distance: float) -> list[Part]:
 
 
 def _cup(position, angle_deg: float) -> list[Part]:
-    wall = [(0.0, 0.0), (0.028, 0.0), (0.036, 0.02), (0.041, 0.075), (0.042, 0.08),
-            (0.037, 0.08), (0.034, 0.02), (0.025, 0.008), (0.0, 0.008)]
+    wall = [
+        (0.0, 0.0),
+        (0.028, 0.0),
+        (0.036, 0.02),
+        (0.041, 0.075),
+        (0.042, 0.08),
+        (0.037, 0.08),
+        (0.034, 0.02),
+        (0.025, 0.008),
+        (0.0, 0.008),
+    ]
     # An arc of 200° in the XY plane, turned to open towards the cup's wall on +X.
     a = math.radians(-100.0)
     turn = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
@@ -183,8 +195,18 @@ def build_tableset(seed: int = 0) -> Scene:
     top_y = 0.74
     parts: list[Part] = [
         lathe([(0.0, top_y - 0.04), (0.58, top_y - 0.04), (0.6, top_y - 0.02), (0.58, top_y), (0.0, top_y)], 128),
-        lathe([(0.0, 0.0), (0.3, 0.0), (0.3, 0.03), (0.08, 0.06), (0.05, 0.1), (0.045, top_y - 0.04),
-               (0.0, top_y - 0.04)], 64),
+        lathe(
+            [
+                (0.0, 0.0),
+                (0.3, 0.0),
+                (0.3, 0.03),
+                (0.08, 0.06),
+                (0.05, 0.1),
+                (0.045, top_y - 0.04),
+                (0.0, top_y - 0.04),
+            ],
+            64,
+        ),
     ]
     rng = np.random.default_rng(seed)
     for k in range(4):
@@ -196,7 +218,16 @@ def build_tableset(seed: int = 0) -> Scene:
         parts.append(lathe(plate, 64).transformed(translation=plate_at))
         parts += _cup(rot @ np.array([0.17, top_y, 0.3]), angle + rng.uniform(-20.0, 20.0))
     # Centrepiece: a bowl of fruit.
-    bowl = [(0.0, 0.0), (0.05, 0.0), (0.11, 0.04), (0.14, 0.09), (0.133, 0.09), (0.1, 0.045), (0.045, 0.007), (0.0, 0.007)]
+    bowl = [
+        (0.0, 0.0),
+        (0.05, 0.0),
+        (0.11, 0.04),
+        (0.14, 0.09),
+        (0.133, 0.09),
+        (0.1, 0.045),
+        (0.045, 0.007),
+        (0.0, 0.007),
+    ]
     parts.append(lathe(bowl, 64).transformed(translation=(0.0, top_y, 0.0)))
     for k in range(6):
         a = 2 * math.pi * k / 6 + rng.uniform(-0.2, 0.2)
@@ -294,7 +325,9 @@ def get_scene(scene: "str | Scene", seed: int = 0) -> Scene:
     if isinstance(scene, Scene):
         return scene
     if not isinstance(scene, str):
-        raise EnvstrataError(f"scene must be a name ({', '.join(SCENES)}), a mesh path or a Scene, got {type(scene).__name__}")
+        raise EnvstrataError(
+            f"scene must be a name ({', '.join(SCENES)}), a mesh path or a Scene, got {type(scene).__name__}"
+        )
     if scene in _BUILDERS:
         return _cached(scene, int(seed))
     if Path(scene).suffix.lower() in (".obj", ".ply", ".stl", ".off", ".glb", ".gltf"):

@@ -97,8 +97,7 @@ def keep(key: dict, vis: Visibility, folder: Path | None) -> None:
         return
     folder.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, rows=vis.rows.cpu().numpy(), bits=vis.bits.numpy(),
-                        key=json.dumps(_stored_key(key)))
+    np.savez_compressed(buffer, rows=vis.rows.cpu().numpy(), bits=vis.bits.numpy(), key=json.dumps(_stored_key(key)))
     write_bytes_atomic(folder / f"{name}.npz", buffer.getvalue())
 
 

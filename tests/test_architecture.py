@@ -69,13 +69,19 @@ def imported_modules(module: str, path: Path, known: set[str]) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
-                anchor = package.split(".")[:len(package.split(".")) - (node.level - 1)]
+                anchor = package.split(".")[: len(package.split(".")) - (node.level - 1)]
                 base = ".".join(anchor + ([base] if base else []))
             # ``from package import submodule`` imports the submodule
             subs = {f"{base}.{alias.name}" for alias in node.names if f"{base}.{alias.name}" in known}
             found.update(subs or {base})
-        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "import_module"
-              and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+        elif (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and node.func.attr == "import_module"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+        ):
             found.add(node.args[0].value)
     return {name for name in found if layer(name) is not None}
 
@@ -83,8 +89,9 @@ def imported_modules(module: str, path: Path, known: set[str]) -> set[str]:
 def _imports() -> list[tuple[str, str]]:
     modules = project_modules()
     known = set(modules)
-    return sorted((module, target) for module, path in modules.items()
-                  for target in imported_modules(module, path, known))
+    return sorted(
+        (module, target) for module, path in modules.items() for target in imported_modules(module, path, known)
+    )
 
 
 def test_every_module_has_a_layer():
@@ -97,14 +104,17 @@ def test_the_layer_rule():
     assert not broken, "imports against the layer rule:\n" + "\n".join(f"  {m} -> {t}" for m, t in broken)
 
 
-@pytest.mark.parametrize("source, want", [
-    ("import pipeline.samplers.tmms", {"pipeline.samplers.tmms"}),
-    ("def f():\n    from cli import sweep\n", {"cli.sweep"}),
-    ("from ..numerics.meanshift import x", {"pipeline.numerics.meanshift"}),
-    ("from . import base", {"pipeline.samplers.base"}),
-    ("import importlib\nimportlib.import_module('renderers.api')", {"renderers.api"}),
-    ("import numpy, torch", set()),
-])
+@pytest.mark.parametrize(
+    "source, want",
+    [
+        ("import pipeline.samplers.tmms", {"pipeline.samplers.tmms"}),
+        ("def f():\n    from cli import sweep\n", {"cli.sweep"}),
+        ("from ..numerics.meanshift import x", {"pipeline.numerics.meanshift"}),
+        ("from . import base", {"pipeline.samplers.base"}),
+        ("import importlib\nimportlib.import_module('renderers.api')", {"renderers.api"}),
+        ("import numpy, torch", set()),
+    ],
+)
 def test_imports_are_found_at_any_depth(tmp_path, source, want):
     path = tmp_path / "lightcuts.py"
     path.write_text(source)

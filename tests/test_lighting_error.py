@@ -9,9 +9,9 @@ import torch
 from pipeline.core.envmap import directions, solid_angles
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, pixel_lights
+from pipeline.core.synthetic import sky_with_sun
 from pipeline.metrics import CapOccluder, fibonacci_sphere, lighting_error, lighting_reference, lobe_integrals
 from pipeline.samplers import sample
-from pipeline.core.synthetic import sky_with_sun
 
 
 def test_fibonacci_normals_are_unit_and_spread_evenly():

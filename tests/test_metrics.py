@@ -1,7 +1,5 @@
 """pipeline/metrics.py against analytic values and peer libraries (scikit-image, cvvdp)."""
 
-import math
-
 import numpy as np
 import pytest
 import torch
@@ -41,8 +39,9 @@ def test_ssim_matches_scikit_image_on_the_same_luminance():
     exposure = metrics.display_exposure(image[None], full[None])
     a = metrics.display_luminance(test[None], exposure)[0, 0].double().numpy()
     b = metrics.display_luminance(image[None], exposure)[0, 0].double().numpy()
-    theirs = skimage_metrics.structural_similarity(a, b, data_range=1.0, gaussian_weights=True, sigma=1.5,
-                                                   use_sample_covariance=False)
+    theirs = skimage_metrics.structural_similarity(
+        a, b, data_range=1.0, gaussian_weights=True, sigma=1.5, use_sample_covariance=False
+    )
     # scikit-image averages the map after cropping (win − 1)/2 = 5 pixels of border.
     ours_map = metrics.ssim(test, image, full).ssim_map[0]
     assert ours_map[5:-5, 5:-5].mean().item() == pytest.approx(theirs, abs=1e-3)
@@ -105,8 +104,9 @@ def _srgb8_gray_numpy(image: torch.Tensor, exposure: float = 1.0) -> np.ndarray:
 
 def _wang_reference(a: np.ndarray, b: np.ndarray, data_range: float) -> float:
     skimage_metrics = pytest.importorskip("skimage.metrics")
-    return skimage_metrics.structural_similarity(a, b, data_range=data_range, gaussian_weights=True, sigma=1.5,
-                                                 use_sample_covariance=False)
+    return skimage_metrics.structural_similarity(
+        a, b, data_range=data_range, gaussian_weights=True, sigma=1.5, use_sample_covariance=False
+    )
 
 
 def test_ssim_paper_of_an_image_with_itself_is_exactly_one():
@@ -132,7 +132,7 @@ def test_wang_map_of_two_constant_images_is_the_luminance_term():
     a = torch.full((1, 1, 20, 24), 100.0, dtype=torch.float64)
     b = a + 30.0
     c1 = (0.01 * 255) ** 2
-    expected = (2 * 100 * 130 + c1) / (100 ** 2 + 130 ** 2 + c1)
+    expected = (2 * 100 * 130 + c1) / (100**2 + 130**2 + c1)
     ssim_map = metrics.ssim_wang_map(a, b, 255.0)
     assert ssim_map.shape == (1, 1, 10, 14)  # 'valid': 5 pixels of border lost on each side
     assert torch.allclose(ssim_map, torch.full_like(ssim_map, expected), rtol=0, atol=1e-12)

@@ -42,8 +42,13 @@ def manifest() -> dict[str, DataEntry]:
     entries = {}
     for item in data.get("maps", []):
         entry = DataEntry(
-            name=item["name"], file=item["file"], resolution=tuple(item["resolution"]),
-            sha256=item["sha256"], licence=item["licence"], source=item["source"], kind=item.get("kind", ""),
+            name=item["name"],
+            file=item["file"],
+            resolution=tuple(item["resolution"]),
+            sha256=item["sha256"],
+            licence=item["licence"],
+            source=item["source"],
+            kind=item.get("kind", ""),
         )
         entries[entry.name] = entry
     return entries
@@ -77,9 +82,7 @@ def resolve(name: str, verify: bool = True) -> Path:
     entry = entries[name]
     root = data_root()
     if root is None:
-        raise DataError(
-            f"{name}: set {ENV_VAR} to the folder holding {entry.file} (download it from {entry.source})"
-        )
+        raise DataError(f"{name}: set {ENV_VAR} to the folder holding {entry.file} (download it from {entry.source})")
     path = root / entry.file
     if not path.is_file():
         raise DataError(f"{name}: {path} is missing; download it from {entry.source} ({entry.licence})")

@@ -218,7 +218,9 @@ def probe_to_equirect(probe: torch.Tensor, height: int) -> torch.Tensor:
     # from inside the sphere, as in Debevec's files), up = +Y, forward = +Z.
     px, py, pz = -dx, dy, dz
     planar = torch.sqrt(px * px + py * py)
-    r = torch.where(planar > 1e-12, torch.acos(pz.clamp(-1.0, 1.0)) / (math.pi * planar.clamp_min(1e-12)), torch.zeros_like(planar))
+    r = torch.where(
+        planar > 1e-12, torch.acos(pz.clamp(-1.0, 1.0)) / (math.pi * planar.clamp_min(1e-12)), torch.zeros_like(planar)
+    )
     u = px * r
     v = py * r
     # grid_sample: x right, y down, both in [-1, 1] with align_corners=False.

@@ -65,8 +65,10 @@ def _exr_rgb(path: Path, names: list[str], layer: str | None) -> dict[str, str] 
     if len(complete) == 1:
         return next(iter(complete.values()))
     if len(complete) > 1:
-        raise InputFileError(f"{path}: no top-level R, G, B channels and {len(complete)} layers hold RGB "
-                             f"({listed}); pick one with --layer NAME")
+        raise InputFileError(
+            f"{path}: no top-level R, G, B channels and {len(complete)} layers hold RGB "
+            f"({listed}); pick one with --layer NAME"
+        )
     return None
 
 
@@ -79,8 +81,9 @@ def _read_exr(path: Path, layer: str | None = None, max_pixels: int | None = Non
         raise InputFileError(f"{path}: not a readable OpenEXR file ({first_line(exc)})") from None
     header = headers[0]
     if header.get("type") in (OpenEXR.deepscanline, OpenEXR.deeptile):
-        raise InputFileError(f"{path}: a deep OpenEXR file (several samples per pixel); flatten it to a "
-                             "scanline or tiled image first")
+        raise InputFileError(
+            f"{path}: a deep OpenEXR file (several samples per pixel); flatten it to a scanline or tiled image first"
+        )
     (x0, y0), (x1, y1) = (tuple(int(v) for v in corner) for corner in header["dataWindow"])
     check_pixel_count(path, x1 - x0 + 1, y1 - y0 + 1, max_pixels)
     names = [channel.name for channel in header.get("channels", [])]
@@ -88,9 +91,11 @@ def _read_exr(path: Path, layer: str | None = None, max_pixels: int | None = Non
     if picked is None:
         for k, other in enumerate(headers[1:], start=1):
             if _exr_rgb(path, [c.name for c in other.get("channels", [])], None) is not None:
-                raise InputFileError(f"{path}: part 0 has no R, G, B channels but part {k} "
-                                     f"({other.get('name', 'unnamed')!r}) has; this reader takes part 0 only: "
-                                     "write the map as the file's first part")
+                raise InputFileError(
+                    f"{path}: part 0 has no R, G, B channels but part {k} "
+                    f"({other.get('name', 'unnamed')!r}) has; this reader takes part 0 only: "
+                    "write the map as the file's first part"
+                )
         raise InputFileError(
             f"{path}: needs R, G and B channels, found {len(names)} channel(s): {', '.join(sorted(names))}"
         )
@@ -130,9 +135,14 @@ def _read_oiio(path: Path, max_pixels: int | None = None) -> np.ndarray:
     if spec.format.basetype not in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE):
         colour_space = spec.get_string_attribute("oiio:ColorSpace", "").lower()
         linear = "linear" in colour_space or "lin_" in colour_space
-        log.warning("%s: a %s image holds display values, not radiance (a dynamic range of at most %d:1)%s; "
-                    "an HDR map (EXR, HDR) gives real radiance", path, spec.format, 2 ** (8 * spec.format.size()) - 1,
-                    "" if linear else ", linearised from sRGB")
+        log.warning(
+            "%s: a %s image holds display values, not radiance (a dynamic range of at most %d:1)%s; "
+            "an HDR map (EXR, HDR) gives real radiance",
+            path,
+            spec.format,
+            2 ** (8 * spec.format.size()) - 1,
+            "" if linear else ", linearised from sRGB",
+        )
         if not linear:
             pixels = srgb_to_linear(pixels)
     return pixels
@@ -155,8 +165,10 @@ def check_pixel_count(path: Path, width: int, height: int, max_pixels: int | Non
     if width < 1 or height < 1:
         raise InputFileError(f"{path}: the header claims an empty {width}x{height} image")
     if width * height > limit:
-        raise InputFileError(f"{path}: the header claims {width}x{height} pixels, over the limit of {limit} pixels "
-                             f"({width * height * 12 / 2**30:.1f} GiB of float32 RGB); refused before reading")
+        raise InputFileError(
+            f"{path}: the header claims {width}x{height} pixels, over the limit of {limit} pixels "
+            f"({width * height * 12 / 2**30:.1f} GiB of float32 RGB); refused before reading"
+        )
 
 
 def image_size(path: str | os.PathLike) -> tuple[int, int]:
@@ -164,8 +176,10 @@ def image_size(path: str | os.PathLike) -> tuple[int, int]:
     path = _readable(Path(path))
     if path.suffix.lower() == ".exr":
         try:
-            (x0, y0), (x1, y1) = (tuple(int(v) for v in corner)
-                                  for corner in OpenEXR.File(str(path), header_only=True).parts[0].header["dataWindow"])
+            (x0, y0), (x1, y1) = (
+                tuple(int(v) for v in corner)
+                for corner in OpenEXR.File(str(path), header_only=True).parts[0].header["dataWindow"]
+            )
         except Exception as exc:
             raise InputFileError(f"{path}: not a readable OpenEXR file ({first_line(exc)})") from None
         return x1 - x0 + 1, y1 - y0 + 1
@@ -211,8 +225,9 @@ def _readable(path: Path) -> Path:
     return path
 
 
-def read_map(path: str | os.PathLike, sanitize: bool = False, layer: str | None = None,
-             max_pixels: int | None = None) -> LoadedMap:
+def read_map(
+    path: str | os.PathLike, sanitize: bool = False, layer: str | None = None, max_pixels: int | None = None
+) -> LoadedMap:
     """Read one equirectangular map and validate it (3 channels, 2:1, finite, ≥ 0).
 
     Args:
@@ -245,7 +260,9 @@ def read_map(path: str | os.PathLike, sanitize: bool = False, layer: str | None 
                 "pass --sanitize (sanitize=True) to set them to 0"
             )
         radiance, changed = sanitize_map(radiance)
-        log.warning("%s: sanitize set %d pixel(s) to 0 (%d non-finite, %d negative)", path, changed, non_finite, negative)
+        log.warning(
+            "%s: sanitize set %d pixel(s) to 0 (%d non-finite, %d negative)", path, changed, non_finite, negative
+        )
         return LoadedMap(radiance, path, changed)
     return LoadedMap(radiance, path, 0)
 
@@ -292,7 +309,9 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
         files = [p for p in files if p.is_file()]
     elif Path(text).is_dir():
         folder = Path(text)
-        files = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in HDR_EXTENSIONS), key=natural_key)
+        files = sorted(
+            (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in HDR_EXTENSIONS), key=natural_key
+        )
     elif Path(text).is_file():
         files = [Path(text)]
     else:
@@ -326,9 +345,7 @@ def check_same_size(path: Path, radiance: torch.Tensor, first_size: list, spec) 
         first_size.append(size)
     elif size != first_size[0]:
         h, w = first_size[0]
-        raise SequenceError(
-            f"{path}: frame is {size[1]}x{size[0]} but the sequence {spec} started at {w}x{h}"
-        )
+        raise SequenceError(f"{path}: frame is {size[1]}x{size[0]} but the sequence {spec} started at {w}x{h}")
 
 
 # --------------------------------------------------------------------------- writing

@@ -92,8 +92,17 @@ class LightSet:
 
     def to(self, device) -> "LightSet":
         labels = None if self.labels is None else self.labels.to(device)
-        return LightSet(self.directions.to(device), self.power.to(device), labels, self.method,
-                        dict(self.params), dict(self.timing_s), self.width, self.height, dict(self.source))
+        return LightSet(
+            self.directions.to(device),
+            self.power.to(device),
+            labels,
+            self.method,
+            dict(self.params),
+            dict(self.timing_s),
+            self.width,
+            self.height,
+            dict(self.source),
+        )
 
     # ------------------------------------------------------------------ JSON
 
@@ -133,8 +142,10 @@ class LightSet:
                 raise EnvstrataError(f"{source}: not an envstrata lights file (schema {_short(data.get('schema'))})")
             version = data.get("version")
             if version not in range(1, SCHEMA_VERSION + 1) or isinstance(version, bool):
-                raise EnvstrataError(f"{source}: lights schema version {_short(version)}; this envstrata reads "
-                                     f"versions 1 to {SCHEMA_VERSION} (a newer envstrata wrote it?)")
+                raise EnvstrataError(
+                    f"{source}: lights schema version {_short(version)}; this envstrata reads "
+                    f"versions 1 to {SCHEMA_VERSION} (a newer envstrata wrote it?)"
+                )
         missing = [k for k in ("directions", "power") if k not in data]
         if missing:
             raise EnvstrataError(f"{source}: missing key(s) {', '.join(missing)}")
@@ -200,7 +211,7 @@ SCHEMA_VERSION = 2
 UNITS = {
     "directions": "unit vectors from the scene towards each light, world frame, +Y up (Mitsuba 3's envmap frame)",
     "power": "RGB, sum of radiance x solid angle over the light's stratum: the irradiance the light gives a "
-             "surface facing it (W/m^2 for a map in W/(m^2 sr))",
+    "surface facing it (W/m^2 for a map in W/(m^2 sr))",
     "labels": "row-major (height, width) strata map, run-length encoded as label, count pairs; stratum k is light k",
 }
 
@@ -226,8 +237,9 @@ def _labels(value: Any, source: str, width: int, height: int, n: int) -> torch.T
     if any(not 0 <= v < n for v in values) or any(c < 1 for c in counts):
         raise EnvstrataError(f"{source}: 'labels' holds a label outside 0..{n - 1} or a run shorter than 1")
     if sum(counts) != width * height or width * height == 0:
-        raise EnvstrataError(f"{source}: 'labels' covers {sum(counts)} pixels, the {width}x{height} map has "
-                             f"{width * height}")
+        raise EnvstrataError(
+            f"{source}: 'labels' covers {sum(counts)} pixels, the {width}x{height} map has {width * height}"
+        )
     flat = torch.repeat_interleave(torch.tensor(values, dtype=torch.int32), torch.tensor(counts, dtype=torch.int64))
     return flat.reshape(height, width)
 
@@ -256,8 +268,10 @@ def read_lights(path: str | os.PathLike) -> LightSet:
     """A lights file as ``envstrata sample`` writes it: ``.json`` or ``.npz`` (by content)."""
     path = Path(path)
     if path.suffix.lower() in (".xml", ".pbrt"):
-        raise EnvstrataError(f"{path}: an export for {'Mitsuba 3' if path.suffix.lower() == '.xml' else 'pbrt'}; "
-                             "read lights from the .json or .npz that `envstrata sample` writes")
+        raise EnvstrataError(
+            f"{path}: an export for {'Mitsuba 3' if path.suffix.lower() == '.xml' else 'pbrt'}; "
+            "read lights from the .json or .npz that `envstrata sample` writes"
+        )
     try:
         with open(path, "rb") as fh:
             magic = fh.read(4)
@@ -306,9 +320,18 @@ FALLBACKS = ("centre", "area")
 _DEGENERATE = 1e-9
 
 
-def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str = "", placement: str = "centre", *,
-                       fallback: str = "centre", count: int | None = None, empty: torch.Tensor | None = None,
-                       directions: torch.Tensor | None = None, params: dict | None = None) -> LightSet:
+def lights_from_labels(
+    radiance: torch.Tensor,
+    labels: torch.Tensor,
+    method: str = "",
+    placement: str = "centre",
+    *,
+    fallback: str = "centre",
+    count: int | None = None,
+    empty: torch.Tensor | None = None,
+    directions: torch.Tensor | None = None,
+    params: dict | None = None,
+) -> LightSet:
     """One directional light per stratum of a (3, H, W) map: the one label map → lights step.
 
     Power: Σ radiance × Δω over the stratum, accumulated in float64 (so the lights sum to
@@ -345,7 +368,8 @@ def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str
         raise EnvstrataError(f"light placement must be 'centre' or 'energy', got {placement!r}")
     if fallback not in FALLBACKS:
         raise EnvstrataError(f"light fallback must be one of {', '.join(FALLBACKS)}, got {fallback!r}")
-    from .envmap import directions as pixel_directions, luminance, row_solid_angles
+    from .envmap import directions as pixel_directions
+    from .envmap import luminance, row_solid_angles
 
     _, h, w = radiance.shape
     device = radiance.device
@@ -365,15 +389,26 @@ def lights_from_labels(radiance: torch.Tensor, labels: torch.Tensor, method: str
             usable = (length[:, 0] > _DEGENERATE * total) & (total > 0)
             directions = weighted / length.clamp_min(1e-300)
             if not usable.all():  # black strata (or a vanishing mean) fall back
-                other = (_geometric_centres(radiance, flat, dirs, omega, n) if fallback == "centre"
-                         else _area_centroids(flat, dirs, omega, n, empty))
+                other = (
+                    _geometric_centres(radiance, flat, dirs, omega, n)
+                    if fallback == "centre"
+                    else _area_centroids(flat, dirs, omega, n, empty)
+                )
                 directions = torch.where(usable[:, None], directions, other)
-    return LightSet(directions.to(torch.float64), power, labels.to(torch.int32).reshape(h, w), method=method,
-                    params=dict(params or {}), width=w, height=h)
+    return LightSet(
+        directions.to(torch.float64),
+        power,
+        labels.to(torch.int32).reshape(h, w),
+        method=method,
+        params=dict(params or {}),
+        width=w,
+        height=h,
+    )
 
 
-def _area_centroids(flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, n: int,
-                    empty: torch.Tensor | None) -> torch.Tensor:
+def _area_centroids(
+    flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, n: int, empty: torch.Tensor | None
+) -> torch.Tensor:
     """(n, 3) ``fallback="area"`` directions of the strata ``flat`` (H·W,): the solid-angle
     centroid, else the first pixel's centre, else ``empty`` (strata without pixels)."""
     pixels = flat.shape[0]
@@ -393,8 +428,9 @@ def _area_centroids(flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor,
     return torch.where(usable[:, None], mean / length.clamp_min(1e-300), by_pixel)
 
 
-def _geometric_centres(radiance: torch.Tensor, flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor,
-                       n: int) -> torch.Tensor:
+def _geometric_centres(
+    radiance: torch.Tensor, flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, n: int
+) -> torch.Tensor:
     """(n, 3) placement="centre" directions of the strata ``flat`` (H·W,) of a (3, H, W) map."""
     from .envmap import directions_to_pixels, luminance
 
@@ -494,9 +530,11 @@ def to_mitsuba_xml(lights: LightSet) -> str:
     ``envmap``). Render with the ``path`` integrator (``max_depth`` 2 for direct light only):
     the ``direct`` integrator with several emitter samples counts delta lights once per sample.
     """
-    lines = ['<scene version="3.0.0">',
-             "    <!-- envstrata: %d directional lights (%s); +Y up; use <include filename=\"...\"/> from a scene "
-             "and the path integrator -->" % (len(lights), _xml_comment(lights.method or "unknown"))]
+    lines = [
+        '<scene version="3.0.0">',
+        '    <!-- envstrata: %d directional lights (%s); +Y up; use <include filename="..."/> from a scene '
+        "and the path integrator -->" % (len(lights), _xml_comment(lights.method or "unknown")),
+    ]
     for d, p in zip(lights.directions.cpu().tolist(), lights.power.cpu().tolist()):
         lines.append('    <emitter type="directional">')
         lines.append('        <vector name="direction" x="%r" y="%r" z="%r"/>' % (-d[0], -d[1], -d[2]))
@@ -519,14 +557,18 @@ def to_pbrt(lights: LightSet) -> str:
     facing surface). Directions are in this project's world frame, +Y up; the header says so
     and gives the transform that puts them into a +Z-up scene.
     """
-    lines = ["# envstrata: %d distant lights (%s)" % (len(lights), " ".join((lights.method or "unknown").split())),
-             "# Frame: +Y up (Mitsuba 3's envmap frame). For a +Z-up scene, wrap these lines in",
-             "#   AttributeBegin",
-             "#   Rotate 90 1 0 0    # (x, y, z) -> (x, -z, y): this frame's +Y up becomes +Z up",
-             "#   ...the LightSource lines...",
-             "#   AttributeEnd",
-             "# L is each light's irradiance on a facing surface (radiance x solid angle of its stratum)."]
+    lines = [
+        "# envstrata: %d distant lights (%s)" % (len(lights), " ".join((lights.method or "unknown").split())),
+        "# Frame: +Y up (Mitsuba 3's envmap frame). For a +Z-up scene, wrap these lines in",
+        "#   AttributeBegin",
+        "#   Rotate 90 1 0 0    # (x, y, z) -> (x, -z, y): this frame's +Y up becomes +Z up",
+        "#   ...the LightSource lines...",
+        "#   AttributeEnd",
+        "# L is each light's irradiance on a facing surface (radiance x solid angle of its stratum).",
+    ]
     for d, p in zip(lights.directions.cpu().tolist(), lights.power.cpu().tolist()):
-        lines.append('LightSource "distant" "point3 from" [ %r %r %r ] "point3 to" [ 0 0 0 ] "rgb L" [ %r %r %r ]'
-                     % (d[0], d[1], d[2], p[0], p[1], p[2]))
+        lines.append(
+            'LightSource "distant" "point3 from" [ %r %r %r ] "point3 to" [ 0 0 0 ] "rgb L" [ %r %r %r ]'
+            % (d[0], d[1], d[2], p[0], p[1], p[2])
+        )
     return "\n".join(lines) + "\n"

@@ -30,8 +30,22 @@ BYTES_PER_PIXEL = {"tmms": 320}
 #: Methods not measured yet use the largest measured figure.
 DEFAULT_BYTES_PER_PIXEL = max(BYTES_PER_PIXEL.values())
 
-_UNITS = {"": 1, "b": 1, "k": 1024, "kb": 1024, "kib": 1024, "m": MIB, "mb": MIB, "mib": MIB,
-          "g": GIB, "gb": GIB, "gib": GIB, "t": 1024 * GIB, "tb": 1024 * GIB, "tib": 1024 * GIB}
+_UNITS = {
+    "": 1,
+    "b": 1,
+    "k": 1024,
+    "kb": 1024,
+    "kib": 1024,
+    "m": MIB,
+    "mb": MIB,
+    "mib": MIB,
+    "g": GIB,
+    "gb": GIB,
+    "gib": GIB,
+    "t": 1024 * GIB,
+    "tb": 1024 * GIB,
+    "tib": 1024 * GIB,
+}
 
 
 def estimate_peak_bytes(height: int, width: int, frames: int = 1, method: str = "tmms") -> int:

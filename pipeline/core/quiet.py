@@ -51,8 +51,11 @@ def filtered_native_stderr(drop: tuple[str, ...]):
             os.dup2(saved, 2)
             os.close(saved)
             captured.seek(0)
-            kept = [line for line in captured.read().decode(errors="replace").splitlines(keepends=True)
-                    if not line.startswith(drop)]
+            kept = [
+                line
+                for line in captured.read().decode(errors="replace").splitlines(keepends=True)
+                if not line.startswith(drop)
+            ]
             if kept:
                 sys.stderr.write("".join(kept))
                 sys.stderr.flush()

@@ -40,8 +40,14 @@ def _disc_coverage(height: int, centre: torch.Tensor, radius: float) -> torch.Te
     return coverage * (cap / float((coverage * omega).sum()))
 
 
-def sky_with_sun(height: int = 64, sun_elevation: float = 35.0, sun_azimuth: float = 120.0,
-                 sun_diameter: float = 0.53, sun_radiance: float = 5.0e4, seed: int = 0) -> torch.Tensor:
+def sky_with_sun(
+    height: int = 64,
+    sun_elevation: float = 35.0,
+    sun_azimuth: float = 120.0,
+    sun_diameter: float = 0.53,
+    sun_radiance: float = 5.0e4,
+    seed: int = 0,
+) -> torch.Tensor:
     """An outdoor sky: blue gradient above the horizon, brown ground below, a sun disc.
 
     Args:
@@ -65,7 +71,9 @@ def sky_with_sun(height: int = 64, sun_elevation: float = 35.0, sun_azimuth: flo
     sky = horizon_colour * (1.0 - t) + sky_colour * t
     # Clouds: low-frequency noise, resolution-independent through bilinear upsampling.
     noise = torch.rand((1, 1, 8, 16), generator=g, dtype=torch.float64)
-    noise = torch.nn.functional.interpolate(noise, size=(height, 2 * height), mode="bilinear", align_corners=False)[0, 0]
+    noise = torch.nn.functional.interpolate(noise, size=(height, 2 * height), mode="bilinear", align_corners=False)[
+        0, 0
+    ]
     sky = sky * (0.8 + 0.4 * noise[..., None])
     image = torch.where((up >= 0)[..., None], sky, ground_colour.expand_as(sky))
     sun = _unit(sun_elevation, sun_azimuth)
@@ -128,7 +136,11 @@ def flame_frame(height: int, t: float, seed: int = 0) -> torch.Tensor:
     base = base + window[..., None].double() * torch.tensor([4.0, 4.5, 5.0], dtype=torch.float64)
     # The flame: drifts slowly in azimuth and height; flickers in brightness and size.
     phases = torch.rand(3, generator=g, dtype=torch.float64) * 2 * math.pi
-    flicker = 1.0 + 0.35 * math.sin(2 * math.pi * 7.0 * t + float(phases[0])) + 0.2 * math.sin(2 * math.pi * 13.0 * t + float(phases[1]))
+    flicker = (
+        1.0
+        + 0.35 * math.sin(2 * math.pi * 7.0 * t + float(phases[0]))
+        + 0.2 * math.sin(2 * math.pi * 13.0 * t + float(phases[1]))
+    )
     azimuth = 150.0 + 40.0 * t + 3.0 * math.sin(2 * math.pi * 3.0 * t + float(phases[2]))
     elevation = 8.0 + 4.0 * math.sin(2 * math.pi * 2.0 * t)  # above the floor plane of the scenes
     diameter = 6.0 * (0.85 + 0.15 * flicker)

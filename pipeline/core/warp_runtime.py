@@ -80,12 +80,14 @@ def launch_parts(kernel, parts: list[tuple[int | tuple, list, list]], device) ->
         for dim, inputs, outputs in parts:
             wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=wp_device)
     elif len(parts) == 1:
-        (dim, inputs, outputs), = parts
+        ((dim, inputs, outputs),) = parts
         wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=wp_device)
     elif parts:
         wp.load_module(kernel.module, device=wp_device)  # compile / load once, before the threads race for it
-        futures = [_pool().submit(wp.launch, kernel, dim=dim, inputs=inputs, outputs=outputs, device=wp_device)
-                   for dim, inputs, outputs in parts]
+        futures = [
+            _pool().submit(wp.launch, kernel, dim=dim, inputs=inputs, outputs=outputs, device=wp_device)
+            for dim, inputs, outputs in parts
+        ]
         for future in futures:
             future.result()
     wp.synchronize_device(wp_device)
@@ -109,8 +111,9 @@ def launch_tiled(kernel, count: int, inputs_before: list, inputs_after: list, de
     wp_device = _warp_device(device)
     tiles = 1 if wp_device.is_cuda else max(1, min(cpu_workers() * TILES_PER_CORE, count // MIN_TILE))
     size = -(-count // tiles)
-    launch_parts(kernel, [(size, inputs_before + [t * size, count] + inputs_after, []) for t in range(tiles)],
-                 wp_device)
+    launch_parts(
+        kernel, [(size, inputs_before + [t * size, count] + inputs_after, []) for t in range(tiles)], wp_device
+    )
 
 
 def _warp_device(device) -> wp.Device:

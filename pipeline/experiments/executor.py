@@ -17,6 +17,7 @@ Handles are opaque: ``submit`` returns one, ``result`` turns it into the unit's 
 and a handle may be passed as an argument of a later ``submit`` (Dask resolves futures;
 in-process the value is substituted) — that is how temporal sampling is chained.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -88,11 +89,15 @@ def make_executor(scheduler: str | None = None, workers: int | None = None) -> E
     if scheduler == "local":
         return DaskExecutor("local", workers or os.cpu_count() or 1)
     if workers is not None:
-        raise EnvstrataError(f"--workers sizes a local cluster only; the workers of {scheduler} are the ones "
-                             "started there with `dask worker`")
+        raise EnvstrataError(
+            f"--workers sizes a local cluster only; the workers of {scheduler} are the ones "
+            "started there with `dask worker`"
+        )
     if not _ADDRESS.fullmatch(scheduler) or not 1 <= int(scheduler.rsplit(":", 1)[1]) <= 65535:
-        raise EnvstrataError(f"--scheduler {scheduler!r}: use 'local' or a Dask scheduler address such as "
-                             "tcp://host:8786 (port 1 to 65535)")
+        raise EnvstrataError(
+            f"--scheduler {scheduler!r}: use 'local' or a Dask scheduler address such as "
+            "tcp://host:8786 (port 1 to 65535)"
+        )
     return DaskExecutor(scheduler)
 
 
@@ -217,23 +222,31 @@ class DaskExecutor:
             if self.scheduler == "local":
                 # Loopback only, no dashboard (its bare HTTP routes on a free port, not 8787): a
                 # private cluster for this command, stopped by it.
-                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                             host="127.0.0.1", dashboard_address=None,
-                                             scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+                self._cluster = LocalCluster(
+                    n_workers=self.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                )
                 self.client = Client(self._cluster)
             else:
                 self.client = Client(self.scheduler, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError, ValueError, RuntimeError) as exc:
             self.__exit__(None, None, None)
-            where = ("cannot start a local Dask cluster" if self.scheduler == "local"
-                     else "cannot reach a Dask scheduler")
+            where = (
+                "cannot start a local Dask cluster" if self.scheduler == "local" else "cannot reach a Dask scheduler"
+            )
             raise EnvstrataError(f"--scheduler {self.scheduler}: {where} ({first_line(exc)})") from None
         try:
             self.client.wait_for_workers(1, timeout=WORKER_WAIT_S)
         except (TimeoutError, OSError):
             self.__exit__(None, None, None)
-            raise EnvstrataError(f"--scheduler {self.scheduler}: no worker joined within {WORKER_WAIT_S:g} s; "
-                                 f"start some with `dask worker {self.scheduler} --nthreads 1`") from None
+            raise EnvstrataError(
+                f"--scheduler {self.scheduler}: no worker joined within {WORKER_WAIT_S:g} s; "
+                f"start some with `dask worker {self.scheduler} --nthreads 1`"
+            ) from None
         return self
 
     def __exit__(self, *exc):
@@ -303,8 +316,10 @@ class DaskExecutor:
             with self._talking():
                 return handle.result()
         except KilledWorker as exc:
-            raise EnvstrataError(f"unit {label}: its workers died every time they ran it ({first_line(exc)}); "
-                                 "fix the cause and rerun to resume") from None
+            raise EnvstrataError(
+                f"unit {label}: its workers died every time they ran it ({first_line(exc)}); "
+                "fix the cause and rerun to resume"
+            ) from None
         except EnvstrataError:
             if handle.status == "error":  # the unit itself raised: a bug, reported as in-process would be
                 return handle.result()
@@ -320,8 +335,9 @@ class DaskExecutor:
         try:
             yield
         except (CommClosedError, CancelledError, OSError, TimeoutError) as exc:
-            raise EnvstrataError(f"lost the Dask scheduler {self.scheduler} ({first_line(exc)}); "
-                                 "rerun the command to resume") from None
+            raise EnvstrataError(
+                f"lost the Dask scheduler {self.scheduler} ({first_line(exc)}); rerun the command to resume"
+            ) from None
 
     def describe(self) -> str:
         if self.scheduler == "local" and self.client is not None:
@@ -367,9 +383,11 @@ class Timings:
             "executor": executor,
             "wall_s": round(wall, 3),
             "units": len(times),
-            "unit_s": {"mean": _round(statistics.fmean(times)) if times else None,
-                       "median": _round(statistics.median(times)) if times else None,
-                       "max": _round(max(times)) if times else None},
+            "unit_s": {
+                "mean": _round(statistics.fmean(times)) if times else None,
+                "median": _round(statistics.median(times)) if times else None,
+                "max": _round(max(times)) if times else None,
+            },
             "workers": {w: {"units": len(s), "busy_s": _round(sum(s))} for w, s in sorted(per_worker.items())},
             "per_unit": [{"unit": u, "worker": w, "seconds": _round(s)} for u, w, s in self.units],
         }
@@ -378,8 +396,10 @@ class Timings:
         d = self.as_dict(executor)
         if not d["units"]:
             return [f"{executor}: no unit computed (everything was already complete) in {d['wall_s']:.1f} s"]
-        lines = [f"{executor}: {d['units']} unit(s) in {d['wall_s']:.1f} s wall; per unit mean "
-                 f"{d['unit_s']['mean']:.2f} s, median {d['unit_s']['median']:.2f} s, max {d['unit_s']['max']:.2f} s"]
+        lines = [
+            f"{executor}: {d['units']} unit(s) in {d['wall_s']:.1f} s wall; per unit mean "
+            f"{d['unit_s']['mean']:.2f} s, median {d['unit_s']['median']:.2f} s, max {d['unit_s']['max']:.2f} s"
+        ]
         for worker, w in d["workers"].items():
             lines.append(f"  {worker}: {w['units']} unit(s), {w['busy_s']:.1f} s busy")
         return lines

@@ -108,8 +108,16 @@ def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
             continue
         map_size = [int(radiance.shape[-1]), int(radiance.shape[-2])]
         look = {key: frame.setting(settings, key) for key in ("view", "material", "ks", "ns")}
-        error = gt_error(settings.scene, radiance.to(device), settings.gt_resolution, width=settings.width,
-                         height=settings.height, device=device, cache_dir=cache_dir, **look)
+        error = gt_error(
+            settings.scene,
+            radiance.to(device),
+            settings.gt_resolution,
+            width=settings.width,
+            height=settings.height,
+            device=device,
+            cache_dir=cache_dir,
+            **look,
+        )
         if error is not None:
             errors[frame.name] = error
     resolution = settings.gt_resolution
@@ -119,16 +127,22 @@ def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
     warn = bool(coarser and estimate is not None and best is not None and estimate > RATIO * best[1])
     data = {
         "gt_resolution": resolution if isinstance(resolution, str) else list(resolution),
-        "map": map_size, "coarser_than_map": bool(coarser),
-        "gt_error": estimate, "gt_error_per_frame": errors,
-        "best_method": best[0] if best else None, "best_rel_rmse": best[1] if best else None,
-        "ratio": RATIO, "warning": None,
+        "map": map_size,
+        "coarser_than_map": bool(coarser),
+        "gt_error": estimate,
+        "gt_error_per_frame": errors,
+        "best_method": best[0] if best else None,
+        "best_rel_rmse": best[1] if best else None,
+        "ratio": RATIO,
+        "warning": None,
     }
     if warn:
-        data["warning"] = (f"the ground truth ({_label(resolution)} lights for a {map_size[0]}x{map_size[1]} map) "
-                           f"is itself about {estimate:.3g} off (relative RMSE against half its resolution), more "
-                           f"than {RATIO:g} of the best method's error ({best[0]}: {best[1]:.3g}): rankings may be "
-                           f"compressed or random; rerun with --gt-resolution full")
+        data["warning"] = (
+            f"the ground truth ({_label(resolution)} lights for a {map_size[0]}x{map_size[1]} map) "
+            f"is itself about {estimate:.3g} off (relative RMSE against half its resolution), more "
+            f"than {RATIO:g} of the best method's error ({best[0]}: {best[1]:.3g}): rankings may be "
+            f"compressed or random; rerun with --gt-resolution full"
+        )
         log.warning("%s: %s", folder.root, data["warning"])
     write_text_atomic(folder.gt_adequacy_json, json.dumps(data, indent=1) + "\n")
     return data
@@ -154,13 +168,23 @@ def html_note(data: dict) -> str:
     error = data.get("gt_error")
     best = data.get("best_rel_rmse")
     size = f"{data['map'][0]}x{data['map'][1]}" if data.get("map") else ""
-    text = ((f"Ground truth: every pixel of the {size} map a light" if res == "full" else
-             f"Ground truth: {html.escape(res)} lights" + (f" for a {size} map" if size else ""))
-            + (f"; its estimated error (relative RMSE against half its resolution) {error:.3g}" if error is not None
-               else "")
-            + (f"; best method {html.escape(str(data.get('best_method')))}: {best:.3g}" if best is not None else "")
-            + ".")
+    text = (
+        (
+            f"Ground truth: every pixel of the {size} map a light"
+            if res == "full"
+            else f"Ground truth: {html.escape(res)} lights" + (f" for a {size} map" if size else "")
+        )
+        + (
+            f"; its estimated error (relative RMSE against half its resolution) {error:.3g}"
+            if error is not None
+            else ""
+        )
+        + (f"; best method {html.escape(str(data.get('best_method')))}: {best:.3g}" if best is not None else "")
+        + "."
+    )
     if data.get("warning"):
-        return (f'<p class="warning" style="color:#a00;font-weight:bold">Warning: {html.escape(data["warning"])}.</p>'
-                f"<p>{text}</p>")
+        return (
+            f'<p class="warning" style="color:#a00;font-weight:bold">Warning: {html.escape(data["warning"])}.</p>'
+            f"<p>{text}</p>"
+        )
     return f"<p>{text}</p>"

@@ -37,34 +37,92 @@ SCENES3 = ("girl", "tableset", "tree")
 
 #: Table 3: the paper's ranks (SSIM, RMSE, MOS) per map and method, 1 = best.
 PAPER_TABLE3 = {
-    "campus": {"structured": (6, 3, 3), "hsw": (2, 5, 5), "q2tree": (5, 1, 1), "lightcuts": (4, 6, 4),
-               "fhis": (1, 4, 6), "tmms": (3, 2, 2)},
-    "galileo": {"structured": (5, 2, 2), "hsw": (4, 5, 5), "q2tree": (3, 1, 1), "lightcuts": (2, 4, 4),
-                "fhis": (6, 6, 6), "tmms": (1, 3, 3)},
-    "grace_flame": {"structured": (5, 3, 2), "hsw": (1, 4, 3), "q2tree": (4, 1, 4), "lightcuts": (3, 5, 5),
-                    "fhis": (6, 6, 6), "tmms": (2, 2, 1)},
-    "kitchen": {"structured": (5, 1, 3), "hsw": (2, 5, 5), "q2tree": (6, 2, 1), "lightcuts": (4, 6, 4),
-                "fhis": (3, 4, 6), "tmms": (1, 3, 2)},
-    "readingroom": {"structured": (6, 5, 4), "hsw": (1, 2, 3), "q2tree": (3, 1, 1), "lightcuts": (4, 4, 2),
-                    "fhis": (5, 6, 6), "tmms": (2, 3, 5)},
-    "rnl": {"structured": (6, 2, 1), "hsw": (2, 4, 5), "q2tree": (4, 1, 3), "lightcuts": (3, 5, 2),
-            "fhis": (1, 3, 6), "tmms": (5, 6, 4)},
-    "stpeters": {"structured": (5, 1, 3), "hsw": (2, 4, 4), "q2tree": (4, 2, 1), "lightcuts": (3, 5, 5),
-                 "fhis": (6, 6, 6), "tmms": (1, 3, 2)},
+    "campus": {
+        "structured": (6, 3, 3),
+        "hsw": (2, 5, 5),
+        "q2tree": (5, 1, 1),
+        "lightcuts": (4, 6, 4),
+        "fhis": (1, 4, 6),
+        "tmms": (3, 2, 2),
+    },
+    "galileo": {
+        "structured": (5, 2, 2),
+        "hsw": (4, 5, 5),
+        "q2tree": (3, 1, 1),
+        "lightcuts": (2, 4, 4),
+        "fhis": (6, 6, 6),
+        "tmms": (1, 3, 3),
+    },
+    "grace_flame": {
+        "structured": (5, 3, 2),
+        "hsw": (1, 4, 3),
+        "q2tree": (4, 1, 4),
+        "lightcuts": (3, 5, 5),
+        "fhis": (6, 6, 6),
+        "tmms": (2, 2, 1),
+    },
+    "kitchen": {
+        "structured": (5, 1, 3),
+        "hsw": (2, 5, 5),
+        "q2tree": (6, 2, 1),
+        "lightcuts": (4, 6, 4),
+        "fhis": (3, 4, 6),
+        "tmms": (1, 3, 2),
+    },
+    "readingroom": {
+        "structured": (6, 5, 4),
+        "hsw": (1, 2, 3),
+        "q2tree": (3, 1, 1),
+        "lightcuts": (4, 4, 2),
+        "fhis": (5, 6, 6),
+        "tmms": (2, 3, 5),
+    },
+    "rnl": {
+        "structured": (6, 2, 1),
+        "hsw": (2, 4, 5),
+        "q2tree": (4, 1, 3),
+        "lightcuts": (3, 5, 2),
+        "fhis": (1, 3, 6),
+        "tmms": (5, 6, 4),
+    },
+    "stpeters": {
+        "structured": (5, 1, 3),
+        "hsw": (2, 4, 4),
+        "q2tree": (4, 2, 1),
+        "lightcuts": (3, 5, 5),
+        "fhis": (6, 6, 6),
+        "tmms": (1, 3, 2),
+    },
 }
 #: Table 4's last row: the average rank (SSIM, RMSE, MOS) over its twenty maps.
-PAPER_TABLE4_AVERAGE_RANK = {"structured": (4.25, 2.7, 2.95), "hsw": (2.45, 4.1, 3.35), "q2tree": (4.1, 2.05, 2.15),
-                             "lightcuts": (4.05, 5.0, 4.85), "fhis": (3.7, 4.5, 4.8), "tmms": (2.55, 2.65, 2.9)}
+PAPER_TABLE4_AVERAGE_RANK = {
+    "structured": (4.25, 2.7, 2.95),
+    "hsw": (2.45, 4.1, 3.35),
+    "q2tree": (4.1, 2.05, 2.15),
+    "lightcuts": (4.05, 5.0, 4.85),
+    "fhis": (3.7, 4.5, 4.8),
+    "tmms": (2.55, 2.65, 2.9),
+}
 #: Table 5: seconds to sample 300 lights from a 1024×512 map (tmms: mean-shift 10.359 + the rest 2.324).
-PAPER_TABLE5_S = {"structured": 5.303, "hsw": 10.287, "q2tree": 0.387, "lightcuts": 52.916, "fhis": 1.997,
-                  "tmms": 10.359 + 2.324}
+PAPER_TABLE5_S = {
+    "structured": 5.303,
+    "hsw": 10.287,
+    "q2tree": 0.387,
+    "lightcuts": 52.916,
+    "fhis": 1.997,
+    "tmms": 10.359 + 2.324,
+}
 PAPER_MACHINE = "3.0 GHz Intel Core i5, 4 cores, 8 GB (structured and HSW in Matlab, the rest C/C++)"
 
 #: The tmms ablations of the report: one change each from today's tmms (see pipeline/samplers/tmms.py).
-ABLATIONS = {"tmms": {},
-             **{f"{key}={value}": {key: value}
-                for key, value in (("placement", "centre"), ("grid", 1), ("fusion", "bounded"), ("prune", "colour"))},
-             "tonemap=False h_r=1": {"tonemap": False, "h_r": 1.0}}
+ABLATIONS = {
+    "tmms": {},
+    **{
+        f"{key}={value}": {key: value}
+        for key, value in (("placement", "centre"), ("grid", 1), ("fusion", "bounded"), ("prune", "colour"))
+    },
+    "tonemap=False h_r=1": {"tonemap": False, "h_r": 1.0},
+}
 
 #: Fig. 6's material: Phong ks = 0.6, ns = 10.
 FIG6_MATERIAL = "phong ks=0.6 ns=10"
@@ -95,9 +153,20 @@ class PaperConfig:
         if not quick:
             return cls()
         # --quick: 4 rotations, 3 views, N in {80, 300}, 32x32 renders against a 32x16 GT, no JOD, 4 materials.
-        return cls(quick=True, width=32, height=32, gt_resolution=(32, 16), angles=4, views=3, n_range="80:300:220",
-                   runs=2, jod=False, sequence="synthetic:flame:16", sequence_frames=6,
-                   materials=("diffuse", "phong ks=0.3 ns=10", FIG6_MATERIAL, "phong ks=0.9 ns=100"))
+        return cls(
+            quick=True,
+            width=32,
+            height=32,
+            gt_resolution=(32, 16),
+            angles=4,
+            views=3,
+            n_range="80:300:220",
+            runs=2,
+            jod=False,
+            sequence="synthetic:flame:16",
+            sequence_frames=6,
+            materials=("diffuse", "phong ks=0.3 ns=10", FIG6_MATERIAL, "phong ks=0.9 ns=100"),
+        )
 
 
 @dataclass
@@ -116,40 +185,82 @@ def default_maps(available: list[str]) -> dict[str, list[str]]:
     probes = [m for m in ("grace", "ennis", "pisa", "uffizi", "wells") if m in available]
     large = [m for m in available if m not in probes]
     seven = (probes + large)[:7]
-    return {"seven": seven, "all": list(available), "fig8": seven[:1],
-            "views": [m for m in ("grace", "ennis", "pisa") if m in available] or seven[:3], "timing": large or seven}
+    return {
+        "seven": seven,
+        "all": list(available),
+        "fig8": seven[:1],
+        "views": [m for m in ("grace", "ennis", "pisa") if m in available] or seven[:3],
+        "timing": large or seven,
+    }
 
 
 def _settings(config: PaperConfig, scene: str, methods, x_column: str, **extra) -> RunSettings:
-    return RunSettings(scene=scene, n=config.n, methods=list(methods), width=config.width, height=config.height,
-                            gt_resolution=config.gt_resolution, view=0, seed=config.seed, jod=config.jod,
-                            x_column=x_column, temporal=False, lighting_error=True, **extra)
+    return RunSettings(
+        scene=scene,
+        n=config.n,
+        methods=list(methods),
+        width=config.width,
+        height=config.height,
+        gt_resolution=config.gt_resolution,
+        view=0,
+        seed=config.seed,
+        jod=config.jod,
+        x_column=x_column,
+        temporal=False,
+        lighting_error=True,
+        **extra,
+    )
 
 
-def experiments(config: PaperConfig, maps: dict[str, list[tuple[str, torch.Tensor]]],
-                sequence: list[Frame]) -> list[Experiment]:
+def experiments(
+    config: PaperConfig, maps: dict[str, list[tuple[str, torch.Tensor]]], sequence: list[Frame]
+) -> list[Experiment]:
     """Every rendered experiment of Section 4, in the report's order. ``maps`` holds the loaded
     maps of each list of :func:`default_maps` ("seven", "all", "views"); ``sequence`` the frames
     of Fig. 12–13."""
-    materials = [f for f in sweep_frames("materials", maps["seven"])[0]
-                 if config.materials is None or f.columns["material"] in config.materials]
+    materials = [
+        f
+        for f in sweep_frames("materials", maps["seven"])[0]
+        if config.materials is None or f.columns["material"] in config.materials
+    ]
     out = [
         Experiment("materials", "Table 2, Fig. 6", _settings(config, "ball", SWEEP_METHODS, "material"), materials),
-        Experiment("rotation", "Table 3, Fig. 7, Fig. 8", _settings(config, "girl", SWEEP_METHODS, "angle"),
-                   sweep_frames("rotation", maps["seven"], angles=config.angles)[0]),
-        Experiment("maps", "Table 4", _settings(config, "tableset", SWEEP_METHODS, ""),
-                   [Frame(name, lambda x=x: x, columns={"map": name}) for name, x in maps["all"]]),
+        Experiment(
+            "rotation",
+            "Table 3, Fig. 7, Fig. 8",
+            _settings(config, "girl", SWEEP_METHODS, "angle"),
+            sweep_frames("rotation", maps["seven"], angles=config.angles)[0],
+        ),
+        Experiment(
+            "maps",
+            "Table 4",
+            _settings(config, "tableset", SWEEP_METHODS, ""),
+            [Frame(name, lambda x=x: x, columns={"map": name}) for name, x in maps["all"]],
+        ),
     ]
     views = maps["views"]
     for k, scene in enumerate(SCENES3):
         chosen = [views[k % len(views)]]
-        out.append(Experiment(f"viewpoint_{scene}", "Fig. 10", _settings(config, scene, SWEEP_METHODS, "view"),
-                              sweep_frames("viewpoint", chosen, views=config.views)[0], columns={"scene": scene}))
+        out.append(
+            Experiment(
+                f"viewpoint_{scene}",
+                "Fig. 10",
+                _settings(config, scene, SWEEP_METHODS, "view"),
+                sweep_frames("viewpoint", chosen, views=config.views)[0],
+                columns={"scene": scene},
+            )
+        )
     for k, scene in enumerate(SCENES3):
         chosen = [views[k % len(views)]]
-        out.append(Experiment(f"samples_{scene}", "Fig. 11",
-                              _settings(config, scene, SWEEP_METHODS, "n", runs=config.runs),
-                              sweep_frames("samples", chosen, counts=n_values(config.n_range))[0], columns={"scene": scene}))
+        out.append(
+            Experiment(
+                f"samples_{scene}",
+                "Fig. 11",
+                _settings(config, scene, SWEEP_METHODS, "n", runs=config.runs),
+                sweep_frames("samples", chosen, counts=n_values(config.n_range))[0],
+                columns={"scene": scene},
+            )
+        )
     seq = _settings(config, "girl", SEQUENCE_METHODS, "")
     seq.temporal = True
     out.append(Experiment("sequence", "Fig. 12, Fig. 13", seq, sequence))

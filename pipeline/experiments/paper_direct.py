@@ -23,6 +23,7 @@ from pipeline.core.envmap import content_hash
 from pipeline.core.errors import EnvstrataError
 from pipeline.metrics import lighting_error, lighting_reference
 from pipeline.samplers import sample
+
 from .bench import warm_up
 from .units import LIGHTING_COLUMNS, LIGHTING_LOBES
 
@@ -33,8 +34,10 @@ TIMING_REPEATS = 3
 def machine() -> str:
     """The machine timings are measured on, in words."""
     gpu = f", CUDA {torch.cuda.get_device_name()}" if torch.cuda.is_available() else ", no GPU"
-    return (f"{platform.machine()} {platform.processor() or platform.system()}, {os.cpu_count()} CPU cores{gpu}, "
-            f"torch {torch.__version__}")
+    return (
+        f"{platform.machine()} {platform.processor() or platform.system()}, {os.cpu_count()} CPU cores{gpu}, "
+        f"torch {torch.__version__}"
+    )
 
 
 def timing_settings(methods: list[str], n: int, device: torch.device) -> dict:
@@ -55,8 +58,9 @@ def check(folder: Path, settings: dict) -> None:
             raise EnvstrataError(f"{run_file}: not valid JSON; use a new --out folder") from None
         if stored != settings:
             changed = sorted(k for k in {*stored, *settings} if stored.get(k) != settings.get(k))
-            raise EnvstrataError(f"{folder}: holds a run with other settings ({', '.join(changed)}); "
-                                 "use a new --out folder")
+            raise EnvstrataError(
+                f"{folder}: holds a run with other settings ({', '.join(changed)}); use a new --out folder"
+            )
 
 
 def _open(folder: Path, settings: dict) -> Path:
@@ -99,8 +103,9 @@ def gather(folder: Path, names: list[str]) -> list[dict]:
     return rows
 
 
-def run_timing(folder: Path, maps: list[tuple[str, torch.Tensor]], methods: list[str], n: int,
-               device: torch.device) -> list[dict]:
+def run_timing(
+    folder: Path, maps: list[tuple[str, torch.Tensor]], methods: list[str], n: int, device: torch.device
+) -> list[dict]:
     """Table 5: seconds per method to sample ``n`` lights from each map, after one untimed warm-up
     (the median of :data:`TIMING_REPEATS`; tmms without its segmentation cache)."""
     params = {"tmms": {"cache": False}, "tmms_temporal": {"cache": False}}
@@ -117,15 +122,28 @@ def run_timing(folder: Path, maps: list[tuple[str, torch.Tensor]], methods: list
                 start = time.perf_counter()
                 sample(x, n, method=method, **params.get(method, {}))
                 seconds.append(time.perf_counter() - start)
-            rows.append({"map": name, "method": method, "size": f"{x.shape[-1]}x{x.shape[-2]}",
-                         "sample_s": f"{statistics.median(seconds):.4f}", "sha256": content_hash(radiance),
-                         "load_average": f"{os.getloadavg()[0]:.2f}"})
+            rows.append(
+                {
+                    "map": name,
+                    "method": method,
+                    "size": f"{x.shape[-1]}x{x.shape[-2]}",
+                    "sample_s": f"{statistics.median(seconds):.4f}",
+                    "sha256": content_hash(radiance),
+                    "load_average": f"{os.getloadavg()[0]:.2f}",
+                }
+            )
         _commit(folder, name, rows)
     return gather(folder, [name for name, _ in maps])
 
 
-def run_ablation(folder: Path, maps: list[tuple[str, torch.Tensor]], variants: dict[str, dict], n: int,
-                 seed: int, device: torch.device) -> list[dict]:
+def run_ablation(
+    folder: Path,
+    maps: list[tuple[str, torch.Tensor]],
+    variants: dict[str, dict],
+    n: int,
+    seed: int,
+    device: torch.device,
+) -> list[dict]:
     """tmms variants × maps, scored with the exact lighting error only (no renders)."""
     folder = _open(folder, ablation_settings(variants, n, seed, device))
     for name, radiance in maps:
@@ -137,8 +155,13 @@ def run_ablation(folder: Path, maps: list[tuple[str, torch.Tensor]], variants: d
         for label, params in variants.items():
             lights = sample(x, n, method="tmms", seed=seed, **params)[0]
             error = lighting_error(lights, x, lobes=LIGHTING_LOBES, reference=reference)
-            rows.append({"map": name, "variant": label,
-                         **{key: f"{error[e]:.6g}" for key, e in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)},
-                         "sha256": content_hash(radiance)})
+            rows.append(
+                {
+                    "map": name,
+                    "variant": label,
+                    **{key: f"{error[e]:.6g}" for key, e in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)},
+                    "sha256": content_hash(radiance),
+                }
+            )
         _commit(folder, name, rows)
     return gather(folder, [name for name, _ in maps])

@@ -14,9 +14,10 @@ import io as stdio
 import re
 from pathlib import Path
 
+from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
+
 from . import gt_adequacy
 from . import paper_tables as T
-from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
 from .paper import FIG6_MATERIAL, PAPER_MACHINE, SCENES3
 from .paper_direct import gather
 from .report import image_grid, load_renders, metric_plots
@@ -102,8 +103,10 @@ def _figures(rows: list[dict], x_column: str, stem: Path, title: str) -> list[st
     for img in metric_plots(rows, methods, frames, x_column):
         metric = re.search(r'alt="([^"]*?) over', img).group(1)
         name = re.sub(r"[^a-z0-9]+", "_", metric.lower()).strip("_")
-        out.append(f"<figure>{_save_figure(img, stem.with_name(f'{stem.name}_{name}.png'))}"
-                   f"<figcaption>{html.escape(title)}: {html.escape(metric)}</figcaption></figure>")
+        out.append(
+            f"<figure>{_save_figure(img, stem.with_name(f'{stem.name}_{name}.png'))}"
+            f"<figcaption>{html.escape(title)}: {html.escape(metric)}</figcaption></figure>"
+        )
     return out
 
 
@@ -125,8 +128,9 @@ def _fig7(table3: list[dict], path: Path) -> str:
             cells = [next(r for r in table3 if r["map"] == g and r["method"] == method) for g in maps]
             mean = [float(c[key]) if c.get(key) else np.nan for c in cells]
             sd = [float(c[f"{key}_var"]) ** 0.5 if c.get(f"{key}_var") else 0.0 for c in cells]
-            ax.errorbar(np.arange(len(maps)) + (k - len(methods) / 2) * 0.08, mean, yerr=sd, fmt="o", markersize=3,
-                        label=method)
+            ax.errorbar(
+                np.arange(len(maps)) + (k - len(methods) / 2) * 0.08, mean, yerr=sd, fmt="o", markersize=3, label=method
+            )
         ax.set_xticks(range(len(maps)), maps, rotation=45, ha="right", fontsize=7)
         ax.set_ylabel(key.upper())
         ax.grid(alpha=0.3)
@@ -155,8 +159,11 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
             if name in tables:
                 write_csv(tables_dir / f"{name}.csv", tables[name])
                 parts.append(_link(name) + ("" if name in LINK_ONLY else html_table(tables[name])))
-        sections.append("".join(parts + body) if any(n in tables for n in names) or body else
-                        "".join(parts) + "<p><i>Not run yet.</i></p>")
+        sections.append(
+            "".join(parts + body)
+            if any(n in tables for n in names) or body
+            else "".join(parts) + "<p><i>Not run yet.</i></p>"
+        )
 
     # Table 2 / Fig. 6: materials on the ball.
     rows = _rows(out / "materials")
@@ -167,8 +174,10 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         frames = [r["frame"] for r in rows if r.get("material") == FIG6_MATERIAL and r["method"] == rows[0]["method"]]
         grid = image_grid(load_renders(ResultFolder(out / "materials"), frames), frames, picks=max(1, len(frames)))
         if grid:
-            body.append("<h3>Fig. 6: SSIM maps, Phong ks = 0.6, ns = 10</h3>"
-                        + _save_figure(grid, figures_dir / "fig6_ssim_maps.png"))
+            body.append(
+                "<h3>Fig. 6: SSIM maps, Phong ks = 0.6, ns = 10</h3>"
+                + _save_figure(grid, figures_dir / "fig6_ssim_maps.png")
+            )
     section("Table 2, Fig. 6 — materials, no shadows (ball)", ["table2_materials"], body)
 
     # Table 3 / Fig. 7 / Fig. 8: rotations.
@@ -184,8 +193,11 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         chosen = fig8_map if fig8_map in {r["map"] for r in rows} else rows[0]["map"]
         fig8 = [r for r in rows if r["map"] == chosen]
         tables["fig8_rotation_curves"] = T.curves(fig8, ("map", "angle"))
-        body += [f"<h3>Fig. 8: {html.escape(chosen)}</h3>", _link("fig8_rotation_curves"),
-                 *_figures(fig8, "angle", figures_dir / "fig8", f"Fig. 8, {chosen}")]
+        body += [
+            f"<h3>Fig. 8: {html.escape(chosen)}</h3>",
+            _link("fig8_rotation_curves"),
+            *_figures(fig8, "angle", figures_dir / "fig8", f"Fig. 8, {chosen}"),
+        ]
     section("Table 3, Fig. 7, Fig. 8 — rotating the maps (girl)", ["table3_rotation", "table3_vs_paper"], body)
     if "fig8_rotation_curves" in tables:
         write_csv(tables_dir / "fig8_rotation_curves.csv", tables["fig8_rotation_curves"])
@@ -200,8 +212,10 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
     section("Table 4 — every map (tableset)", ["table4_maps", "table4_vs_paper"], [])
 
     # Fig. 10 and Fig. 11: three scenes.
-    for key, stem, x, title in (("viewpoint", "fig10_viewpoints", "view", "Fig. 10 — viewpoints"),
-                                ("samples", "fig11_samples", "n", "Fig. 11 — sample number")):
+    for key, stem, x, title in (
+        ("viewpoint", "fig10_viewpoints", "view", "Fig. 10 — viewpoints"),
+        ("samples", "fig11_samples", "n", "Fig. 11 — sample number"),
+    ):
         rows, body = [], []
         for scene in SCENES3:
             mine = _rows(out / f"{key}_{scene}", {"scene": scene})
@@ -225,16 +239,21 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         frames = list(dict.fromkeys(r["frame"] for r in rows))
         grid = image_grid(load_renders(ResultFolder(out / "sequence"), frames), frames, picks=3)
         if grid:
-            body.append("<h3>Fig. 13: three frames, renders and SSIM maps</h3>"
-                        + _save_figure(grid, figures_dir / "fig13_sequence_frames.png"))
+            body.append(
+                "<h3>Fig. 13: three frames, renders and SSIM maps</h3>"
+                + _save_figure(grid, figures_dir / "fig13_sequence_frames.png")
+            )
     section("Fig. 12, Fig. 13 — the environment sequence (girl)", ["fig12_summary", "fig12_sequence"], body)
 
     # Table 5 and the ablation (renderer-free).
     timing = gather(out / "timing", _map_names(out / "timing"))
     if timing:
         tables["table5_timing"] = T.timing_table(timing, machine)
-    section("Table 5 — sampling time", ["table5_timing"],
-            [f"<p>Ours: {html.escape(machine)}. The paper's: {html.escape(PAPER_MACHINE)}.</p>"] if timing else [])
+    section(
+        "Table 5 — sampling time",
+        ["table5_timing"],
+        [f"<p>Ours: {html.escape(machine)}. The paper's: {html.escape(PAPER_MACHINE)}.</p>"] if timing else [],
+    )
     ablation = gather(out / "ablation", _map_names(out / "ablation"))
     if ablation:
         tables["ablation_tmms"] = T.ablation_table(ablation)
@@ -242,34 +261,51 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
     section("Ablation — tmms variants (exact lighting error)", ["ablation_tmms", "ablation_tmms_per_map"], [])
 
     tables["noise"] = noise
-    section("Noise — does the spread between methods exceed the variation?", ["noise"],
-            ['<p class="note">spread: best minus worst of the paper\'s methods (mean over the cells); noise_sd: the '
-             "methods' median standard deviation over the cells (rotations × maps, views × scenes); paired_t: the "
-             "best-minus-worst difference per cell over its standard error.</p>"])
+    section(
+        "Noise — does the spread between methods exceed the variation?",
+        ["noise"],
+        [
+            '<p class="note">spread: best minus worst of the paper\'s methods (mean over the cells); noise_sd: the '
+            "methods' median standard deviation over the cells (rotations × maps, views × scenes); paired_t: the "
+            "best-minus-worst difference per cell over its standard error.</p>"
+        ],
+    )
     folders = sorted((ResultFolder(p) for p in out.iterdir() if p.is_dir()), key=lambda f: f.gt_adequacy_json)
-    notes = [f"<tr><th>{html.escape(f.root.name)}</th><td style='text-align:left'>{gt_adequacy.html_note(d)}</td></tr>"
-             for f in folders if (d := gt_adequacy.read(f.root))]
-    sections.insert(0, "<h2>Ground truth adequacy</h2>" + (f"<table>{''.join(notes)}</table>" if notes else
-                                                           "<p><i>Not run yet.</i></p>"))
+    notes = [
+        f"<tr><th>{html.escape(f.root.name)}</th><td style='text-align:left'>{gt_adequacy.html_note(d)}</td></tr>"
+        for f in folders
+        if (d := gt_adequacy.read(f.root))
+    ]
+    sections.insert(
+        0,
+        "<h2>Ground truth adequacy</h2>"
+        + (f"<table>{''.join(notes)}</table>" if notes else "<p><i>Not run yet.</i></p>"),
+    )
     tables["claims"] = T.claims(sources)
     claims_html = _claims_html(tables["claims"], quick)
     write_csv(tables_dir / "claims.csv", tables["claims"])
 
-    banner = ('<p class="provisional"><b>PROVISIONAL</b>: a <code>--quick</code> run (few maps, rotations and views, '
-              "small renders and ground truth); these verdicts are no finding.</p>" if quick else "")
-    page = ("<!doctype html><html><head><meta charset='utf-8'><title>envstrata paper</title><style>"
-            "body{font-family:sans-serif;max-width:1200px;margin:2em auto;color:#222}"
-            "table{border-collapse:collapse;font-size:85%;margin:0.5em 0}td,th{border:1px solid #ccc;padding:3px 6px;"
-            "text-align:right}td.best{font-weight:bold;background:#e6f4e6}td.second{font-style:italic;"
-            "background:#f4f4e0}td.extra{color:#777}img{max-width:100%;display:block;margin:1em 0}"
-            ".note,.csv{color:#666;font-size:90%}.provisional{background:#fde;padding:0.6em;border:2px solid #c03}"
-            "</style></head><body><h1>The paper's evaluation (Feng et al., Section 4)</h1>" + banner
-            + f"<p>{html.escape(settings_note)}</p><p>Machine: {html.escape(machine)}.</p>"
-            + '<p class="note">Ranks are among the paper\'s six methods (1 = best; bold: best, italics: second). '
-              "Median cut, MCIS and tmms_temporal are extra rows, not in the paper, unranked. JOD (ColorVideoVDP) "
-              "stands in for HDR-VDP2's MOS. lighting_diffuse / lighting_cos20: the exact, renderer-free lighting "
-              "error (pipeline.metrics.lighting_error).</p>"
-            + claims_html + "".join(sections) + "</body></html>")
+    banner = (
+        '<p class="provisional"><b>PROVISIONAL</b>: a <code>--quick</code> run (few maps, rotations and views, '
+        "small renders and ground truth); these verdicts are no finding.</p>"
+        if quick
+        else ""
+    )
+    page = (
+        "<!doctype html><html><head><meta charset='utf-8'><title>envstrata paper</title><style>"
+        "body{font-family:sans-serif;max-width:1200px;margin:2em auto;color:#222}"
+        "table{border-collapse:collapse;font-size:85%;margin:0.5em 0}td,th{border:1px solid #ccc;padding:3px 6px;"
+        "text-align:right}td.best{font-weight:bold;background:#e6f4e6}td.second{font-style:italic;"
+        "background:#f4f4e0}td.extra{color:#777}img{max-width:100%;display:block;margin:1em 0}"
+        ".note,.csv{color:#666;font-size:90%}.provisional{background:#fde;padding:0.6em;border:2px solid #c03}"
+        "</style></head><body><h1>The paper's evaluation (Feng et al., Section 4)</h1>"
+        + banner
+        + f"<p>{html.escape(settings_note)}</p><p>Machine: {html.escape(machine)}.</p>"
+        + '<p class="note">Ranks are among the paper\'s six methods (1 = best; bold: best, italics: second). '
+        "Median cut, MCIS and tmms_temporal are extra rows, not in the paper, unranked. JOD (ColorVideoVDP) "
+        "stands in for HDR-VDP2's MOS. lighting_diffuse / lighting_cos20: the exact, renderer-free lighting "
+        "error (pipeline.metrics.lighting_error).</p>" + claims_html + "".join(sections) + "</body></html>"
+    )
     path = out / "report.html"
     write_text_atomic(path, page)
     return path
@@ -280,10 +316,12 @@ def _map_names(folder: Path) -> list[str]:
 
 
 def _claims_html(rows: list[dict], quick: bool) -> str:
-    rule = ("<p class='note'>Rule: tmms's average rank among the paper's six methods against the best other's. "
-            f"\"Comparable or better\" holds if tmms is best or within {T.COMPARABLE_RANKS} rank on every metric, "
-            "partly if on some. \"More robust\" / \"best\" holds if tmms has the best average rank on every metric, "
-            "partly if on some (or comparable on all).</p>")
+    rule = (
+        "<p class='note'>Rule: tmms's average rank among the paper's six methods against the best other's. "
+        f'"Comparable or better" holds if tmms is best or within {T.COMPARABLE_RANKS} rank on every metric, '
+        'partly if on some. "More robust" / "best" holds if tmms has the best average rank on every metric, '
+        "partly if on some (or comparable on all).</p>"
+    )
     title = "<h2>Claims" + (" — provisional (--quick)" if quick else "") + "</h2>"
     if not rows:
         return title + "<p><i>No experiment has finished yet.</i></p>"

@@ -78,7 +78,7 @@ def aggregate(rows: list[dict], group: str, spread: bool = True) -> list[dict]:
 
 def average_rank_row(table: list[dict], group: str) -> list[dict]:
     """Table 4's last row: each paper method's rank averaged over the groups, per metric."""
-    keys = [k[:-len("_rank")] for k in table[0] if k.endswith("_rank")] if table else []
+    keys = [k[: -len("_rank")] for k in table[0] if k.endswith("_rank")] if table else []
     out = []
     for m in PAPER_METHODS:
         mine = [r for r in table if r["method"] == m]
@@ -94,17 +94,23 @@ def average_rank_row(table: list[dict], group: str) -> list[dict]:
 
 def average_ranks(table: list[dict]) -> dict[str, dict[str, float]]:
     """{metric: {method: average rank}} of an :func:`aggregate` table (the paper's methods)."""
-    keys = [k[:-len("_rank")] for k in table[0] if k.endswith("_rank")] if table else []
-    return {key: {m: float(np.mean(v)) for m in PAPER_METHODS
-                  if (v := [int(r[f"{key}_rank"]) for r in table if r["method"] == m and r.get(f"{key}_rank")])}
-            for key in keys}
+    keys = [k[: -len("_rank")] for k in table[0] if k.endswith("_rank")] if table else []
+    return {
+        key: {
+            m: float(np.mean(v))
+            for m in PAPER_METHODS
+            if (v := [int(r[f"{key}_rank"]) for r in table if r["method"] == m and r.get(f"{key}_rank")])
+        }
+        for key in keys
+    }
 
 
 def cell_ranks(rows: list[dict], cell_keys: tuple[str, ...]) -> dict[str, dict[str, float]]:
     """{metric: {method: rank averaged over the cells}}: each cell (a frame: a view, an N, ...)
     ranks the paper's methods on its own."""
-    return average_ranks(aggregate([dict(r, _cell="|".join(r.get(k, "") for k in cell_keys)) for r in rows],
-                                   "_cell", spread=False))
+    return average_ranks(
+        aggregate([dict(r, _cell="|".join(r.get(k, "") for k in cell_keys)) for r in rows], "_cell", spread=False)
+    )
 
 
 def paper_average_ranks_table3() -> dict[str, dict[str, float]]:
@@ -116,8 +122,10 @@ def paper_average_ranks_table3() -> dict[str, dict[str, float]]:
 
 
 def paper_average_ranks_table4() -> dict[str, dict[str, float]]:
-    return {key: {m: PAPER_TABLE4_AVERAGE_RANK[m][slot] for m in PAPER_METHODS}
-            for slot, key in enumerate(("ssim", "rmse", "jod"))}
+    return {
+        key: {m: PAPER_TABLE4_AVERAGE_RANK[m][slot] for m in PAPER_METHODS}
+        for slot, key in enumerate(("ssim", "rmse", "jod"))
+    }
 
 
 def side_by_side(ours: dict, paper: dict) -> list[dict]:
@@ -138,9 +146,16 @@ def side_by_side(ours: dict, paper: dict) -> list[dict]:
 def curves(rows: list[dict], columns: tuple[str, ...], extra: dict | None = None) -> list[dict]:
     """The rows of a figure: its x columns, the method and the metrics, plus ``extra`` columns."""
     keys = present(rows)
-    return [{**(extra or {}), **{c: r.get(c, "") for c in columns}, "method": r["method"],
-             "in_paper": "yes" if r["method"] in PAPER_METHODS else "no", **{k: r.get(k, "") for k in keys}}
-            for r in rows]
+    return [
+        {
+            **(extra or {}),
+            **{c: r.get(c, "") for c in columns},
+            "method": r["method"],
+            "in_paper": "yes" if r["method"] in PAPER_METHODS else "no",
+            **{k: r.get(k, "") for k in keys},
+        }
+        for r in rows
+    ]
 
 
 def timing_table(rows: list[dict], machine: str) -> list[dict]:
@@ -149,11 +164,19 @@ def timing_table(rows: list[dict], machine: str) -> list[dict]:
     for r in rows:
         per[r["method"]].append(float(r["sample_s"]))
     loads = [float(r["load_average"]) for r in rows if r.get("load_average")]
-    return [{"method": m, "in_paper": "yes" if m in PAPER_METHODS else "no", "maps": str(len(per[m])),
-             "median_s": f"{statistics.median(per[m]):.4f}", "max_s": f"{max(per[m]):.4f}",
-             "paper_s": f"{PAPER_TABLE5_S[m]:.3f}" if m in PAPER_TABLE5_S else "",
-             "machine": machine, "load_average": f"{min(loads):.2f}-{max(loads):.2f}" if loads else ""}
-            for m in methods_of(rows)]
+    return [
+        {
+            "method": m,
+            "in_paper": "yes" if m in PAPER_METHODS else "no",
+            "maps": str(len(per[m])),
+            "median_s": f"{statistics.median(per[m]):.4f}",
+            "max_s": f"{max(per[m]):.4f}",
+            "paper_s": f"{PAPER_TABLE5_S[m]:.3f}" if m in PAPER_TABLE5_S else "",
+            "machine": machine,
+            "load_average": f"{min(loads):.2f}-{max(loads):.2f}" if loads else "",
+        }
+        for m in methods_of(rows)
+    ]
 
 
 def ablation_table(rows: list[dict]) -> list[dict]:
@@ -194,11 +217,20 @@ def noise(rows: list[dict], cell_keys: tuple[str, ...], source: str) -> list[dic
         shared = sorted(set(per[best]) & set(per[worst]))
         diff = np.array([per[best][c] - per[worst][c] for c in shared])
         se = float(np.std(diff, ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else 0.0
-        out.append({"source": source, "metric": key, "cells": str(len(shared)), "best": best, "worst": worst,
-                    "spread": f"{spread:.4g}", "noise_sd": f"{sd:.4g}",
-                    "spread_over_noise": f"{spread / sd:.3g}" if sd > 0 else "",
-                    # A difference constant to rounding has no noise: t is undefined, not huge.
-                    "paired_t": f"{abs(diff.mean()) / se:.3g}" if se > 1e-9 * abs(diff.mean()) else ""})
+        out.append(
+            {
+                "source": source,
+                "metric": key,
+                "cells": str(len(shared)),
+                "best": best,
+                "worst": worst,
+                "spread": f"{spread:.4g}",
+                "noise_sd": f"{sd:.4g}",
+                "spread_over_noise": f"{spread / sd:.3g}" if sd > 0 else "",
+                # A difference constant to rounding has no noise: t is undefined, not huge.
+                "paired_t": f"{abs(diff.mean()) / se:.3g}" if se > 1e-9 * abs(diff.mean()) else "",
+            }
+        )
     return out
 
 
@@ -226,8 +258,13 @@ def rank_verdict(avg: dict[str, dict[str, float]], metrics: tuple[str, ...], nee
     best = [k for k, s in standing.items() if s[0] == "best"]
     fine = [k for k, s in standing.items() if s[0] != "behind"]
     if need_best:
-        verdict = ("holds" if len(best) == len(metrics) else "holds partly" if best or len(fine) == len(metrics)
-                   else "does not hold")
+        verdict = (
+            "holds"
+            if len(best) == len(metrics)
+            else "holds partly"
+            if best or len(fine) == len(metrics)
+            else "does not hold"
+        )
     else:
         verdict = "holds" if len(fine) == len(metrics) else "holds partly" if fine else "does not hold"
     return verdict, numbers
@@ -248,8 +285,10 @@ def claims(sources: dict[str, tuple[str, dict]]) -> list[dict]:
         if key not in sources:
             continue
         source, avg = sources[key]
-        for axis, metrics in (("image metrics (SSIM, RMSE, JOD)", IMAGE_METRICS),
-                              ("exact lighting error (not in the paper)", LIGHTING_METRICS)):
+        for axis, metrics in (
+            ("image metrics (SSIM, RMSE, JOD)", IMAGE_METRICS),
+            ("exact lighting error (not in the paper)", LIGHTING_METRICS),
+        ):
             verdict, numbers = rank_verdict(avg, metrics, need_best)
             out.append({"claim": claim, "axis": axis, "source": source, "verdict": verdict, "numbers": numbers})
     return out

@@ -20,17 +20,22 @@ import numpy as np
 import torch
 
 from pipeline import metrics
-from . import gt_adequacy
 from pipeline.core.atomic import write_text_atomic
 
+from . import gt_adequacy
 from .result_folder import ResultFolder
 
 #: Metric columns, their labels, and whether larger is better.
-METRICS = (("ssim", "SSIM", True), ("rmse", "RMSE", False), ("rel_rmse", "relative RMSE", False),
-           ("jod", "JOD (ColorVideoVDP)", True), ("flicker", "flicker (relative)", False),
-           ("lighting_diffuse", "lighting error, diffuse (exact)", False),
-           ("lighting_cos20", "lighting error, cos^20 (exact)", False),
-           ("sample_s", "sampling time (s)", False))
+METRICS = (
+    ("ssim", "SSIM", True),
+    ("rmse", "RMSE", False),
+    ("rel_rmse", "relative RMSE", False),
+    ("jod", "JOD (ColorVideoVDP)", True),
+    ("flicker", "flicker (relative)", False),
+    ("lighting_diffuse", "lighting error, diffuse (exact)", False),
+    ("lighting_cos20", "lighting error, cos^20 (exact)", False),
+    ("sample_s", "sampling time (s)", False),
+)
 
 
 def _value(row: dict, key: str) -> float | None:
@@ -57,7 +62,9 @@ def _img(data: str, alt: str) -> str:
 def summary_table(rows: list[dict], methods: list[str]) -> str:
     """Mean ± sample standard deviation of each metric per method; best in bold, second best in italics.
     Metrics no row has (e.g. the lighting error outside ``bench``) get no column."""
-    shown = [m for m in METRICS if m[0] in ("ssim", "rmse", "rel_rmse") or any(_value(r, m[0]) is not None for r in rows)]
+    shown = [
+        m for m in METRICS if m[0] in ("ssim", "rmse", "rel_rmse") or any(_value(r, m[0]) is not None for r in rows)
+    ]
     head = "".join(f"<th>{label}</th>" for key, label, _ in shown)
     stats = {}
     for key, _, _ in shown:
@@ -122,8 +129,14 @@ def metric_plots(rows: list[dict], methods: list[str], frames: list[str], x_colu
             if buckets:
                 xs = sorted(buckets)
                 # Categories (materials) are not a continuum: markers only, no joining lines.
-                ax.plot(xs, [float(np.mean(buckets[x])) for x in xs], marker="o", markersize=2.5 if not labels else 4,
-                        linestyle="none" if labels else "-", label=method)
+                ax.plot(
+                    xs,
+                    [float(np.mean(buckets[x])) for x in xs],
+                    marker="o",
+                    markersize=2.5 if not labels else 4,
+                    linestyle="none" if labels else "-",
+                    label=method,
+                )
                 drawn = True
         if not drawn:
             plt.close(fig)
@@ -149,15 +162,21 @@ def rankings_table(rows: list[dict], methods: list[str]) -> str:
         for key, larger in keys:
             means = {}
             for method in methods:
-                values = [v for r in rows if (r.get("map") or "all") == map_name and r["method"] == method
-                          and (v := _value(r, key)) is not None]
+                values = [
+                    v
+                    for r in rows
+                    if (r.get("map") or "all") == map_name
+                    and r["method"] == method
+                    and (v := _value(r, key)) is not None
+                ]
                 if values:
                     means[method] = float(np.mean(values))
             for place, method in enumerate(sorted(means, key=means.get, reverse=larger), start=1):
                 ranks[key, method] = place
         # One mark per map: the method of the best (lowest) mean rank over the metrics it has.
-        mean_rank = {m: float(np.mean(r)) for m in methods
-                     if (r := [ranks[key, m] for key, _ in keys if (key, m) in ranks])}
+        mean_rank = {
+            m: float(np.mean(r)) for m in methods if (r := [ranks[key, m] for key, _ in keys if (key, m) in ranks])
+        }
         best = min(mean_rank.values()) if mean_rank else None
         cells = []
         for method in methods:
@@ -166,8 +185,10 @@ def rankings_table(rows: list[dict], methods: list[str]) -> str:
             cells.append(f"<td{cls}>{' / '.join(parts)}</td>")
         body.append(f"<tr><th>{html.escape(map_name)}</th>{''.join(cells)}</tr>")
     caption = " / ".join(k.upper() for k, _ in keys)
-    return (f'<table id="rankings"><caption>rank by {caption} (1 = best); bold: the best mean rank</caption>'
-            f"<tr><th>map</th>{head}</tr>{''.join(body)}</table>")
+    return (
+        f'<table id="rankings"><caption>rank by {caption} (1 = best); bold: the best mean rank</caption>'
+        f"<tr><th>map</th>{head}</tr>{''.join(body)}</table>"
+    )
 
 
 def pareto_plot(rows: list[dict], methods: list[str], error: str = "rel_rmse") -> str | None:
@@ -268,8 +289,9 @@ def image_grid(renders: dict, frames: list[str], picks: int = 3) -> str:
     step = max(1, math.ceil(len(chosen) / picks))
     chosen = chosen[::step][:picks]
     methods = renders[chosen[0]][0]
-    fig, axes = plt.subplots(2 * len(chosen), len(methods) + 1, figsize=(1.6 * (len(methods) + 1), 3.2 * len(chosen)),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        2 * len(chosen), len(methods) + 1, figsize=(1.6 * (len(methods) + 1), 3.2 * len(chosen)), squeeze=False
+    )
     for r, frame in enumerate(chosen):
         names, images, gt, mask = renders[frame]
         reference = torch.from_numpy(gt).permute(2, 0, 1)
@@ -305,8 +327,10 @@ def write_report(folder: str | Path, title: str | None = None) -> Path:
     methods = list(dict.fromkeys(r["method"] for r in rows))
     frames = list(dict.fromkeys(r["frame"] for r in rows))
     renders = load_renders(folder, frames)
-    parts = [f"<h1>{html.escape(title or folder.root.name)}</h1>",
-             f"<p>{len(frames)} frame(s) × {len(methods)} method(s), {len(rows)} result row(s).</p>"]
+    parts = [
+        f"<h1>{html.escape(title or folder.root.name)}</h1>",
+        f"<p>{len(frames)} frame(s) × {len(methods)} method(s), {len(rows)} result row(s).</p>",
+    ]
     errors = folder.errors()
     if errors.strip():
         parts.append("<h2>Frames that failed</h2><pre>" + html.escape(errors) + "</pre>")
@@ -314,9 +338,11 @@ def write_report(folder: str | Path, title: str | None = None) -> Path:
     if adequacy:
         parts.append(gt_adequacy.html_note(adequacy))
     parts.append("<h2>Summary</h2>" + (summary_table(rows, methods) if rows else "<p>No results yet.</p>"))
-    parts.append('<p class="note">Each cell: the mean over the rows ± their sample standard deviation. '
-                 "<b>bold</b>: best, <i>italics</i>: second best per metric. "
-                 "SSIM and JOD: higher is better; RMSE: lower is better.</p>")
+    parts.append(
+        '<p class="note">Each cell: the mean over the rows ± their sample standard deviation. '
+        "<b>bold</b>: best, <i>italics</i>: second best per metric. "
+        "SSIM and JOD: higher is better; RMSE: lower is better.</p>"
+    )
     settings = folder.read_settings()
     x_column = settings.get("x_column", "")
     if rows:
@@ -327,17 +353,23 @@ def write_report(folder: str | Path, title: str | None = None) -> Path:
         # Frame-to-frame change means something only in a time sequence (not across sweep cells).
         flicker = flicker_plot(temporal_change(renders, frames)) if settings.get("temporal", True) else None
         if flicker:
-            parts.append("<h2>Temporal change</h2><p>Frame-to-frame change of each method's rendering; the "
-                         "thick black line is the ground truth's. Lines far above it flicker.</p>" + flicker)
+            parts.append(
+                "<h2>Temporal change</h2><p>Frame-to-frame change of each method's rendering; the "
+                "thick black line is the ground truth's. Lines far above it flicker.</p>" + flicker
+            )
     if x_column == "n":
         pareto = pareto_plot(rows, methods)
         if pareto:
-            parts.append("<h2>Error against time</h2><p>Each point is one light count (labelled), averaged over "
-                         "the maps; lower left is better. Dashed: Monte Carlo importance sampling.</p>" + pareto)
+            parts.append(
+                "<h2>Error against time</h2><p>Each point is one light count (labelled), averaged over "
+                "the maps; lower left is better. Dashed: Monte Carlo importance sampling.</p>" + pareto
+            )
         exact = pareto_plot(rows, methods, error="lighting_diffuse")
         if exact:
-            parts.append("<p>The same against the exact, renderer-free lighting error (diffuse irradiance for 256 "
-                         "normals from every pixel of the map against the lights').</p>" + exact)
+            parts.append(
+                "<p>The same against the exact, renderer-free lighting error (diffuse irradiance for 256 "
+                "normals from every pixel of the map against the lights').</p>" + exact
+            )
     grid = image_grid(renders, frames)
     if grid:
         parts.append("<h2>Renderings and SSIM maps</h2>" + grid)
@@ -347,7 +379,8 @@ def write_report(folder: str | Path, title: str | None = None) -> Path:
         "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}"
         "td.best{font-weight:bold;background:#e6f4e6}td.second{font-style:italic;background:#f4f4e0}"
         "img{max-width:100%;display:block;margin:1em 0}.note{color:#666;font-size:90%}</style></head><body>"
-        + "".join(parts) + "</body></html>"
+        + "".join(parts)
+        + "</body></html>"
     )
     write_text_atomic(folder.report_html, page)
     return folder.report_html

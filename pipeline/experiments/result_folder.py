@@ -108,8 +108,10 @@ class ResultFolder:
             try:
                 stored = json.loads(self.run_json.read_text())
             except (json.JSONDecodeError, UnicodeDecodeError):
-                raise EnvstrataError(f"{self.run_json}: not valid JSON; this is not a result folder of envstrata "
-                                     "(or it was damaged): use a new --out folder") from None
+                raise EnvstrataError(
+                    f"{self.run_json}: not valid JSON; this is not a result folder of envstrata "
+                    "(or it was damaged): use a new --out folder"
+                ) from None
             if stored != wanted:
                 changed = sorted(k for k in {*wanted, *stored} if stored.get(k) != wanted.get(k))
                 raise EnvstrataError(
@@ -142,12 +144,13 @@ class ResultFolder:
         ``chained`` methods are all written."""
         if not self.rows_csv(frame).is_file() or not self.input_json(frame).is_file():
             return False
-        return (all(self.lights_json(m, frame).is_file() for m in methods)
-                and all(self.state_npz(m, frame).is_file() for m in chained))
+        return all(self.lights_json(m, frame).is_file() for m in methods) and all(
+            self.state_npz(m, frame).is_file() for m in chained
+        )
 
     def frames_with_rows(self) -> list[str]:
         """Names of the frames that have a rows file, in natural order."""
-        return sorted((p.name[:-len(".csv")] for p in self.frames_dir.glob("*.csv")), key=natural_key)
+        return sorted((p.name[: -len(".csv")] for p in self.frames_dir.glob("*.csv")), key=natural_key)
 
     def write_rows(self, frame: str, rows: list[dict]) -> list[dict]:
         """Write ``frame``'s rows (its completion marker); returns them as reading them back gives them."""
@@ -170,8 +173,7 @@ class ResultFolder:
         try:
             return json.loads(self.input_json(frame).read_text(encoding="utf-8"))
         except (OSError, ValueError):
-            raise EnvstrataError(f"{self.input_json(frame)}: damaged input record; use a new --out "
-                                 "folder") from None
+            raise EnvstrataError(f"{self.input_json(frame)}: damaged input record; use a new --out folder") from None
 
     def write_renders(self, frame: str, npz: bytes) -> None:
         write_bytes_atomic(self.renders_npz(frame), npz)
@@ -207,8 +209,9 @@ class ResultFolder:
 
     def read_metrics(self) -> list[dict]:
         if not self.metrics_csv.is_file():
-            raise EnvstrataError(f"{self.metrics_csv}: no metrics.csv here; run `envstrata sequence` (or a sweep) "
-                                 "first")
+            raise EnvstrataError(
+                f"{self.metrics_csv}: no metrics.csv here; run `envstrata sequence` (or a sweep) first"
+            )
         with open(self.metrics_csv, newline="", encoding="utf-8") as fh:
             return list(csv.DictReader(fh))
 

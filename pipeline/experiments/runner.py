@@ -80,8 +80,14 @@ class _Entry:
 class Runner:
     """Runs :class:`RunSettings` over frames into a result folder, resumably."""
 
-    def __init__(self, out_dir: str | Path, settings: RunSettings, device: torch.device | None = None,
-                 cache_dir: str | Path | None = None, fail_fast: bool = False):
+    def __init__(
+        self,
+        out_dir: str | Path,
+        settings: RunSettings,
+        device: torch.device | None = None,
+        cache_dir: str | Path | None = None,
+        fail_fast: bool = False,
+    ):
         self.out = Path(out_dir)
         self.folder = ResultFolder(self.out)
         self.settings = settings
@@ -111,8 +117,12 @@ class Runner:
     @staticmethod
     def _input_record(frame: Frame, radiance: torch.Tensor) -> dict:
         """What identifies a frame's input: the map as sampled, and a sweep cell's overrides."""
-        return {"sha256": content_hash(radiance), "size": [int(radiance.shape[-1]), int(radiance.shape[-2])],
-                "overrides": frame.overrides, "columns": frame.columns}
+        return {
+            "sha256": content_hash(radiance),
+            "size": [int(radiance.shape[-1]), int(radiance.shape[-2])],
+            "overrides": frame.overrides,
+            "columns": frame.columns,
+        }
 
     def _check_inputs(self, frames: Sequence[Frame]) -> None:
         """Load every complete frame again and refuse one whose input is not the one it was computed from."""
@@ -129,16 +139,19 @@ class Runner:
                 what = f"map content sha256 {str(stored.get('sha256'))[:12]}… then, {now['sha256'][:12]}… now"
             else:
                 what = "other sweep settings of the frame"
-            raise EnvstrataError(f"{self.out}: frame {frame.name} was computed from another input ({what}: another "
-                                 "file, map size or --sanitize); use a new --out folder or the same input")
+            raise EnvstrataError(
+                f"{self.out}: frame {frame.name} was computed from another input ({what}: another "
+                "file, map size or --sanitize); use a new --out folder or the same input"
+            )
 
     def is_complete(self, frame: str) -> bool:
         return self.folder.is_complete(frame, self.settings.methods, self._chained)
 
     # ------------------------------------------------------------------ work
 
-    def run(self, frames: Sequence[Frame], batch_size: int = 4, progress: bool = True,
-            executor: Executor | None = None) -> Path:
+    def run(
+        self, frames: Sequence[Frame], batch_size: int = 4, progress: bool = True, executor: Executor | None = None
+    ) -> Path:
         """Process every incomplete frame, ``batch_size`` frames per sampling batch (a unit).
 
         Args:
@@ -175,7 +188,7 @@ class Runner:
         self.failed = []
         self.timings = Timings()
         spec = self._spec(executor)
-        chunks = enumerate(pending[start:start + batch_size] for start in range(0, len(pending), batch_size))
+        chunks = enumerate(pending[start : start + batch_size] for start in range(0, len(pending), batch_size))
         queue: deque[_Entry] = deque()
         more = True
         try:
@@ -246,8 +259,9 @@ class Runner:
         flush()
         if loaded:
             label = unit_label([f for f, _ in loaded])
-            unit = _Unit(label, executor.submit(compute_unit, spec, [(f.detached(), x) for f, x in loaded], steps,
-                                                label=label))
+            unit = _Unit(
+                label, executor.submit(compute_unit, spec, [(f.detached(), x) for f, x in loaded], steps, label=label)
+            )
             for entry in entries:
                 if entry.kind is Pending.COMPUTED:
                     entry.unit = unit
@@ -260,8 +274,16 @@ class Runner:
             _, radiance, state = self._chain
         else:
             radiance, state = self._stored_state(before)
-        handle = executor.submit(sample_temporal, spec, [(f.detached(), x) for f, x in items], radiance, before,
-                                 state, repeat, label=unit_label([f for f, _ in items]))
+        handle = executor.submit(
+            sample_temporal,
+            spec,
+            [(f.detached(), x) for f, x in items],
+            radiance,
+            before,
+            state,
+            repeat,
+            label=unit_label([f for f, _ in items]),
+        )
         self._chain = (items[-1][0].name, items[-1][1], handle)
         return handle
 
@@ -273,8 +295,9 @@ class Runner:
             lights = {m: read_npz(self.folder.state_npz(m, frame)) for m in self._chained}
             radiance = self._frames[frame].load()
         except EnvstrataError as exc:
-            log.warning("frame %s: cannot reload it as the previous frame (%s); its successor starts afresh",
-                        frame, exc)
+            log.warning(
+                "frame %s: cannot reload it as the previous frame (%s); its successor starts afresh", frame, exc
+            )
             return None, None
         return radiance, TemporalResult(lights={frame: lights})
 
@@ -282,6 +305,7 @@ class Runner:
         """Commit what has arrived, waiting for one unit when nothing has. A time sequence
         commits in frame order (flicker and reuse need the previous frame); a sweep commits
         whatever is done."""
+
         def ready(entry):
             return entry.unit is None or entry.unit.frames is not None or executor.done(entry.unit.handle)
 
@@ -330,8 +354,9 @@ class Runner:
         s = self.settings
         rows = result.rows
         if s.temporal:
-            flicker = self._history.flicker(result.name, result.renders, result.gt, result.mask, result.flat,
-                                            s.methods, self.folder)
+            flicker = self._history.flicker(
+                result.name, result.renders, result.gt, result.mask, result.flat, s.methods, self.folder
+            )
             for row in rows:
                 picks = [k for k, (m, _) in enumerate(result.flat) if m == row["method"]]
                 row["flicker"] = "" if flicker is None else f"{float(flicker[picks].mean()):.6g}"
@@ -359,8 +384,16 @@ class Runner:
         frame = entry.frame
         previous = self._history.previous[frame.name]
         if not self.is_complete(previous):  # the previous frame failed: do the work after all
-            unit = _Unit(frame.name, executor.submit(compute_unit, spec, [(frame.detached(), entry.radiance)],
-                                                     [] if entry.step is None else [entry.step], label=frame.name))
+            unit = _Unit(
+                frame.name,
+                executor.submit(
+                    compute_unit,
+                    spec,
+                    [(frame.detached(), entry.radiance)],
+                    [] if entry.step is None else [entry.step],
+                    label=frame.name,
+                ),
+            )
             self._fetch(unit, executor)
             return self._commit_frame(unit.frames[frame.name])
         self.folder.copy_lights(previous, frame.name, self.settings.methods, self._chained)

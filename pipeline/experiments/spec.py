@@ -21,8 +21,11 @@ REFERENCE_METHOD = "ground_truth"
 def _compared_methods(temporal: bool) -> tuple[str, ...]:
     """The registry's samplers in its listing order (the row order of ``metrics.csv``), the
     reference left out; temporal samplers only with ``temporal``."""
-    return tuple(name for name, info in registered_methods().items()
-                 if name != REFERENCE_METHOD and (temporal or not info.temporal))
+    return tuple(
+        name
+        for name, info in registered_methods().items()
+        if name != REFERENCE_METHOD and (temporal or not info.temporal)
+    )
 
 
 #: Every method a sweep or bench compares.

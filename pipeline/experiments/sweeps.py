@@ -34,8 +34,9 @@ def n_values(text: str) -> list[int]:
     return list(range(start, stop + 1, step))
 
 
-def sweep_frames(kind: str, maps: list[tuple[str, torch.Tensor]], angles: int = 36, views: int = 20,
-                 counts: Sequence[int] = ()) -> tuple[list[Frame], str]:
+def sweep_frames(
+    kind: str, maps: list[tuple[str, torch.Tensor]], angles: int = 36, views: int = 20, counts: Sequence[int] = ()
+) -> tuple[list[Frame], str]:
     """The work units of a sweep and the column its curves are plotted against.
 
     Args:
@@ -57,24 +58,44 @@ def sweep_frames(kind: str, maps: list[tuple[str, torch.Tensor]], angles: int = 
             for k in range(angles):
                 shift = roll_pixels_for_degrees(360.0 * k / angles, width)
                 angle = degrees_for_roll(shift, width) % 360.0
-                frames.append(Frame(f"{map_name}__rot{k:03d}", lambda x=radiance, s=shift: torch.roll(x, s, dims=-1),
-                                    columns={"map": map_name, "angle": f"{angle:.4f}"}))
+                frames.append(
+                    Frame(
+                        f"{map_name}__rot{k:03d}",
+                        lambda x=radiance, s=shift: torch.roll(x, s, dims=-1),
+                        columns={"map": map_name, "angle": f"{angle:.4f}"},
+                    )
+                )
         elif kind == "viewpoint":
             if views < 1:
                 raise EnvstrataError("--views must be at least 1")
             for view in range(1, views + 1):
-                frames.append(Frame(f"{map_name}__view{view:03d}", lambda x=radiance: x, overrides={"view": view},
-                                    columns={"map": map_name, "view": str(view)}))
+                frames.append(
+                    Frame(
+                        f"{map_name}__view{view:03d}",
+                        lambda x=radiance: x,
+                        overrides={"view": view},
+                        columns={"map": map_name, "view": str(view)},
+                    )
+                )
         elif kind == "samples":
             for n in counts:
-                frames.append(Frame(f"{map_name}__n{n:04d}", lambda x=radiance: x, overrides={"n": n},
-                                    columns={"map": map_name}))
+                frames.append(
+                    Frame(f"{map_name}__n{n:04d}", lambda x=radiance: x, overrides={"n": n}, columns={"map": map_name})
+                )
         else:  # materials
             from renderers import table1
 
             for k, mat in enumerate(table1()):
                 label = "diffuse" if mat.ks == 0 else f"phong ks={mat.ks:g} ns={mat.ns:g}"
-                overrides = {"material": "diffuse"} if mat.ks == 0 else {"material": "phong", "ks": mat.ks, "ns": mat.ns}
-                frames.append(Frame(f"{map_name}__mat{k:02d}", lambda x=radiance: x, overrides=overrides,
-                                    columns={"map": map_name, "material": label}))
+                overrides = (
+                    {"material": "diffuse"} if mat.ks == 0 else {"material": "phong", "ks": mat.ks, "ns": mat.ns}
+                )
+                frames.append(
+                    Frame(
+                        f"{map_name}__mat{k:02d}",
+                        lambda x=radiance: x,
+                        overrides=overrides,
+                        columns={"map": map_name, "material": label},
+                    )
+                )
     return frames, X_COLUMNS[kind]

@@ -64,8 +64,9 @@ class FrameHistory:
     def committed(self, result: FrameResult, methods: Sequence[str]) -> None:
         """Remember the renders ``result`` stored (``frames/<frame>.npz``), for the next frame."""
         firsts = [result.flat.index((m, 0)) for m in methods]
-        self._last_committed = _Renders(result.name, list(methods), result.renders[firsts], result.gt, result.mask,
-                                        result.npz)
+        self._last_committed = _Renders(
+            result.name, list(methods), result.renders[firsts], result.gt, result.mask, result.npz
+        )
 
     def reused(self, frame: str, source: str) -> None:
         """``frame`` stored the renders of ``source`` (an unchanged frame)."""
@@ -80,8 +81,16 @@ class FrameHistory:
             return last.npz
         return folder.renders_npz(frame).read_bytes()
 
-    def flicker(self, frame: str, images: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, flat: list,
-                methods: Sequence[str], folder: ResultFolder) -> torch.Tensor | None:
+    def flicker(
+        self,
+        frame: str,
+        images: torch.Tensor,
+        gt: torch.Tensor,
+        mask: torch.Tensor,
+        flat: list,
+        methods: Sequence[str],
+        folder: ResultFolder,
+    ) -> torch.Tensor | None:
         """Flicker of every render of ``frame`` against the previous frame's stored renders.
 
         Args:
@@ -107,5 +116,10 @@ class FrameHistory:
             return None
         # ``images`` holds every (method, run) of ``flat``; the stored renders are each method's first run.
         index = [prev_methods.index(m) for m, _ in flat]
-        return metrics.flicker(images.permute(0, 3, 1, 2), prev_images[index].permute(0, 3, 1, 2),
-                               gt.permute(2, 0, 1), prev_gt.permute(2, 0, 1), mask & prev_mask)
+        return metrics.flicker(
+            images.permute(0, 3, 1, 2),
+            prev_images[index].permute(0, 3, 1, 2),
+            gt.permute(2, 0, 1),
+            prev_gt.permute(2, 0, 1),
+            mask & prev_mask,
+        )

@@ -84,8 +84,14 @@ class TemporalResult:
     seconds: float = 0.0
 
 
-def sample_temporal(spec: UnitSpec, items: list, previous_radiance: torch.Tensor | None, previous_name: str | None,
-                    previous_result: TemporalResult | None, repeat: bool = False) -> TemporalResult:
+def sample_temporal(
+    spec: UnitSpec,
+    items: list,
+    previous_radiance: torch.Tensor | None,
+    previous_name: str | None,
+    previous_result: TemporalResult | None,
+    repeat: bool = False,
+) -> TemporalResult:
     """Unit: the chained methods' lights for consecutive ``items`` [(Frame, radiance)].
 
     The frame before them is ``previous_name`` (radiance ``previous_radiance``), whose lights
@@ -112,10 +118,17 @@ def _sample_chained(spec: UnitSpec, items: list, prev, out: TemporalResult) -> N
             batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(torch.device(spec.device))
             if prev is not None and tuple(prev[0].shape) != tuple(items[0][1].shape):
                 prev = None  # another map size: nothing to carry over
-            per_method = {m: sample(batch, items[0][0].setting(s, "n"), method=m, seed=s.seed,
-                                    previous=None if prev is None else (prev[0], prev[1][m]),
-                                    **s.sampler_params.get(m, {}))
-                          for m in spec.chained}
+            per_method = {
+                m: sample(
+                    batch,
+                    items[0][0].setting(s, "n"),
+                    method=m,
+                    seed=s.seed,
+                    previous=None if prev is None else (prev[0], prev[1][m]),
+                    **s.sampler_params.get(m, {}),
+                )
+                for m in spec.chained
+            }
         except EnvstrataError as exc:
             if len(items) == 1:
                 out.errors[items[0][0].name] = exc
@@ -142,8 +155,12 @@ def compute_unit(spec: UnitSpec, items: list, temporal: list[TemporalResult]) ->
     results = {name: FrameResult(name, error=exc) for name, exc in errors.items()}
     for result in _process(spec, [(f, x) for f, x in items if f.name not in errors], chained):
         results[result.name] = result
-    return UnitResult([results[f.name] for f, _ in items], worker, time.perf_counter() - start,
-                      [(step.label, step.worker, step.seconds) for step in temporal])
+    return UnitResult(
+        [results[f.name] for f, _ in items],
+        worker,
+        time.perf_counter() - start,
+        [(step.label, step.worker, step.seconds) for step in temporal],
+    )
 
 
 def _process(spec: UnitSpec, items: list, chained: dict) -> list[FrameResult]:
@@ -158,17 +175,20 @@ def _process(spec: UnitSpec, items: list, chained: dict) -> list[FrameResult]:
     device = torch.device(spec.device)
     try:
         batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(device)
-        per_method = {m: [sample(batch, n, method=m, seed=s.seed + r, **s.sampler_params.get(m, {}))
-                          for r in range(_runs(s, m))]
-                      for m in s.methods if m not in spec.chained}
+        per_method = {
+            m: [sample(batch, n, method=m, seed=s.seed + r, **s.sampler_params.get(m, {})) for r in range(_runs(s, m))]
+            for m in s.methods
+            if m not in spec.chained
+        }
     except EnvstrataError as exc:
         if len(items) > 1:  # find the culprit: retry the frames one by one
             return [r for item in items for r in _process(spec, [item], chained)]
         return [FrameResult(items[0][0].name, error=exc)]
     out = []
     for k, (frame, radiance) in enumerate(items):
-        lights = {m: [chained[frame.name][m]] if m in spec.chained else [runs[k] for runs in per_method[m]]
-                  for m in s.methods}
+        lights = {
+            m: [chained[frame.name][m]] if m in spec.chained else [runs[k] for runs in per_method[m]] for m in s.methods
+        }
         try:
             out.append(_evaluate(spec, frame, radiance.to(device), lights))
         except EnvstrataError as exc:
@@ -187,12 +207,30 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
     s = spec.settings
     device = torch.device(spec.device)
     look = {key: frame.setting(s, key) for key in ("view", "material", "ks", "ns")}
-    gt, mask = renderers.ground_truth(s.scene, radiance, resolution=s.gt_resolution, width=s.width,
-                                      height=s.height, device=device, cache_dir=spec.cache_dir, **look)
+    gt, mask = renderers.ground_truth(
+        s.scene,
+        radiance,
+        resolution=s.gt_resolution,
+        width=s.width,
+        height=s.height,
+        device=device,
+        cache_dir=spec.cache_dir,
+        **look,
+    )
     flat = [(m, r) for m in s.methods for r in range(len(lights[m]))]
     start = time.perf_counter()
-    images, _ = renderers.render(s.scene, [lights[m][r] for m, r in flat], s.width, s.height, look["material"],
-                                 look["ks"], look["ns"], view=look["view"], device=device, envmap=radiance)
+    images, _ = renderers.render(
+        s.scene,
+        [lights[m][r] for m, r in flat],
+        s.width,
+        s.height,
+        look["material"],
+        look["ks"],
+        look["ns"],
+        view=look["view"],
+        device=device,
+        envmap=radiance,
+    )
     render_s = (time.perf_counter() - start) / len(flat)
     ours = images.permute(0, 3, 1, 2)  # (S, 3, H, W)
     reference = gt.permute(2, 0, 1)
@@ -205,17 +243,24 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         scores["jod"] = metrics.jod(ours, reference, mask)
     if s.lighting_error:  # the exact reference: every pixel of the frame at its full resolution
         lighting = metrics.lighting_reference(radiance, lobes=LIGHTING_LOBES)
-        errors = [metrics.lighting_error(lights[m][r], radiance, lobes=LIGHTING_LOBES, reference=lighting)
-                  for m, r in flat]
-        scores.update({key: torch.tensor([e[lobe] for e in errors])
-                       for key, lobe in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)})
+        errors = [
+            metrics.lighting_error(lights[m][r], radiance, lobes=LIGHTING_LOBES, reference=lighting) for m, r in flat
+        ]
+        scores.update(
+            {key: torch.tensor([e[lobe] for e in errors]) for key, lobe in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)}
+        )
     rows = []
     firsts = [flat.index((m, 0)) for m in s.methods]  # the seed-`seed` run of each method
     for method in s.methods:
         picks = [k for k, (m, _) in enumerate(flat) if m == method]
         row = {"frame": frame.name, "method": method, "n": len(lights[method][0])}
-        for key, fmt in (("ssim", ".6f"), ("rmse", ".6g"), ("rel_rmse", ".6g"), ("jod", ".4f"),
-                         *((key, ".6g") for key in LIGHTING_COLUMNS if key in scores)):
+        for key, fmt in (
+            ("ssim", ".6f"),
+            ("rmse", ".6g"),
+            ("rel_rmse", ".6g"),
+            ("jod", ".4f"),
+            *((key, ".6g") for key in LIGHTING_COLUMNS if key in scores),
+        ):
             row[key] = format(float(scores[key][picks].mean()), fmt) if key in scores else ""
         row["sample_s"] = f"{sum(ls.timing_s.get('total', 0.0) for ls in lights[method]) / len(picks):.4f}"
         row["render_s"] = f"{render_s:.4f}"
@@ -226,12 +271,25 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
             row["runs"] = str(len(picks))
         rows.append(row)
     buffer = stdio.BytesIO()
-    np.savez_compressed(buffer, methods=np.array(s.methods), renders=images[firsts].cpu().numpy(),
-                        gt=gt.cpu().numpy(), mask=mask.cpu().numpy())
+    np.savez_compressed(
+        buffer,
+        methods=np.array(s.methods),
+        renders=images[firsts].cpu().numpy(),
+        gt=gt.cpu().numpy(),
+        mask=mask.cpu().numpy(),
+    )
     # Strata are only needed where they are the next frame's state; leave the rest behind.
-    first = {m: (lights[m][0] if m in spec.chained else replace(lights[m][0], labels=None)).to("cpu")
-             for m in s.methods}
+    first = {
+        m: (lights[m][0] if m in spec.chained else replace(lights[m][0], labels=None)).to("cpu") for m in s.methods
+    }
     keep = s.temporal or s.save_images
-    return FrameResult(frame.name, rows=rows, lights=first, flat=flat, npz=buffer.getvalue(),
-                       renders=images.cpu() if keep else None, gt=gt.cpu() if keep else None,
-                       mask=mask.cpu() if keep else None)
+    return FrameResult(
+        frame.name,
+        rows=rows,
+        lights=first,
+        flat=flat,
+        npz=buffer.getvalue(),
+        renders=images.cpu() if keep else None,
+        gt=gt.cpu() if keep else None,
+        mask=mask.cpu() if keep else None,
+    )

@@ -65,8 +65,13 @@ def number_components(parent: wp.array(dtype=wp.int32), labels: wp.array(dtype=w
 
 
 @wp.kernel
-def _components_kernel(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32), parent: wp.array(dtype=wp.int32),
-                       labels: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)):
+def _components_kernel(
+    src: wp.array(dtype=wp.int32),
+    dst: wp.array(dtype=wp.int32),
+    parent: wp.array(dtype=wp.int32),
+    labels: wp.array(dtype=wp.int32),
+    count: wp.array(dtype=wp.int32),
+):
     # One thread. Unions keep the smaller index as the root, so every root is the first
     # node of its component and a forward scan numbers components by their first node.
     n = parent.shape[0]
@@ -96,11 +101,17 @@ def components(src: np.ndarray, dst: np.ndarray, n: int) -> tuple[int, np.ndarra
     warp_runtime.init()
     labels = wp.empty(n, dtype=wp.int32, device="cpu")
     count = wp.zeros(1, dtype=wp.int32, device="cpu")
-    wp.launch(_components_kernel, dim=1, device="cpu",
-              inputs=[wp.array(np.ascontiguousarray(src, np.int32), dtype=wp.int32, device="cpu"),
-                      wp.array(np.ascontiguousarray(dst, np.int32), dtype=wp.int32, device="cpu"),
-                      wp.empty(n, dtype=wp.int32, device="cpu")],
-              outputs=[labels, count])
+    wp.launch(
+        _components_kernel,
+        dim=1,
+        device="cpu",
+        inputs=[
+            wp.array(np.ascontiguousarray(src, np.int32), dtype=wp.int32, device="cpu"),
+            wp.array(np.ascontiguousarray(dst, np.int32), dtype=wp.int32, device="cpu"),
+            wp.empty(n, dtype=wp.int32, device="cpu"),
+        ],
+        outputs=[labels, count],
+    )
     wp.synchronize_device("cpu")
     return int(count.numpy()[0]), labels.numpy()
 

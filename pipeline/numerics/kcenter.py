@@ -91,7 +91,14 @@ def _kcenter_kernel(
         q = points[p]
         sim = _quantise(wp.dot(q, ref))
         y = _quantise(q[1])
-        if p == lo or sim < top or (sim == top and (y > top_y or (y == top_y and _azimuth_key(q, phi_ref) > _azimuth_key(points[nxt], phi_ref)))):
+        if (
+            p == lo
+            or sim < top
+            or (
+                sim == top
+                and (y > top_y or (y == top_y and _azimuth_key(q, phi_ref) > _azimuth_key(points[nxt], phi_ref)))
+            )
+        ):
             nxt = p
             top = sim
             top_y = y
@@ -115,14 +122,20 @@ def _kcenter_kernel(
                 sim = best[p]
             if p == lo or sim <= top:
                 y = _quantise(q[1])
-                if p == lo or sim < top or y > top_y or (y == top_y and _azimuth_key(q, phi_ref) > _azimuth_key(points[nxt], phi_ref)):
+                if (
+                    p == lo
+                    or sim < top
+                    or y > top_y
+                    or (y == top_y and _azimuth_key(q, phi_ref) > _azimuth_key(points[nxt], phi_ref))
+                ):
                     nxt = p
                     top = sim
                     top_y = y
 
 
-def kcenter_sets(points: torch.Tensor, starts: torch.Tensor, ks: torch.Tensor,
-                 weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def kcenter_sets(
+    points: torch.Tensor, starts: torch.Tensor, ks: torch.Tensor, weights: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Farthest-point k-centre of many point sets at once (one kernel launch).
 
     Args:
@@ -145,11 +158,19 @@ def kcenter_sets(points: torch.Tensor, starts: torch.Tensor, ks: torch.Tensor,
         raise EnvstrataError(f"k-centre supports fewer than 2^31 points, got {m}")
     starts = starts.to(device=device, dtype=torch.int32).contiguous()
     ks = ks.to(device=device, dtype=torch.int32).contiguous()
-    w = (torch.ones(m, dtype=torch.float64, device=device) if weights is None
-         else weights.to(device=device, dtype=torch.float64).contiguous())
+    w = (
+        torch.ones(m, dtype=torch.float64, device=device)
+        if weights is None
+        else weights.to(device=device, dtype=torch.float64).contiguous()
+    )
     sizes = starts[1:] - starts[:-1]
-    if len(starts) != len(ks) + 1 or int(starts[0]) != 0 or int(starts[-1]) != m or bool((ks < 1).any()) \
-            or bool((ks > sizes).any()):
+    if (
+        len(starts) != len(ks) + 1
+        or int(starts[0]) != 0
+        or int(starts[-1]) != m
+        or bool((ks < 1).any())
+        or bool((ks > sizes).any())
+    ):
         raise EnvstrataError("k-centre sets need starts 0 .. M (one more than ks) and 1 <= k <= set size")
     centre_starts = torch.zeros(len(ks) + 1, dtype=torch.int32, device=device)
     centre_starts[1:] = torch.cumsum(ks, 0)
@@ -167,15 +188,28 @@ def kcenter_sets(points: torch.Tensor, starts: torch.Tensor, ks: torch.Tensor,
     bounds = sorted(set([0, len(ks)] + [int(c) + 1 for c in cuts.cpu() if 0 < int(c) + 1 < len(ks)]))
     pts_wp, w_wp, best_wp = wp.from_torch(pts, dtype=wp.vec3d), wp.from_torch(w), wp.from_torch(best)
     centres_wp, assignment_wp = wp.from_torch(centres), wp.from_torch(assignment)
-    parts = [(hi - lo, [pts_wp, w_wp, wp.from_torch(starts[lo:hi + 1]), wp.from_torch(ks[lo:hi]),
-                        wp.from_torch(centre_starts[lo:hi + 1]), best_wp], [centres_wp, assignment_wp])
-             for lo, hi in zip(bounds[:-1], bounds[1:])]
+    parts = [
+        (
+            hi - lo,
+            [
+                pts_wp,
+                w_wp,
+                wp.from_torch(starts[lo : hi + 1]),
+                wp.from_torch(ks[lo:hi]),
+                wp.from_torch(centre_starts[lo : hi + 1]),
+                best_wp,
+            ],
+            [centres_wp, assignment_wp],
+        )
+        for lo, hi in zip(bounds[:-1], bounds[1:])
+    ]
     warp_runtime.launch_parts(_kcenter_kernel, parts, wp_device)
     return centres.long(), assignment.long()
 
 
-def farthest_point_kcenter(points: torch.Tensor, k: int,
-                           weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def farthest_point_kcenter(
+    points: torch.Tensor, k: int, weights: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Greedy farthest-point k-centre (a 2-approximation) on unit vectors.
 
     Args:

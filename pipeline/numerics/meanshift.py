@@ -64,9 +64,10 @@ import numpy as np
 import torch
 import warp as wp
 
+from pipeline.core import warp_runtime
 from pipeline.core.envmap import as_batch
 from pipeline.core.errors import EnvstrataError
-from pipeline.core import warp_runtime
+
 from .graph import connected_labels, find_root, grid_edges, number_components
 
 #: Defaults for a 1024×512 tone-mapped map: a spatial σ of 1.5 px (a 3σ window of radius
@@ -96,9 +97,20 @@ def _gaussian_table(truncation: float, device: torch.device) -> torch.Tensor:
 
 
 @wp.func
-def _climb(feat: wp.array3d(dtype=wp.vec3), b: int, i: int, j: int, hs2: float, inv_hs2: float,
-           inv_hr2: float, cut2: float, lut: wp.array(dtype=float), lut_scale: float, tol2: float,
-           max_iter: int):
+def _climb(
+    feat: wp.array3d(dtype=wp.vec3),
+    b: int,
+    i: int,
+    j: int,
+    hs2: float,
+    inv_hs2: float,
+    inv_hr2: float,
+    cut2: float,
+    lut: wp.array(dtype=float),
+    lut_scale: float,
+    tol2: float,
+    max_iter: int,
+):
     """Iterate Eq. 2 from pixel (i, j) of frame b; returns (dy, dx, colour, iterations)."""
     height = feat.shape[1]
     width = feat.shape[2]
@@ -210,9 +222,14 @@ def _check_bandwidths(h_s: float, h_r: float, truncation: float, tolerance: floa
         raise EnvstrataError(f"mean-shift max_iter must be a positive integer, got {max_iter!r}")
 
 
-def mean_shift_modes(features: torch.Tensor, h_s: float = DEFAULT_H_S, h_r: float = DEFAULT_H_R,
-                     truncation: float = DEFAULT_TRUNCATION, tolerance: float = DEFAULT_TOLERANCE,
-                     max_iter: int = DEFAULT_MAX_ITER) -> Modes:
+def mean_shift_modes(
+    features: torch.Tensor,
+    h_s: float = DEFAULT_H_S,
+    h_r: float = DEFAULT_H_R,
+    truncation: float = DEFAULT_TRUNCATION,
+    tolerance: float = DEFAULT_TOLERANCE,
+    max_iter: int = DEFAULT_MAX_ITER,
+) -> Modes:
     """Run Eq. 2 from every pixel of a (3, H, W) or (B, 3, H, W) feature batch to its mode."""
     _check_bandwidths(h_s, h_r, truncation, tolerance, max_iter)
     batch, _ = as_batch(features)
@@ -228,20 +245,45 @@ def mean_shift_modes(features: torch.Tensor, h_s: float = DEFAULT_H_S, h_r: floa
     wp_device = wp.device_from_torch(device)
     chunk = 1 if wp_device.is_cuda else w
     steps = min(warp_runtime.cpu_workers(wp_device), h)  # interleaved rows balance the parts' work
-    args = [wp.from_torch(feat, dtype=wp.vec3), chunk, 0, steps, h_s * h_s, 1.0 / (h_s * h_s), 1.0 / (h_r * h_r),
-            truncation * truncation, wp.from_torch(_gaussian_table(truncation, device)), float(_LUT_PER_UNIT),
-            tolerance * tolerance, max_iter]
-    outputs = [wp.from_torch(disp, dtype=wp.vec2), wp.from_torch(col, dtype=wp.vec3), wp.from_torch(iters, dtype=wp.int32)]
-    parts = [((b, (h - r + steps - 1) // steps, (w + chunk - 1) // chunk), args[:2] + [r] + args[3:], outputs)
-             for r in range(steps)]
+    args = [
+        wp.from_torch(feat, dtype=wp.vec3),
+        chunk,
+        0,
+        steps,
+        h_s * h_s,
+        1.0 / (h_s * h_s),
+        1.0 / (h_r * h_r),
+        truncation * truncation,
+        wp.from_torch(_gaussian_table(truncation, device)),
+        float(_LUT_PER_UNIT),
+        tolerance * tolerance,
+        max_iter,
+    ]
+    outputs = [
+        wp.from_torch(disp, dtype=wp.vec2),
+        wp.from_torch(col, dtype=wp.vec3),
+        wp.from_torch(iters, dtype=wp.int32),
+    ]
+    parts = [
+        ((b, (h - r + steps - 1) // steps, (w + chunk - 1) // chunk), args[:2] + [r] + args[3:], outputs)
+        for r in range(steps)
+    ]
     warp_runtime.launch_parts(_mean_shift_kernel, parts, wp_device)
     return Modes(disp, col, iters)
 
 
 @wp.kernel
-def _fuse_kernel(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32), colour: wp.array(dtype=wp.vec3d),
-                 limit2: wp.float64, parent: wp.array(dtype=wp.int32), low: wp.array(dtype=wp.vec3d),
-                 high: wp.array(dtype=wp.vec3d), labels: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)):
+def _fuse_kernel(
+    src: wp.array(dtype=wp.int32),
+    dst: wp.array(dtype=wp.int32),
+    colour: wp.array(dtype=wp.vec3d),
+    limit2: wp.float64,
+    parent: wp.array(dtype=wp.int32),
+    low: wp.array(dtype=wp.vec3d),
+    high: wp.array(dtype=wp.vec3d),
+    labels: wp.array(dtype=wp.int32),
+    count: wp.array(dtype=wp.int32),
+):
     # One thread. Edges come sorted by mode distance; a union keeps the smaller index as the
     # root (as _components_kernel) and the root holds the box of its segment's mode colours.
     n = parent.shape[0]
@@ -287,13 +329,21 @@ def fuse_modes(colour: np.ndarray, h_r: float, height: int, width: int) -> np.nd
     n = height * width
     labels = wp.empty(n, dtype=wp.int32, device="cpu")
     count = wp.zeros(1, dtype=wp.int32, device="cpu")
-    wp.launch(_fuse_kernel, dim=1, device="cpu",
-              inputs=[wp.array(p[order].astype(np.int32), dtype=wp.int32, device="cpu"),
-                      wp.array(q[order].astype(np.int32), dtype=wp.int32, device="cpu"),
-                      wp.array(colour, dtype=wp.vec3d, device="cpu"), float(h_r * h_r),
-                      wp.empty(n, dtype=wp.int32, device="cpu"), wp.empty(n, dtype=wp.vec3d, device="cpu"),
-                      wp.empty(n, dtype=wp.vec3d, device="cpu")],
-              outputs=[labels, count])
+    wp.launch(
+        _fuse_kernel,
+        dim=1,
+        device="cpu",
+        inputs=[
+            wp.array(p[order].astype(np.int32), dtype=wp.int32, device="cpu"),
+            wp.array(q[order].astype(np.int32), dtype=wp.int32, device="cpu"),
+            wp.array(colour, dtype=wp.vec3d, device="cpu"),
+            float(h_r * h_r),
+            wp.empty(n, dtype=wp.int32, device="cpu"),
+            wp.empty(n, dtype=wp.vec3d, device="cpu"),
+            wp.empty(n, dtype=wp.vec3d, device="cpu"),
+        ],
+        outputs=[labels, count],
+    )
     wp.synchronize_device("cpu")
     return labels.numpy().reshape(height, width)
 
@@ -322,10 +372,16 @@ def segment_modes(modes: Modes, h_r: float, fusion: str = DEFAULT_FUSION) -> tor
     return torch.from_numpy(out).to(modes.colour.device)
 
 
-def mean_shift_segments(features: torch.Tensor, h_s: float = DEFAULT_H_S, h_r: float = DEFAULT_H_R,
-                        truncation: float = DEFAULT_TRUNCATION, tolerance: float = DEFAULT_TOLERANCE,
-                        max_iter: int = DEFAULT_MAX_ITER, grid: int = DEFAULT_GRID,
-                        fusion: str = DEFAULT_FUSION) -> tuple[torch.Tensor, Modes]:
+def mean_shift_segments(
+    features: torch.Tensor,
+    h_s: float = DEFAULT_H_S,
+    h_r: float = DEFAULT_H_R,
+    truncation: float = DEFAULT_TRUNCATION,
+    tolerance: float = DEFAULT_TOLERANCE,
+    max_iter: int = DEFAULT_MAX_ITER,
+    grid: int = DEFAULT_GRID,
+    fusion: str = DEFAULT_FUSION,
+) -> tuple[torch.Tensor, Modes]:
     """Mean-shift segmentation of a (3, H, W) or (B, 3, H, W) batch.
 
     Args:

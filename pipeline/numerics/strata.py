@@ -46,8 +46,9 @@ import warp as wp
 
 from pipeline.core import warp_runtime
 from pipeline.core.errors import EnvstrataError
-from .kcenter import kcenter_sets
+
 from .graph import components, connected_labels, find_root, grid_edges
+from .kcenter import kcenter_sets
 
 wp.set_module_options({"enable_backward": False})
 
@@ -166,8 +167,14 @@ def region_adjacency(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     return keys // r, keys % r, length
 
 
-def prune(labels: np.ndarray, pix: PixelData, zeta: float = DEFAULT_ZETA, max_rounds: int = 100,
-          frozen: np.ndarray | None = None, colour: np.ndarray | None = None) -> np.ndarray:
+def prune(
+    labels: np.ndarray,
+    pix: PixelData,
+    zeta: float = DEFAULT_ZETA,
+    max_rounds: int = 100,
+    frozen: np.ndarray | None = None,
+    colour: np.ndarray | None = None,
+) -> np.ndarray:
     """Merge regions with Δω < ζ into the neighbour sharing the longest boundary.
 
     Each round, every small region picks its neighbour with the longest shared boundary
@@ -199,8 +206,13 @@ def prune(labels: np.ndarray, pix: PixelData, zeta: float = DEFAULT_ZETA, max_ro
         if len(src) == 0:
             break
         if colour is not None:  # closest mean colour first
-            mean = np.stack([np.bincount(flat, weights=pix.omega * colour[:, c], minlength=r)
-                             for c in range(colour.shape[1])], axis=1) / np.maximum(omega, 1e-300)[:, None]
+            mean = (
+                np.stack(
+                    [np.bincount(flat, weights=pix.omega * colour[:, c], minlength=r) for c in range(colour.shape[1])],
+                    axis=1,
+                )
+                / np.maximum(omega, 1e-300)[:, None]
+            )
             gap = ((mean[src] - mean[dst]) ** 2).sum(axis=1)
             best_gap = np.full(r, np.inf)
             np.minimum.at(best_gap, src, gap)
@@ -260,8 +272,12 @@ def _kcenter_cells(pixels: np.ndarray, starts: np.ndarray, parts: np.ndarray, pi
     Returns each pixel's cell, numbered globally: region g's cells are
     sum(parts[:g]) .. sum(parts[:g + 1]) − 1.
     """
-    _, local = kcenter_sets(torch.from_numpy(pix.dirs[pixels]), torch.from_numpy(starts),
-                            torch.from_numpy(parts), torch.from_numpy(pix.omega[pixels]))
+    _, local = kcenter_sets(
+        torch.from_numpy(pix.dirs[pixels]),
+        torch.from_numpy(starts),
+        torch.from_numpy(parts),
+        torch.from_numpy(pix.omega[pixels]),
+    )
     first_cell = np.concatenate([[0], np.cumsum(parts)[:-1]]).astype(np.int64)
     return local.numpy() + np.repeat(first_cell, np.diff(starts))
 
@@ -298,9 +314,16 @@ def _split_region(pixels: np.ndarray, parts: int, pix: PixelData) -> np.ndarray:
     return _pieces(pixels, _kcenter_cells(pixels, starts, np.array([parts], np.int64), pix), pix)
 
 
-def adaptive_split(labels: np.ndarray, pix: PixelData, a: float = DEFAULT_A, b: float = DEFAULT_B,
-                   alpha: float = DEFAULT_ALPHA, epsilon: float = DEFAULT_EPSILON,
-                   max_rounds: int = DEFAULT_MAX_SPLIT_ROUNDS, frozen: np.ndarray | None = None) -> np.ndarray:
+def adaptive_split(
+    labels: np.ndarray,
+    pix: PixelData,
+    a: float = DEFAULT_A,
+    b: float = DEFAULT_B,
+    alpha: float = DEFAULT_ALPHA,
+    epsilon: float = DEFAULT_EPSILON,
+    max_rounds: int = DEFAULT_MAX_SPLIT_ROUNDS,
+    frozen: np.ndarray | None = None,
+) -> np.ndarray:
     """Algorithm 1: split regions with Γ > α Γ_a into N_k = min(⌊Γ_k/Γ_a⌋, M_k) parts.
 
     A round splits all its regions with one batched k-centre launch and updates the sums
@@ -350,8 +373,14 @@ def adaptive_split(labels: np.ndarray, pix: PixelData, a: float = DEFAULT_A, b: 
     return compact(flat.reshape(labels.shape))
 
 
-def split_to_count(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAULT_A, b: float = DEFAULT_B,
-                   frozen: np.ndarray | None = None) -> np.ndarray:
+def split_to_count(
+    labels: np.ndarray,
+    pix: PixelData,
+    n: int,
+    a: float = DEFAULT_A,
+    b: float = DEFAULT_B,
+    frozen: np.ndarray | None = None,
+) -> np.ndarray:
     """Split the free region of largest Γ (ties: larger Δω, then lower label) in two until ≥ n regions."""
     labels = compact(labels)
     reg = Regions(labels, pix)
@@ -360,14 +389,16 @@ def split_to_count(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAUL
     fixed = int(sum(still))
     free_pixels = int(reg.size.sum() - reg.size[np.asarray(still, bool)].sum())
     if n > fixed + free_pixels:
-        raise EnvstrataError(f"cannot make {n} strata from a map of {int(reg.size.sum())} pixels"
-                             + (f" with {fixed} frozen strata" if fixed else ""))
+        raise EnvstrataError(
+            f"cannot make {n} strata from a map of {int(reg.size.sum())} pixels"
+            + (f" with {fixed} frozen strata" if fixed else "")
+        )
     lum, omega, size = list(reg.lum), list(reg.omega), list(reg.size)
     members = None
     while len(size) < n:
         if members is None:
             order, starts = _pixels_by_label(flat)
-            members = [order[starts[k]:starts[k + 1]] for k in range(len(size))]
+            members = [order[starts[k] : starts[k + 1]] for k in range(len(size))]
         gamma = importance(np.asarray(lum), np.asarray(omega), a, b)
         splittable = (np.asarray(size) >= 2) & ~np.asarray(still, bool)
         k = int(np.lexsort((np.arange(len(size)), -np.asarray(omega), -gamma, ~splittable))[0])
@@ -386,8 +417,9 @@ def split_to_count(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAUL
 
 
 @wp.func
-def _heap_before(hkey: wp.array(dtype=wp.float64), hlab: wp.array(dtype=wp.int32), hver: wp.array(dtype=wp.int32),
-                 x: int, y: int):
+def _heap_before(
+    hkey: wp.array(dtype=wp.float64), hlab: wp.array(dtype=wp.int32), hver: wp.array(dtype=wp.int32), x: int, y: int
+):
     """Heap order: (Γ, label, version) lexicographic, as Python's tuple comparison."""
     if hkey[x] != hkey[y]:
         return hkey[x] < hkey[y]
@@ -397,8 +429,9 @@ def _heap_before(hkey: wp.array(dtype=wp.float64), hlab: wp.array(dtype=wp.int32
 
 
 @wp.func
-def _heap_swap(hkey: wp.array(dtype=wp.float64), hlab: wp.array(dtype=wp.int32), hver: wp.array(dtype=wp.int32),
-               x: int, y: int):
+def _heap_swap(
+    hkey: wp.array(dtype=wp.float64), hlab: wp.array(dtype=wp.int32), hver: wp.array(dtype=wp.int32), x: int, y: int
+):
     k = hkey[x]
     hkey[x] = hkey[y]
     hkey[y] = k
@@ -411,8 +444,15 @@ def _heap_swap(hkey: wp.array(dtype=wp.float64), hlab: wp.array(dtype=wp.int32),
 
 
 @wp.func
-def _heap_push(hkey: wp.array(dtype=wp.float64), hlab: wp.array(dtype=wp.int32), hver: wp.array(dtype=wp.int32),
-               size: int, key: wp.float64, label: int, version: int):
+def _heap_push(
+    hkey: wp.array(dtype=wp.float64),
+    hlab: wp.array(dtype=wp.int32),
+    hver: wp.array(dtype=wp.int32),
+    size: int,
+    key: wp.float64,
+    label: int,
+    version: int,
+):
     """Insert into the binary heap of ``size`` entries; returns the new size."""
     hkey[size] = key
     hlab[size] = label
@@ -428,8 +468,9 @@ def _heap_push(hkey: wp.array(dtype=wp.float64), hlab: wp.array(dtype=wp.int32),
 
 
 @wp.func
-def _heap_pop(hkey: wp.array(dtype=wp.float64), hlab: wp.array(dtype=wp.int32), hver: wp.array(dtype=wp.int32),
-              size: int):
+def _heap_pop(
+    hkey: wp.array(dtype=wp.float64), hlab: wp.array(dtype=wp.int32), hver: wp.array(dtype=wp.int32), size: int
+):
     """Move the root to slot size − 1 and restore the heap on the first size − 1 slots."""
     last = size - 1
     _heap_swap(hkey, hlab, hver, 0, last)
@@ -525,8 +566,14 @@ def _merge_kernel(
         status[1] = 1  # the region graph has more components than target
 
 
-def merge_order(lum: np.ndarray, omega: np.ndarray, pairs: tuple[np.ndarray, np.ndarray], n: int,
-                a: float = DEFAULT_A, b: float = DEFAULT_B) -> list[tuple[int, int]]:
+def merge_order(
+    lum: np.ndarray,
+    omega: np.ndarray,
+    pairs: tuple[np.ndarray, np.ndarray],
+    n: int,
+    a: float = DEFAULT_A,
+    b: float = DEFAULT_B,
+) -> list[tuple[int, int]]:
     """Algorithm 2 on a region graph: the (kept, absorbed) merges that leave n regions.
 
     Picks i* = argmin Γ_i (ties: lower label), then j* = argmin over neighbours of
@@ -562,12 +609,26 @@ def merge_order(lum: np.ndarray, omega: np.ndarray, pairs: tuple[np.ndarray, np.
     arr = lambda x, dtype: wp.array(np.ascontiguousarray(x), dtype=dtype, device="cpu")  # noqa: E731
     kept_wp, absorbed_wp, status_wp = arr(out[0], wp.int32), arr(out[1], wp.int32), arr(status, wp.int32)
     wp.launch(
-        _merge_kernel, dim=1, device="cpu",
-        inputs=[arr(np.asarray(lum, np.float64), wp.float64), arr(np.asarray(omega, np.float64), wp.float64),
-                float(a), float(b), int(n), arr(head, wp.int32), arr(tail, wp.int32), arr(nbr, wp.int32),
-                arr(nxt, wp.int32), arr(np.arange(r, dtype=np.int32), wp.int32), arr(np.zeros(r, np.int32), wp.int32),
-                arr(np.zeros(r, np.int32), wp.int32), arr(np.zeros(2 * r, np.float64), wp.float64),
-                arr(np.zeros(2 * r, np.int32), wp.int32), arr(np.zeros(2 * r, np.int32), wp.int32)],
+        _merge_kernel,
+        dim=1,
+        device="cpu",
+        inputs=[
+            arr(np.asarray(lum, np.float64), wp.float64),
+            arr(np.asarray(omega, np.float64), wp.float64),
+            float(a),
+            float(b),
+            int(n),
+            arr(head, wp.int32),
+            arr(tail, wp.int32),
+            arr(nbr, wp.int32),
+            arr(nxt, wp.int32),
+            arr(np.arange(r, dtype=np.int32), wp.int32),
+            arr(np.zeros(r, np.int32), wp.int32),
+            arr(np.zeros(r, np.int32), wp.int32),
+            arr(np.zeros(2 * r, np.float64), wp.float64),
+            arr(np.zeros(2 * r, np.int32), wp.int32),
+            arr(np.zeros(2 * r, np.int32), wp.int32),
+        ],
         outputs=[kept_wp, absorbed_wp, status_wp],
     )
     wp.synchronize_device("cpu")
@@ -578,8 +639,14 @@ def merge_order(lum: np.ndarray, omega: np.ndarray, pairs: tuple[np.ndarray, np.
     return list(zip(kept, absorbed))
 
 
-def adaptive_merge(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAULT_A, b: float = DEFAULT_B,
-                   frozen: np.ndarray | None = None) -> np.ndarray:
+def adaptive_merge(
+    labels: np.ndarray,
+    pix: PixelData,
+    n: int,
+    a: float = DEFAULT_A,
+    b: float = DEFAULT_B,
+    frozen: np.ndarray | None = None,
+) -> np.ndarray:
     """Algorithm 2 on a label map: merge down to exactly n regions (needs ≥ n regions).
 
     With ``frozen``, Algorithm 2 runs on the graph of the free regions alone (their
@@ -613,10 +680,20 @@ def adaptive_merge(labels: np.ndarray, pix: PixelData, n: int, a: float = DEFAUL
     return compact(parent[labels])
 
 
-def build_strata(segments: np.ndarray, pix: PixelData, n: int, a: float = DEFAULT_A, b: float = DEFAULT_B,
-                 zeta: float = DEFAULT_ZETA, alpha: float = DEFAULT_ALPHA, epsilon: float = DEFAULT_EPSILON,
-                 timing: dict | None = None, frozen: np.ndarray | None = None,
-                 merge_frozen: bool = False, prune_colour: np.ndarray | None = None) -> np.ndarray:
+def build_strata(
+    segments: np.ndarray,
+    pix: PixelData,
+    n: int,
+    a: float = DEFAULT_A,
+    b: float = DEFAULT_B,
+    zeta: float = DEFAULT_ZETA,
+    alpha: float = DEFAULT_ALPHA,
+    epsilon: float = DEFAULT_EPSILON,
+    timing: dict | None = None,
+    frozen: np.ndarray | None = None,
+    merge_frozen: bool = False,
+    prune_colour: np.ndarray | None = None,
+) -> np.ndarray:
     """Segments → exactly n 4-connected strata: prune, Alg. 1, split to ≥ n, Alg. 2.
 
     ``timing`` (optional dict) receives seconds for "prune", "split" and "merge";

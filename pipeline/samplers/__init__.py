@@ -16,7 +16,8 @@ import torch
 from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
-from .base import _REGISTRY, NoParams, Sampler, SamplerInfo, TemporalSampler, get, methods, register
+
+from .base import NoParams, Sampler, SamplerInfo, TemporalSampler, get, methods, register
 
 __all__ = ["NoParams", "Sampler", "SamplerInfo", "TemporalSampler", "get", "methods", "register", "sample"]
 

@@ -20,8 +20,13 @@ _JRLL = (2, 2, 2, 2, 3, 3, 3, 3, 4, 4, 4, 4)  # ring of each face's southernmost
 _JPLL = (1, 3, 5, 7, 0, 2, 4, 6, 1, 3, 5, 7)  # longitude of each face's centre, in units of π/4
 
 
-_SPREAD = ((16, 0x0000FFFF0000FFFF), (8, 0x00FF00FF00FF00FF), (4, 0x0F0F0F0F0F0F0F0F),
-           (2, 0x3333333333333333), (1, 0x5555555555555555))
+_SPREAD = (
+    (16, 0x0000FFFF0000FFFF),
+    (8, 0x00FF00FF00FF00FF),
+    (4, 0x0F0F0F0F0F0F0F0F),
+    (2, 0x3333333333333333),
+    (1, 0x5555555555555555),
+)
 
 
 def _spread_bits(v: torch.Tensor) -> torch.Tensor:
@@ -34,7 +39,13 @@ def _spread_bits(v: torch.Tensor) -> torch.Tensor:
 def _compress_bits(v: torch.Tensor) -> torch.Tensor:
     """Inverse of :func:`_spread_bits`: bit 2i moves to bit i (odd bits are dropped)."""
     v = v & _SPREAD[-1][1]
-    for shift, mask in ((1, _SPREAD[3][1]), (2, _SPREAD[2][1]), (4, _SPREAD[1][1]), (8, _SPREAD[0][1]), (16, 0xFFFFFFFF)):
+    for shift, mask in (
+        (1, _SPREAD[3][1]),
+        (2, _SPREAD[2][1]),
+        (4, _SPREAD[1][1]),
+        (8, _SPREAD[0][1]),
+        (16, 0xFFFFFFFF),
+    ):
         v = (v | (v >> shift)) & mask
     return v
 
@@ -89,8 +100,11 @@ def pix2ang_nest(order: int, pix: torch.Tensor) -> tuple[torch.Tensor, torch.Ten
     north, south = jr < nside, jr > 3 * nside
     nr = torch.where(north, jr, torch.where(south, 4 * nside - jr, torch.full_like(jr, nside)))
     nr_d = nr.double()
-    z = torch.where(north, 1.0 - nr_d**2 / (3.0 * npface),
-                    torch.where(south, nr_d**2 / (3.0 * npface) - 1.0, (2 * nside - jr).double() * (2.0 / (3.0 * nside))))
+    z = torch.where(
+        north,
+        1.0 - nr_d**2 / (3.0 * npface),
+        torch.where(south, nr_d**2 / (3.0 * npface) - 1.0, (2 * nside - jr).double() * (2.0 / (3.0 * nside))),
+    )
     tmp = jpll * nr + ix - iy
     tmp = torch.where(tmp < 0, tmp + 8 * nr, tmp)
     phi = (math.pi / 4.0) * tmp.double() / nr_d

@@ -38,8 +38,9 @@ def sampling_weights(radiance: torch.Tensor) -> torch.Tensor:
     return weights if float(weights.sum()) > 0 else omega.clone()
 
 
-def pixel_point_directions(rows: torch.Tensor, cols: torch.Tensor, u: torch.Tensor, v: torch.Tensor,
-                           height: int, width: int) -> torch.Tensor:
+def pixel_point_directions(
+    rows: torch.Tensor, cols: torch.Tensor, u: torch.Tensor, v: torch.Tensor, height: int, width: int
+) -> torch.Tensor:
     """Directions (N, 3) of points at offsets (u, v) ∈ [0, 1)² inside pixels (rows, cols).
 
     u moves linearly in azimuth; v moves linearly in cos θ between the pixel's top and
@@ -52,8 +53,15 @@ def pixel_point_directions(rows: torch.Tensor, cols: torch.Tensor, u: torch.Tens
     return angles_to_directions(torch.acos(cos_theta), phi)
 
 
-def estimator_lights(radiance: torch.Tensor, weights: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor,
-                     dirs: torch.Tensor, method: str, params: dict | None = None) -> LightSet:
+def estimator_lights(
+    radiance: torch.Tensor,
+    weights: torch.Tensor,
+    rows: torch.Tensor,
+    cols: torch.Tensor,
+    dirs: torch.Tensor,
+    method: str,
+    params: dict | None = None,
+) -> LightSet:
     """Lights of power L(ω)/(N·pdf(ω)) for samples in pixels (rows, cols) at directions ``dirs``.
 
     Args:

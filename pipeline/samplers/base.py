@@ -44,8 +44,9 @@ class TemporalSampler(Protocol):
     frame t−1 and its lights gives the same lights.
     """
 
-    def __call__(self, batch: EnvMapBatch, n: int, *, seed: int, params: Any,
-                 previous: tuple[torch.Tensor, LightSet] | None) -> list[LightSet]: ...
+    def __call__(
+        self, batch: EnvMapBatch, n: int, *, seed: int, params: Any, previous: tuple[torch.Tensor, LightSet] | None
+    ) -> list[LightSet]: ...
 
 
 @dataclass(frozen=True)
@@ -91,13 +92,22 @@ class SamplerInfo:
 _REGISTRY: dict[str, SamplerInfo] = {}
 
 
-def register(name: str, fn: Sampler | TemporalSampler, params: type, *, rank: int, description: str, reference: str,
-             conserves_power: bool = True, randomised: bool = False, temporal: bool = False) -> None:
+def register(
+    name: str,
+    fn: Sampler | TemporalSampler,
+    params: type,
+    *,
+    rank: int,
+    description: str,
+    reference: str,
+    conserves_power: bool = True,
+    randomised: bool = False,
+    temporal: bool = False,
+) -> None:
     """Add a sampler to the registry under ``name`` (one call at the end of its module)."""
     if name in _REGISTRY:
         raise RuntimeError(f"sampler {name!r} registered twice")
-    _REGISTRY[name] = SamplerInfo(name, fn, params, description, reference, rank, conserves_power, randomised,
-                                  temporal)
+    _REGISTRY[name] = SamplerInfo(name, fn, params, description, reference, rank, conserves_power, randomised, temporal)
 
 
 def _load_all() -> None:

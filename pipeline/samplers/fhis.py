@@ -39,6 +39,7 @@ import torch
 from pipeline.core.envmap import EnvMapBatch, weighted_luminance
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, lights_from_labels
+
 from .base import NoParams, register
 
 GOLDEN = (1.0 + math.sqrt(5.0)) / 2.0
@@ -56,13 +57,20 @@ def _deflate(kind: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> t
     q = b + (a - b) / GOLDEN
     r = b + (c - b) / GOLDEN
     kinds = np.where(thin, np.array([THIN, FAT, -1]), np.array([FAT, FAT, THIN]))
-    verts = np.stack([np.where(thin[..., None], np.stack([c, p, b], 1), np.stack([r, c, a], 1)),
-                      np.where(thin[..., None], np.stack([p, c, a], 1), np.stack([q, r, b], 1)),
-                      np.stack([r, q, a], 1)], axis=1)
+    verts = np.stack(
+        [
+            np.where(thin[..., None], np.stack([c, p, b], 1), np.stack([r, c, a], 1)),
+            np.where(thin[..., None], np.stack([p, c, a], 1), np.stack([q, r, b], 1)),
+            np.stack([r, q, a], 1),
+        ],
+        axis=1,
+    )
     return kinds, verts
 
 
-def subdivide(kind: int, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+def subdivide(
+    kind: int, a: np.ndarray, b: np.ndarray, c: np.ndarray
+) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
     """Deflate one Robinson triangle into its children (kind, A, B, C).
 
     The first vertex is always the apex between the two equal sides.
@@ -91,19 +99,24 @@ def _child_lines(kind: np.ndarray, verts: np.ndarray) -> np.ndarray:
     rest, R–Q separates child 1 (f₁ ≥ 0 on B's side) from child 2.
     """
     thin = (kind == THIN)[:, None]
-    first = np.where(thin, _line(verts[:, 0, 1], verts[:, 0, 0], verts[:, 0, 2]),
-                     _line(verts[:, 0, 0], verts[:, 0, 2], verts[:, 0, 1]))
+    first = np.where(
+        thin,
+        _line(verts[:, 0, 1], verts[:, 0, 0], verts[:, 0, 2]),
+        _line(verts[:, 0, 0], verts[:, 0, 2], verts[:, 0, 1]),
+    )
     second = _line(verts[:, 1, 1], verts[:, 1, 0], verts[:, 1, 2])
     return np.stack([first, second], axis=1)
 
 
-def _child_of_points(thin: np.ndarray, lines: np.ndarray, owner: np.ndarray, x: np.ndarray,
-                     y: np.ndarray) -> np.ndarray:
+def _child_of_points(
+    thin: np.ndarray, lines: np.ndarray, owner: np.ndarray, x: np.ndarray, y: np.ndarray
+) -> np.ndarray:
     """Child slot (P,) in [0, 3) of points (x, y) inside their parent tiles ``owner`` (P,)
     (is-thin (K,), separating lines (K, 2, 3) from :func:`_child_lines`)."""
     # One flat np.take per coefficient: multi-dimensional fancy indexing is far slower.
-    f0, f1 = (lines[:, i, 0].take(owner) * x + lines[:, i, 1].take(owner) * y + lines[:, i, 2].take(owner)
-              for i in (0, 1))
+    f0, f1 = (
+        lines[:, i, 0].take(owner) * x + lines[:, i, 1].take(owner) * y + lines[:, i, 2].take(owner) for i in (0, 1)
+    )
     return np.where(f0 >= 0, 0, np.where(thin.take(owner) | (f1 >= 0), 1, 2))
 
 
@@ -168,8 +181,9 @@ class _TileTree:
         parents, slots = nodes[made // 3], made % 3
         self.kind = np.concatenate([self.kind, kinds[made // 3, slots]])
         self.verts = np.concatenate([self.verts, verts[made // 3, slots]])
-        self.importance = np.concatenate([self.importance,
-                                          np.bincount(key, self.energy.take(pix), 3 * len(nodes))[made]])
+        self.importance = np.concatenate(
+            [self.importance, np.bincount(key, self.energy.take(pix), 3 * len(nodes))[made]]
+        )
         self.npix = np.concatenate([self.npix, npix[made]])
         self.parent = np.concatenate([self.parent, parents])
         self.nchild = np.concatenate([self.nchild, np.full(len(made), -1)])
@@ -197,10 +211,10 @@ def penrose_tiles(energy: np.ndarray, n: int) -> np.ndarray:
         # Each split adds at most 2 tiles: deflate the next ⌈budget left / 2⌉ candidates
         # together (in order; any that end up unsplit cost only time).
         frontier = order[stop:][~known[stop:]]
-        tree.deflate(frontier[:max(1, (n - int(count[-1] if stop else 1) + 1) // 2)])
+        tree.deflate(frontier[: max(1, (n - int(count[-1] if stop else 1) + 1) // 2)])
     last = int(np.argmax(count >= n)) if n > 1 else -1
     split = np.zeros(len(tree.kind), dtype=bool)
-    split[order[:last + 1]] = True
+    split[order[: last + 1]] = True
     # The stratum of a node is its highest ancestor-or-self whose parent was split.
     up = np.where((tree.parent < 0) | split[np.maximum(tree.parent, 0)], np.arange(len(split)), tree.parent)
     while not np.array_equal(up, up[up]):
@@ -218,15 +232,21 @@ def penrose_tiles(energy: np.ndarray, n: int) -> np.ndarray:
 def fhis_lights(radiance: torch.Tensor, n: int) -> LightSet:
     """FHIS lights of one (3, H, W) map; ``labels`` maps each pixel to its tile."""
     labels = penrose_tiles(weighted_luminance(radiance).cpu().numpy(), n)
-    return lights_from_labels(radiance, torch.from_numpy(labels).to(radiance.device), "fhis", "energy",
-                              fallback="area", count=n)
+    return lights_from_labels(
+        radiance, torch.from_numpy(labels).to(radiance.device), "fhis", "energy", fallback="area", count=n
+    )
 
 
 def sample_fhis(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams = NoParams()) -> list[LightSet]:
     return [fhis_lights(frame, n) for frame in batch.radiance]
 
 
-register("fhis", sample_fhis, NoParams, rank=8,
-         description="fast hierarchical importance sampling: Penrose (Robinson triangle) tiles thresholded by importance",
-         reference="Ostromoukhov, Donohue & Jodoin 2004, Fast hierarchical importance sampling with blue noise "
-                   "properties (paper ref. [11])")
+register(
+    "fhis",
+    sample_fhis,
+    NoParams,
+    rank=8,
+    description="fast hierarchical importance sampling: Penrose (Robinson triangle) tiles thresholded by importance",
+    reference="Ostromoukhov, Donohue & Jodoin 2004, Fast hierarchical importance sampling with blue noise "
+    "properties (paper ref. [11])",
+)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pipeline.core.envmap import EnvMapBatch, downsample
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, pixel_lights
+
 from .base import register
 
 
@@ -47,8 +48,9 @@ class GroundTruthParams:
     resolution: tuple[int, int] | None = None
 
 
-def sample_ground_truth(batch: EnvMapBatch, n: int, *, seed: int = 0,
-                        params: GroundTruthParams = GroundTruthParams()) -> list[LightSet]:
+def sample_ground_truth(
+    batch: EnvMapBatch, n: int, *, seed: int = 0, params: GroundTruthParams = GroundTruthParams()
+) -> list[LightSet]:
     radiance = batch.radiance
     resolution = params.resolution
     params = {}
@@ -65,6 +67,11 @@ def sample_ground_truth(batch: EnvMapBatch, n: int, *, seed: int = 0,
     return out
 
 
-register("ground_truth", sample_ground_truth, GroundTruthParams, rank=10,
-         description="ground truth: every pixel a directional light (optionally of a downsampled map)",
-         reference="Feng et al., Tone-mapped mean-shift based environment map sampling, sec. 4 (reference renderings)")
+register(
+    "ground_truth",
+    sample_ground_truth,
+    GroundTruthParams,
+    rank=10,
+    description="ground truth: every pixel a directional light (optionally of a downsampled map)",
+    reference="Feng et al., Tone-mapped mean-shift based environment map sampling, sec. 4 (reference renderings)",
+)

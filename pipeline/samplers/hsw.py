@@ -28,8 +28,9 @@ import torch
 
 from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.lights import LightSet
-from .base import NoParams, register
+
 from ._points import estimator_lights, frame_generator, pixel_point_directions, sampling_weights
+from .base import NoParams, register
 
 
 def mip_pyramid(weights: torch.Tensor) -> list[torch.Tensor]:
@@ -99,6 +100,13 @@ def sample_hsw(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams = 
     return [hsw_lights(frame, n, _scramble_seed(seed, b)) for b, frame in enumerate(batch.radiance)]
 
 
-register("hsw", sample_hsw, NoParams, rank=6, conserves_power=False, randomised=True,
-         description="hierarchical sample warping of a (0,2)-sequence by the luminance mip-map, power L/(N pdf)",
-         reference="Clarberg, Jarosz, Akenine-Moller & Jensen 2005, Wavelet importance sampling (paper ref. [4])")
+register(
+    "hsw",
+    sample_hsw,
+    NoParams,
+    rank=6,
+    conserves_power=False,
+    randomised=True,
+    description="hierarchical sample warping of a (0,2)-sequence by the luminance mip-map, power L/(N pdf)",
+    reference="Clarberg, Jarosz, Akenine-Moller & Jensen 2005, Wavelet importance sampling (paper ref. [4])",
+)

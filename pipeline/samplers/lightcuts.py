@@ -52,17 +52,18 @@ from pipeline.core import warp_runtime
 from pipeline.core.envmap import REC709, EnvMapBatch
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, lights_from_labels
-from .base import register
-from ._points import frame_generator
-from .structured import StructuredParams, structured_lights
 
+from ._points import frame_generator
+from .base import register
+from .structured import StructuredParams, structured_lights
 
 wp.set_module_options({"enable_backward": False})
 
 
 @wp.func
-def _pair_cost(lo_a: wp.vec3d, hi_a: wp.vec3d, i_a: wp.float64, lo_b: wp.vec3d, hi_b: wp.vec3d,
-               i_b: wp.float64) -> wp.float64:
+def _pair_cost(
+    lo_a: wp.vec3d, hi_a: wp.vec3d, i_a: wp.float64, lo_b: wp.vec3d, hi_b: wp.vec3d, i_b: wp.float64
+) -> wp.float64:
     """Cost of merging two clusters: (I_a + I_b) · |diagonal of the union of their boxes|²."""
     e0 = wp.max(hi_b[0], hi_a[0]) - wp.min(lo_b[0], lo_a[0])
     e1 = wp.max(hi_b[1], hi_a[1]) - wp.min(lo_b[1], lo_a[1])
@@ -72,9 +73,17 @@ def _pair_cost(lo_a: wp.vec3d, hi_a: wp.vec3d, i_a: wp.float64, lo_b: wp.vec3d, 
 
 
 @wp.func
-def _scan(lo: wp.array(dtype=wp.vec3d), hi: wp.array(dtype=wp.vec3d), inten: wp.array(dtype=wp.float64),
-          order: wp.array(dtype=wp.int32), pos: wp.array(dtype=wp.int32), s: int, m: int,
-          best: wp.array(dtype=wp.int32), best_cost: wp.array(dtype=wp.float64)):
+def _scan(
+    lo: wp.array(dtype=wp.vec3d),
+    hi: wp.array(dtype=wp.vec3d),
+    inten: wp.array(dtype=wp.float64),
+    order: wp.array(dtype=wp.int32),
+    pos: wp.array(dtype=wp.int32),
+    s: int,
+    m: int,
+    best: wp.array(dtype=wp.int32),
+    best_cost: wp.array(dtype=wp.float64),
+):
     """Cheapest partner of slot s among slots 0…m−1; ties go to the lowest slot, like argmin.
 
     ``order`` lists the live slots by the x of their box's lower corner (``pos`` inverts
@@ -106,10 +115,16 @@ def _scan(lo: wp.array(dtype=wp.vec3d), hi: wp.array(dtype=wp.vec3d), inten: wp.
 
 
 @wp.kernel
-def _first_scan_kernel(lo: wp.array(dtype=wp.vec3d), hi: wp.array(dtype=wp.vec3d),
-                       inten: wp.array(dtype=wp.float64), order: wp.array(dtype=wp.int32),
-                       pos: wp.array(dtype=wp.int32), first: int,
-                       best: wp.array(dtype=wp.int32), best_cost: wp.array(dtype=wp.float64)):
+def _first_scan_kernel(
+    lo: wp.array(dtype=wp.vec3d),
+    hi: wp.array(dtype=wp.vec3d),
+    inten: wp.array(dtype=wp.float64),
+    order: wp.array(dtype=wp.int32),
+    pos: wp.array(dtype=wp.int32),
+    first: int,
+    best: wp.array(dtype=wp.int32),
+    best_cost: wp.array(dtype=wp.float64),
+):
     """Best partner of every light (one thread per light, slots first, first + 1, …)."""
     s = first + wp.tid()
     _scan(lo, hi, inten, order, pos, s, lo.shape[0], best, best_cost)
@@ -209,8 +224,9 @@ class LightTree:
     bounding boxes (·, 3), ``intensity``, ``rep`` (index of the representative light).
     """
 
-    def __init__(self, directions: np.ndarray, intensity: np.ndarray, uniforms: np.ndarray,
-                 device: torch.device | str = "cpu"):
+    def __init__(
+        self, directions: np.ndarray, intensity: np.ndarray, uniforms: np.ndarray, device: torch.device | str = "cpu"
+    ):
         count = len(directions)
         self.device = torch.device(device)  # where the build's warp kernels run
         size = 2 * count - 1
@@ -261,9 +277,15 @@ class LightTree:
         order_wp, pos_wp = wp.from_torch(order), wp.from_torch(pos)
         workers = warp_runtime.cpu_workers(wp_device)
         bounds = [count * k // workers for k in range(workers + 1)]
-        warp_runtime.launch_parts(_first_scan_kernel,
-                                  [(hi_ - lo_, [lo_wp, hi_wp, inten_wp, order_wp, pos_wp, lo_], [best_wp, cost_wp])
-                                   for lo_, hi_ in zip(bounds[:-1], bounds[1:]) if hi_ > lo_], wp_device)
+        warp_runtime.launch_parts(
+            _first_scan_kernel,
+            [
+                (hi_ - lo_, [lo_wp, hi_wp, inten_wp, order_wp, pos_wp, lo_], [best_wp, cost_wp])
+                for lo_, hi_ in zip(bounds[:-1], bounds[1:])
+                if hi_ > lo_
+            ],
+            wp_device,
+        )
         left = torch.empty(count - 1, dtype=torch.int32, device=dev)
         right = torch.empty(count - 1, dtype=torch.int32, device=dev)
         rep = torch.arange(2 * count - 1, dtype=torch.int32, device=dev)
@@ -272,13 +294,32 @@ class LightTree:
         node_inten = torch.empty(count - 1, dtype=torch.float64, device=dev)
         node = torch.arange(count, dtype=torch.int32, device=dev)
         stale = torch.empty(count, dtype=torch.int32, device=dev)
-        u = torch.tensor(uniforms[:count - 1], dtype=torch.float64, device=dev)
-        wp.launch(_merge_kernel, dim=1, device=wp_device,
-                  inputs=[lo_wp, hi_wp, inten_wp, best_wp, cost_wp, wp.from_torch(node), order_wp, pos_wp,
-                          wp.from_torch(u), wp.from_torch(stale)],
-                  outputs=[wp.from_torch(left), wp.from_torch(right), wp.from_torch(rep),
-                           wp.from_torch(node_lo, dtype=wp.vec3d), wp.from_torch(node_hi, dtype=wp.vec3d),
-                           wp.from_torch(node_inten)])
+        u = torch.tensor(uniforms[: count - 1], dtype=torch.float64, device=dev)
+        wp.launch(
+            _merge_kernel,
+            dim=1,
+            device=wp_device,
+            inputs=[
+                lo_wp,
+                hi_wp,
+                inten_wp,
+                best_wp,
+                cost_wp,
+                wp.from_torch(node),
+                order_wp,
+                pos_wp,
+                wp.from_torch(u),
+                wp.from_torch(stale),
+            ],
+            outputs=[
+                wp.from_torch(left),
+                wp.from_torch(right),
+                wp.from_torch(rep),
+                wp.from_torch(node_lo, dtype=wp.vec3d),
+                wp.from_torch(node_hi, dtype=wp.vec3d),
+                wp.from_torch(node_inten),
+            ],
+        )
         wp.synchronize_device(wp_device)
         self.left[count:], self.right[count:] = left.cpu().numpy(), right.cpu().numpy()
         self.lo[count:], self.hi[count:] = node_lo.cpu().numpy(), node_hi.cpu().numpy()
@@ -339,35 +380,55 @@ class LightcutsParams:
 
     def structured(self) -> dict:
         """The structured parameters given (not None), for the base lights."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(StructuredParams)
-                if getattr(self, f.name) is not None}
+        return {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(StructuredParams)
+            if getattr(self, f.name) is not None
+        }
 
 
-def lightcuts_lights(radiance: torch.Tensor, n: int, generator: torch.Generator,
-                     params: LightcutsParams = LightcutsParams()) -> LightSet:
+def lightcuts_lights(
+    radiance: torch.Tensor, n: int, generator: torch.Generator, params: LightcutsParams = LightcutsParams()
+) -> LightSet:
     """Lightcuts lights of one (3, H, W) map; ``labels`` maps each pixel to its cluster."""
     _, h, w = radiance.shape
     count = min(max(params.base_lights, n), h * w)
     structured_params = params.structured()
     base = structured_lights(radiance, count, StructuredParams(**structured_params))
     intensity = (base.power @ torch.tensor(REC709, dtype=torch.float64, device=base.power.device)).cpu().numpy()
-    uniforms = torch.rand(max(count - 1, 1), generator=generator, dtype=torch.float64,
-                          device=generator.device).cpu().numpy()
+    uniforms = (
+        torch.rand(max(count - 1, 1), generator=generator, dtype=torch.float64, device=generator.device).cpu().numpy()
+    )
     tree = LightTree(base.directions.cpu().numpy(), intensity, uniforms, device=radiance.device)
     cut = tree.horizontal_cut(n)
     owner = torch.from_numpy(tree.cluster_of_lights(cut)).to(radiance.device)
     labels = owner[base.labels.long()]
     reps = torch.from_numpy(tree.rep[cut]).to(radiance.device)
-    return lights_from_labels(radiance, labels, "lightcuts", count=n, directions=base.directions[reps],
-                              params={"base_lights": count, **structured_params})
+    return lights_from_labels(
+        radiance,
+        labels,
+        "lightcuts",
+        count=n,
+        directions=base.directions[reps],
+        params={"base_lights": count, **structured_params},
+    )
 
 
-def sample_lightcuts(batch: EnvMapBatch, n: int, *, seed: int = 0,
-                     params: LightcutsParams = LightcutsParams()) -> list[LightSet]:
-    return [lightcuts_lights(frame, n, frame_generator(seed, b, batch.device), params)
-            for b, frame in enumerate(batch.radiance)]
+def sample_lightcuts(
+    batch: EnvMapBatch, n: int, *, seed: int = 0, params: LightcutsParams = LightcutsParams()
+) -> list[LightSet]:
+    return [
+        lightcuts_lights(frame, n, frame_generator(seed, b, batch.device), params)
+        for b, frame in enumerate(batch.radiance)
+    ]
 
 
-register("lightcuts", sample_lightcuts, LightcutsParams, rank=7, randomised=True,
-         description="lightcuts: agglomerative light tree over 3000 structured lights, horizontal cut of N clusters",
-         reference="Walter et al. 2005, Lightcuts: a scalable approach to illumination (paper ref. [12])")
+register(
+    "lightcuts",
+    sample_lightcuts,
+    LightcutsParams,
+    rank=7,
+    randomised=True,
+    description="lightcuts: agglomerative light tree over 3000 structured lights, horizontal cut of N clusters",
+    reference="Walter et al. 2005, Lightcuts: a scalable approach to illumination (paper ref. [12])",
+)

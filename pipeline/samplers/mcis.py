@@ -20,8 +20,9 @@ import torch
 
 from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.lights import LightSet
-from .base import NoParams, register
+
 from ._points import estimator_lights, frame_generator, pixel_point_directions, sampling_weights
+from .base import NoParams, register
 
 
 def _invert_cdf(cdf: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -60,7 +61,13 @@ def sample_mcis(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams =
     return [mcis_lights(frame, n, frame_generator(seed, b, batch.device)) for b, frame in enumerate(batch.radiance)]
 
 
-register("mcis", sample_mcis, NoParams, rank=9, conserves_power=False, randomised=True,
-         description="Monte Carlo importance sampling of the luminance (pbrt-v4 / Mitsuba 3), power L/(N pdf)",
-         reference="Pharr, Jakob & Humphreys, Physically Based Rendering 4th ed. (2023), sec. 12.5 image infinite "
-                   "lights")
+register(
+    "mcis",
+    sample_mcis,
+    NoParams,
+    rank=9,
+    conserves_power=False,
+    randomised=True,
+    description="Monte Carlo importance sampling of the luminance (pbrt-v4 / Mitsuba 3), power L/(N pdf)",
+    reference="Pharr, Jakob & Humphreys, Physically Based Rendering 4th ed. (2023), sec. 12.5 image infinite lights",
+)

@@ -31,6 +31,7 @@ import torch
 
 from pipeline.core.envmap import EnvMapBatch, weighted_luminance
 from pipeline.core.lights import LightSet, lights_from_labels
+
 from .base import NoParams, register
 
 
@@ -117,6 +118,11 @@ def sample_median_cut(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoPa
     return [median_cut_lights(frame, n) for frame in batch.radiance]
 
 
-register("median_cut", sample_median_cut, NoParams, rank=3,
-         description="median cut: recursive equal-energy cuts of the lat-long map, a light per rectangle",
-         reference="Debevec 2006, A median cut algorithm for light probe sampling (paper ref. [6])")
+register(
+    "median_cut",
+    sample_median_cut,
+    NoParams,
+    rank=3,
+    description="median cut: recursive equal-energy cuts of the lat-long map, a light per rectangle",
+    reference="Debevec 2006, A median cut algorithm for light probe sampling (paper ref. [6])",
+)

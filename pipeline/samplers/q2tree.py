@@ -38,8 +38,9 @@ import torch
 from pipeline.core.envmap import EnvMapBatch, angles_to_directions, pixel_angles, weighted_luminance
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, lights_from_labels
-from .base import NoParams, register
+
 from ._healpix import ang2pix_nest, pix2ang_nest
+from .base import NoParams, register
 
 
 def fine_order(height: int, width: int) -> int:
@@ -79,7 +80,10 @@ def q2tree_leaves(energy: np.ndarray, counts: np.ndarray, order: int, n: int) ->
         energy, counts: (12·4^order,) energy and map-pixel count of every fine cell.
     """
     e_lv, c_lv = _level_sums(energy, order), _level_sums(counts, order)
-    span = lambda level: 4 ** (order - level)  # fine cells per node of a level
+
+    def span(level):  # fine cells per node of a level
+        return 4 ** (order - level)
+
     if n < 12:
         bounds = np.linspace(0, 12, n + 1).round().astype(int)
         return [(-1, int(a) * span(0), int(b) * span(0)) for a, b in zip(bounds[:-1], bounds[1:])]
@@ -122,7 +126,9 @@ def q2tree_lights(radiance: torch.Tensor, n: int) -> LightSet:
     order = fine_order(h, w)
     cells = pixel_cells(h, w, order, device=dev).reshape(-1)
     n_fine = 12 * 4**order
-    energy = torch.zeros(n_fine, dtype=torch.float64, device=dev).index_add_(0, cells, weighted_luminance(radiance).reshape(-1))
+    energy = torch.zeros(n_fine, dtype=torch.float64, device=dev).index_add_(
+        0, cells, weighted_luminance(radiance).reshape(-1)
+    )
     counts = torch.bincount(cells, minlength=n_fine)
     leaves = q2tree_leaves(energy.cpu().numpy(), counts.cpu().numpy(), order, n)
     starts = torch.tensor([a for _, a, _ in leaves], dtype=torch.int64, device=dev)
@@ -131,15 +137,20 @@ def q2tree_lights(radiance: torch.Tensor, n: int) -> LightSet:
     middle = torch.tensor([(a + b) // 2 for _, a, b in leaves], dtype=torch.int64, device=dev)
     empty = angles_to_directions(*pix2ang_nest(order, middle))
     params = {"levels": [lv for lv, _, _ in leaves]}
-    return lights_from_labels(radiance, labels, "q2tree", "energy", fallback="area", count=n, empty=empty,
-                              params=params)
+    return lights_from_labels(
+        radiance, labels, "q2tree", "energy", fallback="area", count=n, empty=empty, params=params
+    )
 
 
 def sample_q2tree(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams = NoParams()) -> list[LightSet]:
     return [q2tree_lights(frame, n) for frame in batch.radiance]
 
 
-register("q2tree", sample_q2tree, NoParams, rank=5,
-         description="spherical Q2-tree: equal-area HEALPix quadtree split at the most energetic node, a light per leaf",
-         reference="Wan, Wong & Leung 2005, Spherical Q2-tree for sampling dynamic environment sequences "
-                   "(paper ref. [3])")
+register(
+    "q2tree",
+    sample_q2tree,
+    NoParams,
+    rank=5,
+    description="spherical Q2-tree: equal-area HEALPix quadtree split at the most energetic node, a light per leaf",
+    reference="Wan, Wong & Leung 2005, Spherical Q2-tree for sampling dynamic environment sequences (paper ref. [3])",
+)

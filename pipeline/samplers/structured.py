@@ -51,8 +51,9 @@ from scipy.spatial import cKDTree
 
 from pipeline.core.envmap import EnvMapBatch, directions, luminance, row_solid_angles
 from pipeline.core.errors import EnvstrataError
-from pipeline.numerics.kcenter import kcenter_sets
 from pipeline.core.lights import LightSet, lights_from_labels
+from pipeline.numerics.kcenter import kcenter_sets
+
 from .base import register
 
 _EIGHT = np.ones((3, 3), dtype=bool)
@@ -152,8 +153,9 @@ def gamma(lum_sum: np.ndarray, area: np.ndarray, a: float, b: float) -> np.ndarr
     return lum_sum**a * area**b
 
 
-def allocate(level: np.ndarray, comp: np.ndarray, energy: np.ndarray, omega: np.ndarray, n: int,
-             a: float, b: float) -> np.ndarray:
+def allocate(
+    level: np.ndarray, comp: np.ndarray, energy: np.ndarray, omega: np.ndarray, n: int, a: float, b: float
+) -> np.ndarray:
     """Samples per component (K,) int64: to levels ∝ Γ, then to each level's components ∝ Γ."""
     k = int(comp.max()) + 1
     comp_energy = np.bincount(comp.ravel(), energy.ravel(), minlength=k)
@@ -169,8 +171,9 @@ def allocate(level: np.ndarray, comp: np.ndarray, energy: np.ndarray, omega: np.
     counts = np.zeros(k, dtype=np.int64)
     for v, n_level in zip(values, per_level):
         members = np.nonzero(comp_level == v)[0]
-        counts[members] = apportion(gamma(comp_energy[members], comp_area[members], a, b), int(n_level),
-                                    comp_pixels[members])
+        counts[members] = apportion(
+            gamma(comp_energy[members], comp_area[members], a, b), int(n_level), comp_pixels[members]
+        )
     return counts
 
 
@@ -223,8 +226,9 @@ def structured_lights(radiance: torch.Tensor, n: int, params: StructuredParams =
     first_label = np.concatenate([[0], np.cumsum(ks)])
     dirs = directions(h, w, device=dev, dtype=torch.float64).reshape(-1, 3)
     cand_t = torch.from_numpy(cand).to(dev)
-    local, assignment = kcenter_sets(dirs[cand_t], torch.from_numpy(starts), torch.from_numpy(ks),
-                                     weights=omega.reshape(-1)[cand_t])
+    local, assignment = kcenter_sets(
+        dirs[cand_t], torch.from_numpy(starts), torch.from_numpy(ks), weights=omega.reshape(-1)[cand_t]
+    )
     centre_pix = cand[np.repeat(starts[:-1], ks) + local.cpu().numpy()]  # (n,) light k's pixel
 
     labels = np.full(h * w, -1, dtype=np.int64)
@@ -232,14 +236,20 @@ def structured_lights(radiance: torch.Tensor, n: int, params: StructuredParams =
     dirs_np = dirs.cpu().numpy()
     # A sub-grid component's strata are the nearest-centre cells of all its pixels.
     for s in np.nonzero(gridded[sets])[0]:
-        pix = by_comp[bounds[sets[s]]:bounds[sets[s] + 1]]
+        pix = by_comp[bounds[sets[s]] : bounds[sets[s] + 1]]
         mine = slice(first_label[s], first_label[s + 1])
         labels[pix] = _nearest(dirs_np[pix], dirs_np[centre_pix[mine]]) + first_label[s]
     labels[centre_pix] = np.arange(n)
     labels = _absorb_unsampled(labels.reshape(h, w)).reshape(-1)
     centre_dirs = dirs[torch.from_numpy(centre_pix).to(dev)]
-    return lights_from_labels(radiance, torch.from_numpy(labels.reshape(h, w)).to(dev), "structured", count=n,
-                              directions=centre_dirs, params=dataclasses.asdict(params))
+    return lights_from_labels(
+        radiance,
+        torch.from_numpy(labels.reshape(h, w)).to(dev),
+        "structured",
+        count=n,
+        directions=centre_dirs,
+        params=dataclasses.asdict(params),
+    )
 
 
 def _absorb_unsampled(labels: np.ndarray) -> np.ndarray:
@@ -256,16 +266,22 @@ def _absorb_unsampled(labels: np.ndarray) -> np.ndarray:
     pad = w // 2
     wrapped = np.concatenate([labels[:, -pad:], labels, labels[:, :pad]], axis=1) if pad else labels
     _, (rows, cols) = ndimage.distance_transform_edt(wrapped < 0, return_indices=True)
-    nearest = wrapped[rows, cols][:, pad:pad + w] if pad else wrapped[rows, cols]
+    nearest = wrapped[rows, cols][:, pad : pad + w] if pad else wrapped[rows, cols]
     return np.where(missing, nearest, labels)
 
 
-def sample_structured(batch: EnvMapBatch, n: int, *, seed: int = 0,
-                      params: StructuredParams = StructuredParams()) -> list[LightSet]:
+def sample_structured(
+    batch: EnvMapBatch, n: int, *, seed: int = 0, params: StructuredParams = StructuredParams()
+) -> list[LightSet]:
     return [structured_lights(frame, n, params) for frame in batch.radiance]
 
 
-register("structured", sample_structured, StructuredParams, rank=4,
-         description="structured importance sampling: intensity levels, components by L*dw^(1/4), k-centre strata",
-         reference="Agarwal, Ramamoorthi, Belongie & Jensen 2003, Structured importance sampling of environment maps "
-                   "(paper ref. [2])")
+register(
+    "structured",
+    sample_structured,
+    StructuredParams,
+    rank=4,
+    description="structured importance sampling: intensity levels, components by L*dw^(1/4), k-centre strata",
+    reference="Agarwal, Ramamoorthi, Belongie & Jensen 2003, Structured importance sampling of environment maps "
+    "(paper ref. [2])",
+)

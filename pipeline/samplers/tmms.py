@@ -70,11 +70,12 @@ from typing import ClassVar
 import numpy as np
 import torch
 
-from pipeline.numerics import meanshift, strata
 from pipeline.core.envmap import EnvMapBatch, content_hash, degrees_for_roll, rotation_matrix_y
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, lights_from_labels
 from pipeline.core.tonemap import tone_map
+from pipeline.numerics import meanshift, strata
+
 from .base import register
 
 _CACHE_SIZE = 16
@@ -86,7 +87,12 @@ PRUNE_RULES = ("boundary", "colour")
 
 
 def _check_number(name: str, value, positive: bool = True) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or (positive and value <= 0):
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not np.isfinite(value)
+        or (positive and value <= 0)
+    ):
         raise EnvstrataError(f"tmms parameter {name} must be a {'positive ' if positive else ''}number, got {value!r}")
     return float(value)
 
@@ -140,20 +146,33 @@ class TmmsParams:
         for name in ("b", "zeta", "rho"):
             _check_number(name, getattr(self, name), positive=False)
         if self.placement not in ("centre", "energy"):
-            raise EnvstrataError(f"{self.METHOD} parameter placement must be 'centre' or 'energy', "
-                                 f"got {self.placement!r}")
+            raise EnvstrataError(
+                f"{self.METHOD} parameter placement must be 'centre' or 'energy', got {self.placement!r}"
+            )
         if self.fusion not in meanshift.FUSION_RULES:
-            raise EnvstrataError(f"{self.METHOD} parameter fusion must be one of {', '.join(meanshift.FUSION_RULES)}, "
-                                 f"got {self.fusion!r}")
+            raise EnvstrataError(
+                f"{self.METHOD} parameter fusion must be one of {', '.join(meanshift.FUSION_RULES)}, "
+                f"got {self.fusion!r}"
+            )
         if self.prune not in PRUNE_RULES:
-            raise EnvstrataError(f"{self.METHOD} parameter prune must be one of {', '.join(PRUNE_RULES)}, "
-                                 f"got {self.prune!r}")
+            raise EnvstrataError(
+                f"{self.METHOD} parameter prune must be one of {', '.join(PRUNE_RULES)}, got {self.prune!r}"
+            )
 
     def segmentation(self) -> Segmentation:
         """The parameters of steps 1–2 (the segmentation cache's key)."""
-        return Segmentation(float(self.h_s), float(self.h_r), float(self.truncation), float(self.tolerance),
-                            int(self.max_iter), int(self.grid), bool(self.tonemap), float(self.rho),
-                            bool(self.canonical_seam), str(self.fusion))
+        return Segmentation(
+            float(self.h_s),
+            float(self.h_r),
+            float(self.truncation),
+            float(self.tolerance),
+            int(self.max_iter),
+            int(self.grid),
+            bool(self.tonemap),
+            float(self.rho),
+            bool(self.canonical_seam),
+            str(self.fusion),
+        )
 
     def record(self) -> dict:
         """The parameters a LightSet records: tmms's, as given, without ``cache``."""
@@ -173,7 +192,9 @@ def canonical_shift(radiance: torch.Tensor) -> int:
     lexicographically largest rotation of the key sequence; a periodic map has several
     such starts, which all give the same rolled map, and the lowest is taken.
     """
-    cols = np.ascontiguousarray(radiance.detach().double().cpu().numpy().transpose(2, 0, 1).reshape(radiance.shape[-1], -1))
+    cols = np.ascontiguousarray(
+        radiance.detach().double().cpu().numpy().transpose(2, 0, 1).reshape(radiance.shape[-1], -1)
+    )
     keys = cols.sum(axis=1)
     w = len(keys)
     candidates = np.arange(w)
@@ -198,9 +219,16 @@ def segment(canon: torch.Tensor, params: TmmsParams) -> tuple[list[np.ndarray], 
         t0 = clock()
         feats = tone_map(canon[todo], rho=params.rho) if params.tonemap else canon[todo]
         t1 = clock()
-        labels, _ = meanshift.mean_shift_segments(feats, h_s=seg.h_s, h_r=seg.h_r, truncation=seg.truncation,
-                                                  tolerance=seg.tolerance, max_iter=seg.max_iter, grid=seg.grid,
-                                                  fusion=params.fusion)
+        labels, _ = meanshift.mean_shift_segments(
+            feats,
+            h_s=seg.h_s,
+            h_r=seg.h_r,
+            truncation=seg.truncation,
+            tolerance=seg.tolerance,
+            max_iter=seg.max_iter,
+            grid=seg.grid,
+            fusion=params.fusion,
+        )
         t2 = clock()
         timing = {"tonemap": (t1 - t0) / len(todo), "meanshift": (t2 - t1) / len(todo)}
         for slot, i in enumerate(todo):
@@ -228,13 +256,24 @@ def segment_in_place(frame: torch.Tensor, params: TmmsParams, shift: int | None 
     return np.roll(segments[0], shift, axis=1), timing[0]
 
 
-def stratify(segments: np.ndarray, pix: strata.PixelData, n: int, params: TmmsParams, frame: torch.Tensor,
-             timing: dict, **frozen) -> np.ndarray:
+def stratify(
+    segments: np.ndarray, pix: strata.PixelData, n: int, params: TmmsParams, frame: torch.Tensor, timing: dict, **frozen
+) -> np.ndarray:
     """Step 3 with ``params``' pruning, Eq. 5 and Alg. 1 settings (:func:`strata.build_strata`;
     ``frozen`` passes its ``frozen`` / ``merge_frozen`` on)."""
-    return strata.build_strata(segments, pix, n, a=params.a, b=params.b, zeta=params.zeta, alpha=params.alpha,
-                               epsilon=params.epsilon, timing=timing, prune_colour=prune_features(frame, params),
-                               **frozen)
+    return strata.build_strata(
+        segments,
+        pix,
+        n,
+        a=params.a,
+        b=params.b,
+        zeta=params.zeta,
+        alpha=params.alpha,
+        epsilon=params.epsilon,
+        timing=timing,
+        prune_colour=prune_features(frame, params),
+        **frozen,
+    )
 
 
 def sample_tmms(batch: EnvMapBatch, n: int, *, seed: int = 0, params: TmmsParams = TmmsParams()) -> list[LightSet]:
@@ -258,8 +297,9 @@ def sample_tmms(batch: EnvMapBatch, n: int, *, seed: int = 0, params: TmmsParams
     return results
 
 
-def lights_at_seam(canon: torch.Tensor, labels: np.ndarray, shift: int, method: str,
-                   placement: str = "centre") -> LightSet:
+def lights_at_seam(
+    canon: torch.Tensor, labels: np.ndarray, shift: int, method: str, placement: str = "centre"
+) -> LightSet:
     """One light per stratum of a frame rolled to its canonical seam (``canon``, with its
     ``labels``), returned in the frame's own orientation (rolled back by ``shift``).
     Computing at the canonical seam makes every tie-break of :func:`lights_from_labels`
@@ -270,8 +310,14 @@ def lights_at_seam(canon: torch.Tensor, labels: np.ndarray, shift: int, method: 
         return lights
     h, w = canon.shape[-2:]
     rot = rotation_matrix_y(degrees_for_roll(shift, w), device=canon.device)
-    return LightSet(lights.directions @ rot.T, lights.power, torch.roll(lights.labels, shift, dims=-1),
-                    method=method, width=w, height=h)
+    return LightSet(
+        lights.directions @ rot.T,
+        lights.power,
+        torch.roll(lights.labels, shift, dims=-1),
+        method=method,
+        width=w,
+        height=h,
+    )
 
 
 def prune_features(frame: torch.Tensor, params: TmmsParams) -> np.ndarray | None:
@@ -283,6 +329,11 @@ def prune_features(frame: torch.Tensor, params: TmmsParams) -> np.ndarray | None
     return feats.detach().double().cpu().numpy().reshape(3, -1).T.copy()
 
 
-register("tmms", sample_tmms, TmmsParams, rank=1,
-         description="tone-mapped mean-shift segmentation + adaptive split and merge (the paper's method)",
-         reference="Feng et al., Tone-Mapped Mean-shift Based Environment Map Sampling, IEEE TVCG 2016")
+register(
+    "tmms",
+    sample_tmms,
+    TmmsParams,
+    rank=1,
+    description="tone-mapped mean-shift segmentation + adaptive split and merge (the paper's method)",
+    reference="Feng et al., Tone-Mapped Mean-shift Based Environment Map Sampling, IEEE TVCG 2016",
+)

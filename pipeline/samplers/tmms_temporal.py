@@ -65,10 +65,11 @@ from typing import ClassVar
 import numpy as np
 import torch
 
-from pipeline.numerics import strata
 from pipeline.core.envmap import EnvMapBatch, degrees_for_roll, luminance, rotation_matrix_y
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
+from pipeline.numerics import strata
+
 from .base import register
 from .tmms import TmmsParams, canonical_shift, lights_at_seam, sample_tmms, segment_in_place, stratify
 
@@ -94,8 +95,14 @@ class TmmsTemporalParams(TmmsParams):
             raise EnvstrataError(f"{METHOD} parameter hysteresis must be a number >= 1, got {h!r}")
 
 
-def sample_tmms_temporal(batch: EnvMapBatch, n: int, *, seed: int = 0, params: TmmsTemporalParams = TmmsTemporalParams(),
-                         previous: tuple[torch.Tensor, LightSet] | None = None) -> list[LightSet]:
+def sample_tmms_temporal(
+    batch: EnvMapBatch,
+    n: int,
+    *,
+    seed: int = 0,
+    params: TmmsTemporalParams = TmmsTemporalParams(),
+    previous: tuple[torch.Tensor, LightSet] | None = None,
+) -> list[LightSet]:
     """Exactly ``n`` lights per frame; the frames of ``batch`` are consecutive, ``previous``
     is (radiance, LightSet) of the frame before the batch, or None."""
     results = []
@@ -112,8 +119,9 @@ def sample_tmms_temporal(batch: EnvMapBatch, n: int, *, seed: int = 0, params: T
     return results
 
 
-def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int,
-           params: TmmsTemporalParams) -> LightSet:
+def follow(
+    frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int, params: TmmsTemporalParams
+) -> LightSet:
     """Frame t's lights from frame t−1's strata: steps 1–4 of the module docstring."""
     clock = time.perf_counter
     t0 = clock()
@@ -140,11 +148,13 @@ def follow(frame: torch.Tensor, previous: tuple[torch.Tensor, LightSet], n: int,
             seeded = np.where(frozen, old + int(segments.max()) + 1, segments)
         else:
             seeded = old
-        labels, unchanged = keep_numbering(stratify(seeded, pix, n, params, frame, timing, frozen=frozen,
-                                                    merge_frozen=True), old)
+        labels, unchanged = keep_numbering(
+            stratify(seeded, pix, n, params, frame, timing, frozen=frozen, merge_frozen=True), old
+        )
     t1 = clock()
-    lights = lights_at_seam(torch.roll(frame, -seam, dims=-1), np.roll(labels, -seam, axis=1), seam, METHOD,
-                            params.placement)
+    lights = lights_at_seam(
+        torch.roll(frame, -seam, dims=-1), np.roll(labels, -seam, axis=1), seam, METHOD, params.placement
+    )
     # With centre placement a stratum carried unchanged has the same direction as before
     # (turned with the map): take it from frame t−1 rather than recompute it, so that
     # neither rounding nor the closest-pixel tie-break of a non-convex stratum moves it.
@@ -221,6 +231,12 @@ def log_luminance(radiance: torch.Tensor) -> torch.Tensor:
     return torch.log(y.clamp_min(0.0) + 1e-3 * float(y.mean()) + 1e-30)
 
 
-register(METHOD, sample_tmms_temporal, TmmsTemporalParams, rank=2, temporal=True,
-         description="tmms that keeps the previous frame's strata where the map has not changed (sequences)",
-         reference="this project, after Feng et al., IEEE TVCG 2016 (their future work: temporal coherence)")
+register(
+    METHOD,
+    sample_tmms_temporal,
+    TmmsTemporalParams,
+    rank=2,
+    temporal=True,
+    description="tmms that keeps the previous frame's strata where the map has not changed (sequences)",
+    reference="this project, after Feng et al., IEEE TVCG 2016 (their future work: temporal coherence)",
+)

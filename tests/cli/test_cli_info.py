@@ -1,10 +1,8 @@
 """``envstrata info`` in a subprocess: every real map, and one-line errors with exit code 2."""
 
-import pytest
 import torch
 
 from pipeline.core import data, hdr_io
-
 from tests.conftest import require_data, run_cli
 
 

@@ -15,21 +15,61 @@ from pipeline.core.synthetic import sky_with_sun
 
 def test_render_full_ground_truth_is_the_exact_one(tmp_path):
     out = tmp_path / "gt.exr"
-    code = main(["render", "--scene", "girl", "--ground-truth", "synthetic:sky:16", "--gt-resolution", "full",
-                 "--width", "16", "--height", "16", "--out", str(out), "--cache-dir", str(tmp_path / "cache")])
+    code = main(
+        [
+            "render",
+            "--scene",
+            "girl",
+            "--ground-truth",
+            "synthetic:sky:16",
+            "--gt-resolution",
+            "full",
+            "--width",
+            "16",
+            "--height",
+            "16",
+            "--out",
+            str(out),
+            "--cache-dir",
+            str(tmp_path / "cache"),
+        ]
+    )
     assert code == 0
     image = torch.from_numpy(oiio.ImageBuf(str(out)).get_pixels(oiio.FLOAT).copy())[..., :3]
-    expected, _ = renderers.ground_truth("girl", sky_with_sun(16), resolution="full", width=16, height=16,
-                                         cache=False)
+    expected, _ = renderers.ground_truth("girl", sky_with_sun(16), resolution="full", width=16, height=16, cache=False)
     torch.testing.assert_close(image, expected, rtol=1e-3, atol=1e-6)  # EXR: half floats
     assert any((tmp_path / "cache" / "visibility").glob("*.npz"))
 
 
 def test_sweep_with_a_full_ground_truth_records_it(tmp_path):
     out = tmp_path / "rot"
-    code = main(["sweep", "rotation", "synthetic:sky:16", "-n", "6", "--scene", "girl", "--width", "16",
-                 "--height", "16", "--gt-resolution", "full", "--no-jod", "--no-progress", "--methods", "median_cut",
-                 "--angles", "2", "--cache-dir", str(tmp_path / "gt"), "--out", str(out)])
+    code = main(
+        [
+            "sweep",
+            "rotation",
+            "synthetic:sky:16",
+            "-n",
+            "6",
+            "--scene",
+            "girl",
+            "--width",
+            "16",
+            "--height",
+            "16",
+            "--gt-resolution",
+            "full",
+            "--no-jod",
+            "--no-progress",
+            "--methods",
+            "median_cut",
+            "--angles",
+            "2",
+            "--cache-dir",
+            str(tmp_path / "gt"),
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     assert json.loads((out / "run.json").read_text())["gt_resolution"] == "full"
     with open(out / "metrics.csv", newline="") as fh:
@@ -38,8 +78,19 @@ def test_sweep_with_a_full_ground_truth_records_it(tmp_path):
 
 
 def test_a_bad_gt_resolution_is_one_clear_line(tmp_path, capsys):
-    code = main(["render", "--scene", "ball", "--ground-truth", "synthetic:sky:16", "--gt-resolution", "fulll",
-                 "--out", str(tmp_path / "x.exr")])
+    code = main(
+        [
+            "render",
+            "--scene",
+            "ball",
+            "--ground-truth",
+            "synthetic:sky:16",
+            "--gt-resolution",
+            "fulll",
+            "--out",
+            str(tmp_path / "x.exr"),
+        ]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "--gt-resolution must be full or" in err[0]
 

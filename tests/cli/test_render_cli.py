@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-import pytest
 import OpenImageIO as oiio
+import pytest
 import torch
 
 from cli import render as render_cli
@@ -36,9 +36,32 @@ def _lights_file(tmp_path):
 
 def test_render_lights_file_to_exr_and_png(tmp_path):
     out = tmp_path / "img.exr"
-    assert _run("--scene", "ball", "--lights", str(_lights_file(tmp_path)), "--out", str(out), "--width", "24",
-                "--height", "16", "--material", "phong", "--ks", "0.3", "--ns", "10", "--png",
-                "--envmap", "synthetic:sky:16", "--device", "cpu") == 0
+    assert (
+        _run(
+            "--scene",
+            "ball",
+            "--lights",
+            str(_lights_file(tmp_path)),
+            "--out",
+            str(out),
+            "--width",
+            "24",
+            "--height",
+            "16",
+            "--material",
+            "phong",
+            "--ks",
+            "0.3",
+            "--ns",
+            "10",
+            "--png",
+            "--envmap",
+            "synthetic:sky:16",
+            "--device",
+            "cpu",
+        )
+        == 0
+    )
     image = _read(out)
     assert image.shape == (16, 24, 3) and np.isfinite(image).all() and image.max() > 0
     png = _read(out.with_suffix(".png"))
@@ -47,8 +70,24 @@ def test_render_lights_file_to_exr_and_png(tmp_path):
 
 def test_render_ground_truth_with_convergence_report(tmp_path, capsys):
     out = tmp_path / "gt.exr"
-    assert _run("--scene", "girl", "--ground-truth", "synthetic:sky:64", "--out", str(out), "--width", "20",
-                "--height", "20", "--convergence", "--cache-dir", str(tmp_path / "cache")) == 0
+    assert (
+        _run(
+            "--scene",
+            "girl",
+            "--ground-truth",
+            "synthetic:sky:64",
+            "--out",
+            str(out),
+            "--width",
+            "20",
+            "--height",
+            "20",
+            "--convergence",
+            "--cache-dir",
+            str(tmp_path / "cache"),
+        )
+        == 0
+    )
     report = capsys.readouterr().out
     assert "GT resolution" in report and "64x32" in report and "128x64" in report
     image = _read(out)
@@ -57,12 +96,15 @@ def test_render_ground_truth_with_convergence_report(tmp_path, capsys):
     assert any((tmp_path / "cache").glob("girl-*.npz"))
 
 
-@pytest.mark.parametrize("argv,match", [
-    (["--scene", "teapot", "--ground-truth", "synthetic:sky:16"], "unknown scene"),
-    (["--scene", "ball", "--ground-truth", "synthetic:sky:16", "--gt-resolution", "64x32"], "divide"),
-    (["--scene", "ball", "--ground-truth", "synthetic:sky:16", "--gt-resolution", "big"], "WIDTHxHEIGHT"),
-    (["--scene", "ball", "--lights", "missing.json"], "no such lights file"),
-])
+@pytest.mark.parametrize(
+    "argv,match",
+    [
+        (["--scene", "teapot", "--ground-truth", "synthetic:sky:16"], "unknown scene"),
+        (["--scene", "ball", "--ground-truth", "synthetic:sky:16", "--gt-resolution", "64x32"], "divide"),
+        (["--scene", "ball", "--ground-truth", "synthetic:sky:16", "--gt-resolution", "big"], "WIDTHxHEIGHT"),
+        (["--scene", "ball", "--lights", "missing.json"], "no such lights file"),
+    ],
+)
 def test_bad_arguments_raise_envstrata_errors(tmp_path, argv, match):
     with pytest.raises(EnvstrataError, match=match):
         _run(*argv, "--out", str(tmp_path / "x.exr"), "--width", "8", "--height", "8")

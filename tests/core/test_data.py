@@ -11,7 +11,6 @@ import pytest
 
 from pipeline.core import data
 from pipeline.core.errors import DataError
-
 from tests.conftest import REPO, require_data
 
 
@@ -60,19 +59,42 @@ def test_a_wheel_carries_the_manifest_and_the_bvh_source(tmp_path):
     for name in ("pyproject.toml", "README.md", "data_manifest.yaml"):
         shutil.copy2(REPO / name, source / name)
     for package in ("pipeline", "renderers", "cli"):
-        shutil.copytree(REPO / package, source / package, symlinks=True,
-                        ignore=shutil.ignore_patterns("__pycache__"))
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(tmp_path), str(source)], check=True, capture_output=True, timeout=300)
-    wheel, = tmp_path.glob("envstrata-*.whl")
+        shutil.copytree(REPO / package, source / package, symlinks=True, ignore=shutil.ignore_patterns("__pycache__"))
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path),
+            str(source),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    (wheel,) = tmp_path.glob("envstrata-*.whl")
     installed = tmp_path / "installed"
     with zipfile.ZipFile(wheel) as archive:
         assert archive.read("pipeline/core/data_manifest.yaml") == (REPO / "data_manifest.yaml").read_bytes()
         assert archive.read("renderers/bvh_packet.cpp") == (REPO / "renderers" / "bvh_packet.cpp").read_bytes()
         archive.extractall(installed)
-    code = ("from pipeline.core import data; import renderers.bvh; "
-            "print(data.MANIFEST.is_relative_to(sys.argv[1]), len(data.manifest()))")
+    code = (
+        "from pipeline.core import data; import renderers.bvh; "
+        "print(data.MANIFEST.is_relative_to(sys.argv[1]), len(data.manifest()))"
+    )
     env = dict(os.environ, PYTHONPATH=str(installed))  # ahead of the editable install's finder
-    out = subprocess.run([sys.executable, "-c", "import sys; " + code, str(installed)], cwd=tmp_path, env=env,
-                         check=True, capture_output=True, text=True, timeout=300).stdout.split()
+    out = subprocess.run(
+        [sys.executable, "-c", "import sys; " + code, str(installed)],
+        cwd=tmp_path,
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    ).stdout.split()
     assert out == ["True", str(len(data.manifest()))]

@@ -3,7 +3,6 @@
 import re
 import xml.etree.ElementTree as ET
 
-import numpy as np
 import pytest
 import torch
 
@@ -74,7 +73,9 @@ def test_a_stratum_without_pixels_needs_an_empty_direction():
         lights_from_labels(x, labels, placement="energy", fallback="area", count=5)
     up = torch.tensor([[0.0, 1.0, 0.0]] * 5, dtype=torch.float64)
     lights = lights_from_labels(x, labels, placement="energy", fallback="area", count=5, empty=up)
-    assert torch.equal(lights.directions[4], up[4]) and torch.equal(lights.power[4], torch.zeros(3, dtype=torch.float64))
+    assert torch.equal(lights.directions[4], up[4]) and torch.equal(
+        lights.power[4], torch.zeros(3, dtype=torch.float64)
+    )
 
 
 def test_given_directions_are_kept_and_only_power_is_summed():
@@ -107,8 +108,10 @@ def test_npz_bad_file_is_a_clear_error(tmp_path):
 
 
 def test_mitsuba_snippet_parses_and_points_away_from_the_light():
-    lights = LightSet(torch.tensor([[0.0, 1.0, 0.0], [0.6, 0.0, -0.8]], dtype=torch.float64),
-                      torch.tensor([[1.0, 2.0, 3.0], [0.5, 0.5, 0.5]], dtype=torch.float64))
+    lights = LightSet(
+        torch.tensor([[0.0, 1.0, 0.0], [0.6, 0.0, -0.8]], dtype=torch.float64),
+        torch.tensor([[1.0, 2.0, 3.0], [0.5, 0.5, 0.5]], dtype=torch.float64),
+    )
     root = ET.fromstring(to_mitsuba_xml(lights))
     assert root.tag == "scene" and root.get("version") == "3.0.0"  # a file Mitsuba loads or <include>s
     emitters = root.findall("emitter")
@@ -120,8 +123,10 @@ def test_mitsuba_snippet_parses_and_points_away_from_the_light():
 
 
 def test_pbrt_snippet():
-    lights = LightSet(torch.tensor([[0.0, 1.0, 0.0]], dtype=torch.float64), torch.tensor([[1.0, 2.0, 3.0]], dtype=torch.float64))
-    lines = [l for l in to_pbrt(lights).splitlines() if l.startswith("LightSource")]
+    lights = LightSet(
+        torch.tensor([[0.0, 1.0, 0.0]], dtype=torch.float64), torch.tensor([[1.0, 2.0, 3.0]], dtype=torch.float64)
+    )
+    lines = [line for line in to_pbrt(lights).splitlines() if line.startswith("LightSource")]
     assert len(lines) == 1
     groups = [[float(v) for v in g.split()] for g in re.findall(r"\[([^\]]*)\]", lines[0])]
     assert groups == [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [1.0, 2.0, 3.0]]  # from, to, L
@@ -129,7 +134,9 @@ def test_pbrt_snippet():
 
 
 def test_pbrt_header_names_the_frame_and_the_z_up_transform():
-    lights = LightSet(torch.tensor([[0.0, 1.0, 0.0]], dtype=torch.float64), torch.tensor([[1.0, 1.0, 1.0]], dtype=torch.float64))
+    lights = LightSet(
+        torch.tensor([[0.0, 1.0, 0.0]], dtype=torch.float64), torch.tensor([[1.0, 1.0, 1.0]], dtype=torch.float64)
+    )
     text = to_pbrt(lights)
     assert "+Y up" in text
     angle, *axis = (float(v) for v in re.search(r"Rotate ([-\d.]+) ([-\d.]+) ([-\d.]+) ([-\d.]+)", text).groups())
@@ -169,8 +176,16 @@ def test_json_is_versioned_and_keeps_the_strata(tmp_path):
 def test_a_version_1_file_is_still_read_and_a_future_one_is_refused(tmp_path):
     import json
 
-    legacy = {"method": "old", "n": 1, "width": 4, "height": 2, "directions": [[0.0, 1.0, 0.0]],
-              "power": [[1.0, 1.0, 1.0]], "params": {}, "timing_s": {}}
+    legacy = {
+        "method": "old",
+        "n": 1,
+        "width": 4,
+        "height": 2,
+        "directions": [[0.0, 1.0, 0.0]],
+        "power": [[1.0, 1.0, 1.0]],
+        "params": {},
+        "timing_s": {},
+    }
     (tmp_path / "v1.json").write_text(json.dumps(legacy))
     assert LightSet.from_json(tmp_path / "v1.json").method == "old"
     (tmp_path / "v3.json").write_text(json.dumps({**legacy, "schema": "envstrata.lights", "version": 3}))

@@ -7,7 +7,6 @@ import torch
 from pipeline.core import hdr_io
 from pipeline.core.synthetic import sky_with_sun, studio
 from pipeline.core.tonemap import tone_map, tone_map_curve, tone_map_params
-
 from tests.conftest import real_map_names, require_data
 
 
@@ -76,7 +75,9 @@ def test_curve_is_continuous_at_the_knee_and_monotonic():
     [
         lambda: torch.zeros(3, 16, 32),  # all black
         lambda: torch.full((3, 16, 32), 4.0),  # constant
-        lambda: torch.zeros(3, 16, 32).index_put_((torch.tensor([1]), torch.tensor([3]), torch.tensor([7])), torch.tensor(1e4)),
+        lambda: torch.zeros(3, 16, 32).index_put_(
+            (torch.tensor([1]), torch.tensor([3]), torch.tensor([7])), torch.tensor(1e4)
+        ),
         lambda: torch.full((3, 16, 32), 1e30),
         lambda: sky_with_sun(16) * 1e30 / 5e4,
         lambda: sky_with_sun(16).half(),

@@ -4,15 +4,40 @@ from cli.main import main
 
 
 def test_bench_prints_table_and_writes_pareto_plot(tmp_path, capsys):
-    code = main(["bench", "synthetic:sky:16", "--n", "4,8", "--methods", "median_cut,mcis", "--scene", "ball",
-                 "--width", "16", "--height", "16", "--gt-resolution", "16x8", "--no-jod", "--no-progress",
-                 "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")])
+    code = main(
+        [
+            "bench",
+            "synthetic:sky:16",
+            "--n",
+            "4,8",
+            "--methods",
+            "median_cut,mcis",
+            "--scene",
+            "ball",
+            "--width",
+            "16",
+            "--height",
+            "16",
+            "--gt-resolution",
+            "16x8",
+            "--no-jod",
+            "--no-progress",
+            "--cache-dir",
+            str(tmp_path / "gt"),
+            "--out",
+            str(tmp_path / "b"),
+        ]
+    )
     assert code == 0
     out = capsys.readouterr().out
     assert "machine:" in out and "rel RMSE" in out
     table = [line.split() for line in out.splitlines() if line.startswith(("median_cut", "mcis"))]
-    assert sorted((row[0], row[1]) for row in table) == [("mcis", "4"), ("mcis", "8"), ("median_cut", "4"),
-                                                         ("median_cut", "8")]
+    assert sorted((row[0], row[1]) for row in table) == [
+        ("mcis", "4"),
+        ("mcis", "8"),
+        ("median_cut", "4"),
+        ("median_cut", "8"),
+    ]
     assert 'alt="error against sampling time"' in (tmp_path / "b" / "report.html").read_text()
 
 
@@ -26,22 +51,57 @@ def test_every_method_warms_up_before_the_first_timed_unit(tmp_path, monkeypatch
         def sample(batch, n, method="tmms", **kwargs):
             calls.append((kind, method))
             return real(batch, n, method=method, **kwargs)
+
         return sample
 
     bench, units = pipeline.experiments.bench, pipeline.experiments.units
     monkeypatch.setattr(bench, "WARMED", set())  # as in a fresh process (an earlier test may have warmed up)
     monkeypatch.setattr(bench, "sample", recorder("warm-up", bench.sample))
     monkeypatch.setattr(units, "sample", recorder("unit", units.sample))
-    assert main(["bench", "synthetic:sky:16", "-n", "4,8", "--methods", "median_cut,mcis", "--scene", "ball",
-                 "--width", "8", "--height", "8", "--gt-resolution", "16x8", "--no-jod", "--no-progress",
-                 "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "synthetic:sky:16",
+                "-n",
+                "4,8",
+                "--methods",
+                "median_cut,mcis",
+                "--scene",
+                "ball",
+                "--width",
+                "8",
+                "--height",
+                "8",
+                "--gt-resolution",
+                "16x8",
+                "--no-jod",
+                "--no-progress",
+                "--cache-dir",
+                str(tmp_path / "gt"),
+                "--out",
+                str(tmp_path / "b"),
+            ]
+        )
+        == 0
+    )
     assert calls[:2] == [("warm-up", "median_cut"), ("warm-up", "mcis")]
     assert [c for c in calls[2:] if c[0] == "warm-up"] == [] and len(calls) > 2
 
 
 def test_an_unknown_method_fails_before_any_map_is_loaded(tmp_path, capsys):
-    code = main(["bench", str(tmp_path / "missing.exr"), "-n", "4", "--methods", "median_cut,nosuch",
-                 "--out", str(tmp_path / "b")])
+    code = main(
+        [
+            "bench",
+            str(tmp_path / "missing.exr"),
+            "-n",
+            "4",
+            "--methods",
+            "median_cut,nosuch",
+            "--out",
+            str(tmp_path / "b"),
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and "nosuch" in err and "missing.exr" not in err
     assert not (tmp_path / "b").exists()
@@ -51,12 +111,36 @@ def test_bench_scores_every_row_with_the_exact_lighting_error(tmp_path, capsys):
     import csv
 
     from pipeline.core import lights as lights_io
-    from pipeline.metrics import lighting_error
     from pipeline.core.synthetic import sky_with_sun
+    from pipeline.metrics import lighting_error
 
-    assert main(["bench", "synthetic:sky:16", "-n", "4,8", "--methods", "median_cut,mcis", "--scene", "ball",
-                 "--width", "8", "--height", "8", "--gt-resolution", "16x8", "--no-jod", "--no-progress",
-                 "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "synthetic:sky:16",
+                "-n",
+                "4,8",
+                "--methods",
+                "median_cut,mcis",
+                "--scene",
+                "ball",
+                "--width",
+                "8",
+                "--height",
+                "8",
+                "--gt-resolution",
+                "16x8",
+                "--no-jod",
+                "--no-progress",
+                "--cache-dir",
+                str(tmp_path / "gt"),
+                "--out",
+                str(tmp_path / "b"),
+            ]
+        )
+        == 0
+    )
     assert "light diff" in capsys.readouterr().out
     rows = list(csv.DictReader(open(tmp_path / "b" / "metrics.csv")))
     means = {}

@@ -14,10 +14,9 @@ import numpy as np
 import pytest
 
 from cli.main import main
-from pipeline.experiments import executor as executor_module
 from pipeline.core import hdr_io
 from pipeline.core.lights import read_npz
-
+from pipeline.experiments import executor as executor_module
 from tests.conftest import REPO, repeating_flame
 
 distributed = pytest.importorskip("distributed")
@@ -25,8 +24,27 @@ psutil = pytest.importorskip("psutil")  # a dependency of distributed
 
 TIMING = ("sample_s", "render_s")
 # About 0.4 s a unit here, so that a worker can be killed while units are in flight.
-SWEEP = ["sweep", "rotation", "synthetic:sky:32", "-n", "6", "--scene", "ball", "--width", "48", "--height", "48",
-         "--gt-resolution", "64x32", "--no-jod", "--no-progress", "--methods", "median_cut,mcis", "--angles", "6"]
+SWEEP = [
+    "sweep",
+    "rotation",
+    "synthetic:sky:32",
+    "-n",
+    "6",
+    "--scene",
+    "ball",
+    "--width",
+    "48",
+    "--height",
+    "48",
+    "--gt-resolution",
+    "64x32",
+    "--no-jod",
+    "--no-progress",
+    "--methods",
+    "median_cut,mcis",
+    "--angles",
+    "6",
+]
 UNITS = 6
 
 
@@ -38,8 +56,9 @@ def _rows(folder):
 
 def _python(code: str, timeout=300, **kwargs):
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True,
-                          timeout=timeout, **kwargs)
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout, **kwargs
+    )
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +67,14 @@ def cluster():
     from distributed import Client, LocalCluster
 
     saved = dict(os.environ)  # the nannies set OMP_NUM_THREADS=1 etc. in this process's environment
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}) as lc:
+    with LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+    ) as lc:
         with Client(lc) as client:
             client.wait_for_workers(2, timeout=120)
             yield lc, client
@@ -62,8 +87,10 @@ def reference(tmp_path_factory):
     """The sweep in-process, the default, in a fresh interpreter: results, and that dask stayed out."""
     out = tmp_path_factory.mktemp("reference")
     args = [*SWEEP, "--out", str(out / "run"), "--cache-dir", str(out / "gt")]
-    proc = _python(f"import sys\nfrom cli.main import main\ncode = main({args!r})\n"
-                   "print('dask imported' if 'distributed' in sys.modules else 'no dask')\nsys.exit(code)")
+    proc = _python(
+        f"import sys\nfrom cli.main import main\ncode = main({args!r})\n"
+        "print('dask imported' if 'distributed' in sys.modules else 'no dask')\nsys.exit(code)"
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "no dask" in proc.stdout, "the in-process default imported dask"
     timing = json.loads((out / "run" / "timing.json").read_text())
@@ -87,8 +114,11 @@ def test_killed_worker_loses_no_result(tmp_path, cluster, reference):
                 break
             time.sleep(0.01)
         nanny = next(n for n in lc.workers.values() if busy and n.worker_address == busy[0])
-        killed.update(pid=nanny.process.pid, keys=list(client.processing()[busy[0]]),
-                      committed=len(list((out / "frames").glob("*.csv"))))
+        killed.update(
+            pid=nanny.process.pid,
+            keys=list(client.processing()[busy[0]]),
+            committed=len(list((out / "frames").glob("*.csv"))),
+        )
         os.kill(nanny.process.pid, signal.SIGKILL)
 
     killer = threading.Thread(target=kill_a_busy_worker, daemon=True)
@@ -112,8 +142,9 @@ def test_interrupted_distributed_run_resumes(tmp_path, cluster, reference):
     out = tmp_path / "run"
     args = [*SWEEP, "--out", str(out), "--cache-dir", str(tmp_path / "gt"), "--scheduler", lc.scheduler_address]
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.Popen([sys.executable, "-m", "cli", *args], cwd=REPO, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cli", *args], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.time() + 240
     while not list((out / "frames").glob("*.csv")) and proc.poll() is None and time.time() < deadline:
         time.sleep(0.02)
@@ -127,10 +158,35 @@ def test_interrupted_distributed_run_resumes(tmp_path, cluster, reference):
 
 
 def _temporal_sequence(out, *extra):
-    return main(["sequence", "synthetic:flame:16", "--frames", "4", "--scene", "ball", "-n", "6", "--width", "24",
-                 "--height", "24", "--gt-resolution", "16x8", "--no-jod", "--no-progress", "--batch", "2",
-                 "--methods", "tmms_temporal,median_cut", "--cache-dir", str(out.parent / "gt"), "--out", str(out),
-                 *extra])
+    return main(
+        [
+            "sequence",
+            "synthetic:flame:16",
+            "--frames",
+            "4",
+            "--scene",
+            "ball",
+            "-n",
+            "6",
+            "--width",
+            "24",
+            "--height",
+            "24",
+            "--gt-resolution",
+            "16x8",
+            "--no-jod",
+            "--no-progress",
+            "--batch",
+            "2",
+            "--methods",
+            "tmms_temporal,median_cut",
+            "--cache-dir",
+            str(out.parent / "gt"),
+            "--out",
+            str(out),
+            *extra,
+        ]
+    )
 
 
 def _lights(folder, method):
@@ -168,7 +224,7 @@ def seen(monkeypatch):
         calls.append((list(batch.names), previous))
         return info.fn(batch, n, seed=seed, previous=previous, **params)
 
-    monkeypatch.setitem(samplers._REGISTRY, "tmms_temporal", replace(info, fn=spy))
+    monkeypatch.setitem(samplers.base._REGISTRY, "tmms_temporal", replace(info, fn=spy))
     return calls
 
 
@@ -209,14 +265,17 @@ def _one_error_line(capsys, argv):
     return lines[0]
 
 
-@pytest.mark.parametrize("flags, message", [
-    (["--scheduler", "local", "--workers", "0"], "--workers must be at least 1, got 0"),
-    (["--workers", "2"], "--workers needs --scheduler local"),
-    (["--scheduler", "tcp://127.0.0.1:8786", "--workers", "2"], "--workers sizes a local cluster only"),
-    (["--scheduler", "somewhere"], "use 'local' or a Dask scheduler address"),
-    (["--scheduler", "tcp://127.0.0.1:99999"], "port 1 to 65535"),
-    (["--scheduler", "tcp://127.0.0.1:0"], "port 1 to 65535"),
-])
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--scheduler", "local", "--workers", "0"], "--workers must be at least 1, got 0"),
+        (["--workers", "2"], "--workers needs --scheduler local"),
+        (["--scheduler", "tcp://127.0.0.1:8786", "--workers", "2"], "--workers sizes a local cluster only"),
+        (["--scheduler", "somewhere"], "use 'local' or a Dask scheduler address"),
+        (["--scheduler", "tcp://127.0.0.1:99999"], "port 1 to 65535"),
+        (["--scheduler", "tcp://127.0.0.1:0"], "port 1 to 65535"),
+    ],
+)
 def test_bad_executor_flags_are_one_line_errors(tmp_path, capsys, flags, message):
     line = _one_error_line(capsys, [*SWEEP, "--out", str(tmp_path / "o"), *flags])
     assert message in line
@@ -225,18 +284,60 @@ def test_bad_executor_flags_are_one_line_errors(tmp_path, capsys, flags, message
 
 def test_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(executor_module, "CONNECT_TIMEOUT_S", 1.0)
-    line = _one_error_line(capsys, ["bench", "synthetic:sky:16", "--n", "4", "--methods", "median_cut",
-                                    "--gt-resolution", "16x8", "--no-jod", "--no-progress",
-                                    "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:1"])
+    line = _one_error_line(
+        capsys,
+        [
+            "bench",
+            "synthetic:sky:16",
+            "--n",
+            "4",
+            "--methods",
+            "median_cut",
+            "--gt-resolution",
+            "16x8",
+            "--no-jod",
+            "--no-progress",
+            "--out",
+            str(tmp_path / "o"),
+            "--scheduler",
+            "tcp://127.0.0.1:1",
+        ],
+    )
     assert "tcp://127.0.0.1:1: cannot reach a Dask scheduler" in line
 
 
 def test_a_repeated_frame_hands_its_reused_lights_to_the_next(tmp_path, seen):
     frames = repeating_flame(tmp_path / "frames")  # frame 1 repeats frame 0 exactly
     out = tmp_path / "o"
-    assert main(["sequence", str(frames), "--scene", "ball", "-n", "6", "--width", "24", "--height", "24",
-                 "--gt-resolution", "16x8", "--no-jod", "--no-progress", "--batch", "4",
-                 "--methods", "tmms_temporal,median_cut", "--cache-dir", str(tmp_path / "gt"), "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "sequence",
+                str(frames),
+                "--scene",
+                "ball",
+                "-n",
+                "6",
+                "--width",
+                "24",
+                "--height",
+                "24",
+                "--gt-resolution",
+                "16x8",
+                "--no-jod",
+                "--no-progress",
+                "--batch",
+                "4",
+                "--methods",
+                "tmms_temporal,median_cut",
+                "--cache-dir",
+                str(tmp_path / "gt"),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert [(names, prev is None) for names, prev in seen] == [(["frame_0000"], True), (["frame_0002"], False)]
     radiance, lights = seen[1][1]
     first = hdr_io.load(frames / "frame_0000.exr")
@@ -272,9 +373,35 @@ def _warmed():
 
 def test_bench_warms_up_every_worker_before_the_timed_units(tmp_path, cluster):
     lc, client = cluster
-    assert main(["bench", "synthetic:sky:16", "-n", "4", "--methods", "median_cut", "--scene", "ball", "--width", "8",
-                 "--height", "8", "--gt-resolution", "16x8", "--no-jod", "--no-progress", "--scheduler",
-                 lc.scheduler_address, "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "synthetic:sky:16",
+                "-n",
+                "4",
+                "--methods",
+                "median_cut",
+                "--scene",
+                "ball",
+                "--width",
+                "8",
+                "--height",
+                "8",
+                "--gt-resolution",
+                "16x8",
+                "--no-jod",
+                "--no-progress",
+                "--scheduler",
+                lc.scheduler_address,
+                "--cache-dir",
+                str(tmp_path / "gt"),
+                "--out",
+                str(tmp_path / "b"),
+            ]
+        )
+        == 0
+    )
     warmed = client.run(_warmed)
     assert len(warmed) == 2 and all(w == [("median_cut", (3, 16, 32), 4, "cpu")] for w in warmed.values()), warmed
 

@@ -6,17 +6,29 @@ from __future__ import annotations
 import json
 import logging
 
-import torch
-
 import renderers
 from cli.main import main
-from pipeline.experiments import gt_adequacy
-from pipeline.experiments.result_folder import ResultFolder
 from pipeline.core.envmap import downsample
 from pipeline.core.synthetic import sky_with_sun
+from pipeline.experiments import gt_adequacy
+from pipeline.experiments.result_folder import ResultFolder
 
-BENCH = ["bench", "synthetic:sky:32", "--n", "64,128", "--methods", "median_cut,fhis", "--scene", "girl",
-         "--width", "20", "--height", "20", "--no-jod", "--no-progress"]
+BENCH = [
+    "bench",
+    "synthetic:sky:32",
+    "--n",
+    "64,128",
+    "--methods",
+    "median_cut,fhis",
+    "--scene",
+    "girl",
+    "--width",
+    "20",
+    "--height",
+    "20",
+    "--no-jod",
+    "--no-progress",
+]
 
 
 def test_half_resolution():

@@ -11,7 +11,6 @@ from cli.main import main
 from pipeline.experiments import paper_tables as T
 from pipeline.experiments.paper import PAPER_METHODS
 from pipeline.experiments.paper_report import TABLES
-
 from tests.experiments.test_report import CHROMIUM_FLAGS
 
 SWEEP_METHODS = 8  # the paper's six, median cut, MCIS
@@ -38,21 +37,34 @@ def test_every_table_is_written_with_the_rows_of_the_quick_protocol(quick):
     assert len(tables["table4_maps"]) == maps * SWEEP_METHODS + paper
     assert len(tables["fig8_rotation_curves"]) == 4 * SWEEP_METHODS  # one map, 4 angles
     assert len(tables["fig10_viewpoints"]) == 3 * 3 * SWEEP_METHODS  # 3 scenes x 3 views
-    assert {(r["scene"], r["n"]) for r in tables["fig11_samples"]} == {(s, n) for s in ("girl", "tableset", "tree")
-                                                                       for n in ("80", "300")}
+    assert {(r["scene"], r["n"]) for r in tables["fig11_samples"]} == {
+        (s, n) for s in ("girl", "tableset", "tree") for n in ("80", "300")
+    }
     assert len(tables["fig12_sequence"]) == 6 * (SWEEP_METHODS + 1)  # + tmms_temporal
-    assert {r["method"] for r in tables["fig12_sequence"] if r["in_paper"] == "no"} == {"median_cut", "mcis",
-                                                                                       "tmms_temporal"}
+    assert {r["method"] for r in tables["fig12_sequence"] if r["in_paper"] == "no"} == {
+        "median_cut",
+        "mcis",
+        "tmms_temporal",
+    }
     summary = {r["method"]: r for r in tables["fig12_summary"]}
     assert summary["tmms_temporal"]["flicker"] and summary["tmms_temporal"]["flicker_rank"] == ""
     flicker = [float(r["flicker"]) for r in tables["fig12_sequence"] if r["method"] == "tmms" and r["flicker"]]
     assert float(summary["tmms"]["flicker"]) == pytest.approx(np.mean(flicker), rel=1e-5)
-    assert [r["variant"] for r in tables["ablation_tmms"]] == ["tmms", "placement=centre", "grid=1", "fusion=bounded",
-                                                             "prune=colour", "tonemap=False h_r=1"]
+    assert [r["variant"] for r in tables["ablation_tmms"]] == [
+        "tmms",
+        "placement=centre",
+        "grid=1",
+        "fusion=bounded",
+        "prune=colour",
+        "tonemap=False h_r=1",
+    ]
     assert len(tables["ablation_tmms_per_map"]) == 6 * maps
     for name in ("table2_materials", "table3_rotation", "table4_maps", "fig10_viewpoints", "fig12_sequence"):
-        assert all(r["lighting_diffuse"] and r["lighting_cos20"] for r in tables[name] if r["method"] != "" and
-                   r.get("map") != "average rank"), name
+        assert all(
+            r["lighting_diffuse"] and r["lighting_cos20"]
+            for r in tables[name]
+            if r["method"] != "" and r.get("map") != "average rank"
+        ), name
     # One noise row per (source, metric), the spread over the noise computed from its two numbers.
     for r in tables["noise"]:
         assert r["source"] in ("rotation", "viewpoint")
@@ -92,10 +104,25 @@ def test_paper_numbers_beside_ours(quick):
 def test_report_has_every_section_claims_and_provisional_marks(quick):
     page = (quick / "report.html").read_text()
     assert {p.parent.name for p in quick.glob("*/gt_adequacy.json")} == {
-        "materials", "rotation", "maps", "sequence", *(f"{e}_{s}" for e in ("viewpoint", "samples")
-                                                        for s in ("girl", "tableset", "tree"))}
-    for heading in ("Claims — provisional (--quick)", "Ground truth adequacy", "Table 2, Fig. 6", "Table 3, Fig. 7, Fig. 8", "Table 4",
-                    "Fig. 10", "Fig. 11", "Fig. 12, Fig. 13", "Table 5", "Ablation", "Noise"):
+        "materials",
+        "rotation",
+        "maps",
+        "sequence",
+        *(f"{e}_{s}" for e in ("viewpoint", "samples") for s in ("girl", "tableset", "tree")),
+    }
+    for heading in (
+        "Claims — provisional (--quick)",
+        "Ground truth adequacy",
+        "Table 2, Fig. 6",
+        "Table 3, Fig. 7, Fig. 8",
+        "Table 4",
+        "Fig. 10",
+        "Fig. 11",
+        "Fig. 12, Fig. 13",
+        "Table 5",
+        "Ablation",
+        "Noise",
+    ):
         assert f"<h2>{heading}" in page, heading
     assert "PROVISIONAL" in page and "Not run yet" not in page
     assert "(not in the paper)" in page
@@ -106,8 +133,15 @@ def test_report_has_every_section_claims_and_provisional_marks(quick):
     for name in TABLES:
         assert f'href="tables/{name}.csv"' in page
     figures = sorted(p.name for p in (quick / "figures").glob("*.png"))
-    for stem in ("fig6_ssim_maps", "fig7_rotation", "fig8_ssim", "fig10_viewpoints_tree_ssim",
-                 "fig11_samples_tableset_rmse", "fig12_ssim", "fig13_sequence_frames"):
+    for stem in (
+        "fig6_ssim_maps",
+        "fig7_rotation",
+        "fig8_ssim",
+        "fig10_viewpoints_tree_ssim",
+        "fig11_samples_tableset_rmse",
+        "fig12_ssim",
+        "fig13_sequence_frames",
+    ):
         assert f"{stem}.png" in figures
     assert page.count("<img") >= len(figures)
 
@@ -120,11 +154,14 @@ def test_a_rerun_resumes_without_new_units_and_gives_the_same_tables(quick):
     assert {name: (quick / "tables" / f"{name}.csv").read_text() for name in TABLES} == before
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--only", "rotation,bogus"], "--only"),
-    (["--maps", "synthetic:nope"], "unknown built-in map"),
-    (["--width", "0"], "image size"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--only", "rotation,bogus"], "--only"),
+        (["--maps", "synthetic:nope"], "unknown built-in map"),
+        (["--width", "0"], "image size"),
+    ],
+)
 def test_bad_arguments_are_one_line_errors(tmp_path, capsys, argv, message):
     assert main(["paper", "--quick", "--out", str(tmp_path / "x"), *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -141,8 +178,18 @@ def test_report_opens_in_headless_chromium(quick, tmp_path):
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     if browser is None:
         pytest.skip("headless Chromium is not installed (.ci/run installs Debian's chromium)")
-    dom = subprocess.run([browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom",
-                          (quick / "report.html").as_uri()], capture_output=True, text=True, timeout=120)
+    dom = subprocess.run(
+        [
+            browser,
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--dump-dom",
+            (quick / "report.html").as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert dom.returncode == 0, dom.stderr[-2000:]
     assert "Claims" in dom.stdout and dom.stdout.count("<img") >= 20
 
@@ -170,8 +217,11 @@ def test_verdict_rules():
 
 def test_noise_spread_and_paired_t_on_known_rows():
     # tmms is 0.1 above hsw at every one of four angles; both vary by the same ±1 over the angles.
-    rows = [{"map": "m", "angle": str(a), "method": m, "ssim": str(base + w)}
-            for a, w in enumerate((-1.0, 1.0, -1.0, 1.0)) for m, base in (("tmms", 0.1), ("hsw", 0.0))]
+    rows = [
+        {"map": "m", "angle": str(a), "method": m, "ssim": str(base + w)}
+        for a, w in enumerate((-1.0, 1.0, -1.0, 1.0))
+        for m, base in (("tmms", 0.1), ("hsw", 0.0))
+    ]
     (row,) = T.noise(rows, ("map", "angle"), "rotation")
     sd = np.std([-1.0, 1.0, -1.0, 1.0], ddof=1)
     assert (row["best"], row["worst"], row["cells"]) == ("tmms", "hsw", "4")
@@ -183,8 +233,24 @@ def test_noise_spread_and_paired_t_on_known_rows():
 def test_only_some_experiments_on_a_local_dask_cluster_gives_the_same_table(quick, tmp_path):
     pytest.importorskip("distributed")
     out = tmp_path / "dask"
-    assert main(["paper", "--quick", "--only", "maps", "--scheduler", "local", "--workers", "2", "--out", str(out),
-                 "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "paper",
+                "--quick",
+                "--only",
+                "maps",
+                "--scheduler",
+                "local",
+                "--workers",
+                "2",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert (out / "tables" / "table4_maps.csv").read_text() == (quick / "tables" / "table4_maps.csv").read_text()
     assert not (out / "rotation").exists() and not (out / "tables" / "table3_rotation.csv").exists()
     page = (out / "report.html").read_text()

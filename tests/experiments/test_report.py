@@ -8,8 +8,16 @@ import pytest
 from cli.main import main
 from pipeline.experiments.report import write_report
 
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 
 @pytest.fixture(scope="module")
@@ -18,9 +26,31 @@ def result_folder(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("report") / "run"
     wanted = ",".join(m for m in ("tmms", "median_cut", "q2tree") if m in methods())
-    code = main(["sequence", "synthetic:flame:16", "--frames", "4", "--scene", "ball", "-n", "8", "--width", "32",
-                 "--height", "32", "--gt-resolution", "32x16", "--methods", wanted, "--no-progress",
-                 "--cache-dir", str(folder.parent / "gt"), "--out", str(folder)])
+    code = main(
+        [
+            "sequence",
+            "synthetic:flame:16",
+            "--frames",
+            "4",
+            "--scene",
+            "ball",
+            "-n",
+            "8",
+            "--width",
+            "32",
+            "--height",
+            "32",
+            "--gt-resolution",
+            "32x16",
+            "--methods",
+            wanted,
+            "--no-progress",
+            "--cache-dir",
+            str(folder.parent / "gt"),
+            "--out",
+            str(folder),
+        ]
+    )
     assert code == 0
     return folder
 
@@ -28,8 +58,12 @@ def result_folder(tmp_path_factory):
 def test_report_holds_summary_table_plots_and_renderings(result_folder):
     page = write_report(result_folder).read_text()
     assert '<table id="summary">' in page and 'class="best"' in page
-    for alt in ("SSIM over frames", "RMSE over frames", "temporal change of renderings vs ground truth",
-                "renderings and SSIM maps"):
+    for alt in (
+        "SSIM over frames",
+        "RMSE over frames",
+        "temporal change of renderings vs ground truth",
+        "renderings and SSIM maps",
+    ):
         assert f'alt="{alt}"' in page
 
 
@@ -40,13 +74,28 @@ def test_report_opens_in_headless_chromium(result_folder, tmp_path):
     report = write_report(result_folder)
     shot = tmp_path / "shot.png"
     profile = tmp_path / "profile"
-    dom = subprocess.run([browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--dump-dom", report.as_uri()],
-                         capture_output=True, text=True, timeout=120)
+    dom = subprocess.run(
+        [browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--dump-dom", report.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert dom.returncode == 0, dom.stderr[-2000:]
     # The browser parsed the page: the table and every embedded image are in its DOM.
     assert 'id="summary"' in dom.stdout and dom.stdout.count("<img") >= 4
-    taken = subprocess.run([browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={shot}",
-                            "--window-size=1100,1600", report.as_uri()], capture_output=True, text=True, timeout=120)
+    taken = subprocess.run(
+        [
+            browser,
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={profile}",
+            f"--screenshot={shot}",
+            "--window-size=1100,1600",
+            report.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert taken.returncode == 0 and shot.stat().st_size > 20_000
 
 
@@ -80,8 +129,11 @@ def test_rankings_mark_one_best_cell_per_map():
     from pipeline.experiments.report import rankings_table
 
     # a wins SSIM, b wins RMSE and JOD: b has the best mean rank.
-    rows = [_row("a", "f", ssim=0.99, rmse=0.2, jod=9.0), _row("b", "f", ssim=0.98, rmse=0.1, jod=9.5),
-            _row("c", "f", ssim=0.97, rmse=0.3, jod=8.0)]
+    rows = [
+        _row("a", "f", ssim=0.99, rmse=0.2, jod=9.0),
+        _row("b", "f", ssim=0.98, rmse=0.1, jod=9.5),
+        _row("c", "f", ssim=0.97, rmse=0.3, jod=8.0),
+    ]
     table = rankings_table(rows, ["a", "b", "c"])
     cells = re.findall(r"<td([^>]*)>(.*?)</td>", table)
     assert [text for cls, text in cells if "best" in cls] == ["2 / 1 / 1"]
@@ -103,8 +155,13 @@ def _folder(tmp_path, temporal: bool, x_column: str = "", identical: bool = Fals
         for method in ("a", "b"):
             rows.append(_row(method, frame, ssim=0.9 + 0.01 * k, rmse=0.1, rel_rmse=0.1, material=labels[k]))
         gt = (np.ones((8, 8, 3)) if identical else g.random((8, 8, 3))).astype(np.float32)
-        np.savez(folder / "frames" / f"{frame}.npz", methods=np.array(["a", "b"]),
-                 renders=np.stack([gt, gt * 0.9]), gt=gt, mask=np.ones((8, 8), bool))
+        np.savez(
+            folder / "frames" / f"{frame}.npz",
+            methods=np.array(["a", "b"]),
+            renders=np.stack([gt, gt * 0.9]),
+            gt=gt,
+            mask=np.ones((8, 8), bool),
+        )
     with open(folder / "metrics.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()

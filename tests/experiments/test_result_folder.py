@@ -12,8 +12,10 @@ from pipeline.experiments.result_folder import COLUMNS, ResultFolder
 def test_rows_as_written_are_the_rows_as_read_back(tmp_path):
     folder = ResultFolder(tmp_path / "run")
     folder.create({"scene": "ball"})
-    rows = [{"frame": "a,b", "method": "tmms", "n": 4, "ssim": "0.5", "flicker": None, "map": "sky"},
-            {"frame": "a,b", "method": "mcis", "n": 5, "angle": "10.0000"}]
+    rows = [
+        {"frame": "a,b", "method": "tmms", "n": 4, "ssim": "0.5", "flicker": None, "map": "sky"},
+        {"frame": "a,b", "method": "mcis", "n": 5, "angle": "10.0000"},
+    ]
     written = folder.write_rows("a,b", rows)
     assert written == folder.read_rows("a,b")
     assert list(written[0]) == [*COLUMNS, "flicker", "map", "angle"]

@@ -10,11 +10,9 @@ import time
 import pytest
 import torch
 
+from cli.main import main
 from pipeline.core import hdr_io
 from pipeline.core.synthetic import flame_frame
-
-from cli.main import main
-
 from tests.conftest import REPO, repeating_flame, run_cli
 
 
@@ -28,9 +26,24 @@ def run_inproc(capsys, *args):
     code = main(list(args))
     return _Result(code, capsys.readouterr().err)
 
+
 TIMING = ("sample_s", "render_s")
-SMALL = ["--scene", "ball", "-n", "8", "--width", "24", "--height", "24", "--gt-resolution", "32x16",
-         "--no-jod", "--no-progress", "--batch", "2"]
+SMALL = [
+    "--scene",
+    "ball",
+    "-n",
+    "8",
+    "--width",
+    "24",
+    "--height",
+    "24",
+    "--gt-resolution",
+    "32x16",
+    "--no-jod",
+    "--no-progress",
+    "--batch",
+    "2",
+]
 
 
 def _methods():
@@ -60,8 +73,18 @@ def test_sequence_writes_complete_results_and_reproduces(tmp_path, capsys):
     rows = _rows(tmp_path / "a" / "metrics.csv", drop=())
     methods = _methods().split(",")
     assert len(rows) == 5 * len(methods)
-    assert list(rows[0]) == ["frame", "method", "n", "ssim", "rmse", "rel_rmse", "jod", "sample_s", "render_s",
-                             "flicker"]
+    assert list(rows[0]) == [
+        "frame",
+        "method",
+        "n",
+        "ssim",
+        "rmse",
+        "rel_rmse",
+        "jod",
+        "sample_s",
+        "render_s",
+        "flicker",
+    ]
     for row in rows:
         assert row["n"] == "8" and 0 < float(row["ssim"]) <= 1 and float(row["rmse"]) >= 0
         assert (tmp_path / "a" / "lights" / row["method"] / f"{row['frame']}.json").is_file()
@@ -78,8 +101,13 @@ def test_killed_run_resumes_to_the_same_metrics(tmp_path, capsys):
     reference = run_inproc(capsys, "sequence", *args, "--out", str(tmp_path / "ref"))
     assert reference.returncode == 0, reference.stderr
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.Popen([sys.executable, "-m", "cli", "sequence", *args, "--out", str(tmp_path / "run")],
-                            cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cli", "sequence", *args, "--out", str(tmp_path / "run")],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     marker = tmp_path / "run" / "frames" / "frame_0001.csv"
     deadline = time.time() + 300
     while not marker.exists() and proc.poll() is None and time.time() < deadline:
@@ -100,7 +128,16 @@ def test_killed_run_resumes_to_the_same_metrics(tmp_path, capsys):
 def test_half_written_frame_is_redone_and_complete_frames_are_skipped(tmp_path, capsys):
     frames = tmp_path / "frames"
     _write_flame(frames, frames=3)
-    args = [str(frames), *SMALL, "--methods", _methods(), "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "o")]
+    args = [
+        str(frames),
+        *SMALL,
+        "--methods",
+        _methods(),
+        "--cache-dir",
+        str(tmp_path / "gt"),
+        "--out",
+        str(tmp_path / "o"),
+    ]
     assert run_inproc(capsys, "sequence", *args).returncode == 0
     before = _rows(tmp_path / "o" / "metrics.csv")
     kept = (tmp_path / "o" / "frames" / "frame_0000.csv").stat().st_mtime_ns
@@ -113,7 +150,16 @@ def test_half_written_frame_is_redone_and_complete_frames_are_skipped(tmp_path, 
 def test_other_settings_in_the_same_folder_are_refused(tmp_path, capsys):
     frames = tmp_path / "frames"
     _write_flame(frames, frames=2)
-    base = [str(frames), *SMALL, "--methods", _methods(), "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "o")]
+    base = [
+        str(frames),
+        *SMALL,
+        "--methods",
+        _methods(),
+        "--cache-dir",
+        str(tmp_path / "gt"),
+        "--out",
+        str(tmp_path / "o"),
+    ]
     assert run_inproc(capsys, "sequence", *base).returncode == 0
     other = run_inproc(capsys, "sequence", *[a if a != "8" else "9" for a in base])
     assert other.returncode == 2 and "other settings (n)" in other.stderr
@@ -123,8 +169,18 @@ def test_a_corrupt_frame_is_reported_and_the_others_are_processed(tmp_path, caps
     frames = tmp_path / "frames"
     _write_flame(frames, frames=4)
     (frames / "frame_0002.exr").write_bytes(b"not an exr")
-    result = run_inproc(capsys, "sequence", str(frames), *SMALL, "--methods", _methods(), "--cache-dir", str(tmp_path / "gt"),
-                     "--out", str(tmp_path / "o"))
+    result = run_inproc(
+        capsys,
+        "sequence",
+        str(frames),
+        *SMALL,
+        "--methods",
+        _methods(),
+        "--cache-dir",
+        str(tmp_path / "gt"),
+        "--out",
+        str(tmp_path / "o"),
+    )
     assert result.returncode == 2
     assert "1 of 4 frame(s) could not be processed (first: frame_0002)" in result.stderr
     done = {r["frame"] for r in _rows(tmp_path / "o" / "metrics.csv")}
@@ -141,8 +197,18 @@ def test_unknown_method_and_scene_fail_before_work(tmp_path, capsys):
 
 def test_flicker_column_and_unchanged_frames_are_reused(tmp_path, capsys):
     frames = repeating_flame(tmp_path / "frames")  # frame 1 repeats frame 0 exactly
-    result = run_inproc(capsys, "sequence", str(frames), *SMALL, "--methods", _methods(),
-                        "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "o"))
+    result = run_inproc(
+        capsys,
+        "sequence",
+        str(frames),
+        *SMALL,
+        "--methods",
+        _methods(),
+        "--cache-dir",
+        str(tmp_path / "gt"),
+        "--out",
+        str(tmp_path / "o"),
+    )
     assert result.returncode == 0, result.stderr
     rows = _rows(tmp_path / "o" / "metrics.csv", drop=())
     by_frame = {}

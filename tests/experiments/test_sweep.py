@@ -6,8 +6,20 @@ import pytest
 
 from cli.main import main
 
-SMALL = ["--scene", "ball", "--width", "20", "--height", "20", "--gt-resolution", "16x8", "--no-jod",
-         "--no-progress", "--methods", "median_cut,mcis"]
+SMALL = [
+    "--scene",
+    "ball",
+    "--width",
+    "20",
+    "--height",
+    "20",
+    "--gt-resolution",
+    "16x8",
+    "--no-jod",
+    "--no-progress",
+    "--methods",
+    "median_cut,mcis",
+]
 
 
 def _rows(folder):
@@ -19,11 +31,25 @@ def _rows(folder):
 def run(tmp_path):
     def go(kind, *extra):
         out = tmp_path / kind
-        code = main(["sweep", kind, "synthetic:sky:16", "-n", "6", *SMALL, "--cache-dir", str(tmp_path / "gt"),
-                     "--out", str(out), *extra])
+        code = main(
+            [
+                "sweep",
+                kind,
+                "synthetic:sky:16",
+                "-n",
+                "6",
+                *SMALL,
+                "--cache-dir",
+                str(tmp_path / "gt"),
+                "--out",
+                str(out),
+                *extra,
+            ]
+        )
         assert code == 0
         assert (out / "report.html").is_file()
         return _rows(out)
+
     return go
 
 

@@ -28,8 +28,14 @@ def _result(name, methods, seed):
     g = torch.Generator().manual_seed(seed)
     renders = torch.rand(len(methods) * 2, 6, 5, 3, generator=g)
     flat = [(m, r) for m in methods for r in range(2)]
-    return FrameResult(name, flat=flat, renders=renders, gt=torch.rand(6, 5, 3, generator=g),
-                       mask=torch.rand(6, 5, generator=g) > 0.3, npz=name.encode())
+    return FrameResult(
+        name,
+        flat=flat,
+        renders=renders,
+        gt=torch.rand(6, 5, 3, generator=g),
+        mask=torch.rand(6, 5, generator=g) > 0.3,
+        npz=name.encode(),
+    )
 
 
 def test_flicker_from_memory_equals_flicker_from_the_stored_renders(tmp_path):
@@ -43,8 +49,13 @@ def test_flicker_from_memory_equals_flicker_from_the_stored_renders(tmp_path):
     first, second = _result("a", methods, 0), _result("b", methods, 1)
     firsts = [first.flat.index((m, 0)) for m in methods]
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, methods=np.array(methods), renders=first.renders[firsts].numpy(),
-                        gt=first.gt.numpy(), mask=first.mask.numpy())
+    np.savez_compressed(
+        buffer,
+        methods=np.array(methods),
+        renders=first.renders[firsts].numpy(),
+        gt=first.gt.numpy(),
+        mask=first.mask.numpy(),
+    )
     folder.write_renders("a", buffer.getvalue())
 
     remembered = FrameHistory(["a", "b"], temporal=True, unchanged_tolerance=0.0)

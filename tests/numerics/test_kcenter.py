@@ -3,7 +3,6 @@
 import itertools
 
 import numpy as np
-
 import pytest
 import torch
 
@@ -113,9 +112,9 @@ def test_batched_sets_match_one_call_per_set_for_any_thread_count():
     centres, assignment = results[0]
     offsets = np.cumsum([0] + ks)
     for s, (pts, k) in enumerate(zip(sets, ks)):
-        c1, a1 = farthest_point_kcenter(pts, k, weights[starts[s]:starts[s + 1]])
-        assert torch.equal(centres[offsets[s]:offsets[s + 1]], c1)
-        assert torch.equal(assignment[starts[s]:starts[s + 1]], a1)
+        c1, a1 = farthest_point_kcenter(pts, k, weights[starts[s] : starts[s + 1]])
+        assert torch.equal(centres[offsets[s] : offsets[s + 1]], c1)
+        assert torch.equal(assignment[starts[s] : starts[s + 1]], a1)
 
 
 def test_bad_sets_are_a_clear_error():

@@ -19,7 +19,7 @@ def _brute_force_mode(feat, i, j, h_s, h_r, trunc, tol, max_iter):
     y = np.array([float(i), float(j), *feat[:, i, j]])
     for _ in range(max_iter):
         dcol = (cols.ravel() - y[1] + w / 2) % w - w / 2  # nearest image
-        ds2 = ((rows.ravel() - y[0]) ** 2 + dcol ** 2) / h_s**2
+        ds2 = ((rows.ravel() - y[0]) ** 2 + dcol**2) / h_s**2
         dr2 = ((colours - y[2:]) ** 2).sum(1) / h_r**2
         k = np.exp(-0.5 * (ds2 + dr2)) * (ds2 <= trunc**2) * (dr2 <= trunc**2)
         new = np.concatenate([[np.sum(k * rows.ravel()), np.sum(k * (y[1] + dcol))], k @ colours]) / k.sum()
@@ -128,7 +128,7 @@ def _piecewise_constant(h=32, w=64, noise=0.005, seed=1):
     region[8:16, 24:36] = 2  # an island inside region 1
     region[20:28, 56:] = 3
     region[20:28, :6] = 3  # region 3 straddles φ = 0
-    region[h - 4:, :] = 4  # a band around the lower pole
+    region[h - 4 :, :] = 4  # a band around the lower pole
     colours = torch.tensor([[0.1, 0.1, 0.1], [0.9, 0.8, 0.2], [0.2, 0.5, 0.9], [0.6, 0.1, 0.6], [0.5, 0.9, 0.5]])
     img = colours[region].permute(2, 0, 1) + noise * torch.rand(3, h, w, generator=g)
     return img, region, int(region.max()) + 1
@@ -180,13 +180,13 @@ def test_bounded_fusion_gives_one_segment_per_h_r_of_a_gradient(h_r):
     # range/(e + step) bands (a band spans ≤ e, the step between touching pixels lies
     # between two bands), and ≤ 2·range/e + 1 (two touching bands together span more than
     # e, else they would have been joined).
-    e = h_r / 3 ** 0.5
+    e = h_r / 3**0.5
     rng = np.ptp(colour[:, 0])
     step = np.abs(np.diff(modes.colour[0, 0, :, 0].double().numpy())).max()
     assert 2 * np.ceil(rng / (e + step)) - 2 <= count <= 2 * (2 * rng / e + 1)
     for s in range(count):  # every pair of a segment within h_r: its colour box has diagonal ≤ h_r
         box = np.ptp(colour[flat == s], axis=0)
-        assert np.sqrt((box ** 2).sum()) <= h_r + 1e-9
+        assert np.sqrt((box**2).sum()) <= h_r + 1e-9
 
 
 def test_the_block_grid_gives_the_pixel_grids_segments_up_to_block_boundaries():

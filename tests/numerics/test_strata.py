@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.numerics import strata
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.synthetic import sky_with_sun
+from pipeline.numerics import strata
 
 
 def _naive_merge_order(lum, omega, adj, n, a=1.0, b=0.25):
@@ -176,8 +176,9 @@ def _naive_split(labels, pix, alpha=2.0, epsilon=0.01, rounds=20):
         fresh = reg.count
         for k in todo:
             pixels = np.nonzero(labels.reshape(-1) == k)[0]
-            _, cell = farthest_point_kcenter(torch.from_numpy(pix.dirs[pixels]), int(parts[k]),
-                                             torch.from_numpy(pix.omega[pixels]))
+            _, cell = farthest_point_kcenter(
+                torch.from_numpy(pix.dirs[pixels]), int(parts[k]), torch.from_numpy(pix.omega[pixels])
+            )
             flat[pixels] = np.where(cell.numpy() == 0, k, fresh + cell.numpy() - 1)
             fresh += int(parts[k]) - 1
         labels = strata.compact(strata.split_disconnected(flat.reshape(labels.shape)))

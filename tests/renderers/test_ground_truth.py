@@ -12,8 +12,7 @@ from pipeline.core.envmap import rotation_matrix_y, total_power
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.synthetic import sky_with_sun
 from renderers.camera import Camera
-from renderers.ground_truth import (convergence_report, format_convergence, ground_truth_entry,
-                                    ground_truth_lights)
+from renderers.ground_truth import convergence_report, format_convergence, ground_truth_entry, ground_truth_lights
 
 
 @pytest.fixture
@@ -68,8 +67,9 @@ def test_rotating_map_and_camera_together_leaves_the_ball_unchanged(sky):
 
 def test_convergence_report_rmse_shrinks_with_resolution(tmp_path):
     env = sky_with_sun(32, sun_elevation=50.0)
-    report = convergence_report("girl", env, levels=((8, 4), (16, 8), (32, 16), (64, 32), (128, 64)),
-                                width=24, height=24, cache_dir=tmp_path)
+    report = convergence_report(
+        "girl", env, levels=((8, 4), (16, 8), (32, 16), (64, 32), (128, 64)), width=24, height=24, cache_dir=tmp_path
+    )
     assert [r.resolution for r in report] == [(8, 4), (16, 8), (32, 16), (64, 32)]  # 128x64 > the map
     assert report[0].rmse_to_previous is None
     errors = [r.rmse_to_previous for r in report[1:]]

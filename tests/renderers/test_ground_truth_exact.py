@@ -27,9 +27,18 @@ from renderers.scenes import get_scene
 
 
 @wp.kernel
-def _brute_visibility(mesh: wp.uint64, pos: wp.array(dtype=wp.vec3), ns: wp.array(dtype=wp.vec3),
-                      ng: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec3), n_lights: int, offset: float,
-                      has_ground: int, extent: float, out: wp.array(dtype=wp.uint8)):
+def _brute_visibility(
+    mesh: wp.uint64,
+    pos: wp.array(dtype=wp.vec3),
+    ns: wp.array(dtype=wp.vec3),
+    ng: wp.array(dtype=wp.vec3),
+    dirs: wp.array(dtype=wp.vec3),
+    n_lights: int,
+    offset: float,
+    has_ground: int,
+    extent: float,
+    out: wp.array(dtype=wp.uint8),
+):
     t = wp.tid()
     p = t // n_lights
     w = dirs[t - p * n_lights]
@@ -52,23 +61,37 @@ def brute_force(scene, env: torch.Tensor, camera, width: int, height: int, mat: 
     lights = renderers.ground_truth_lights(env, (env.shape[-1], env.shape[-2]))
     w = lights.directions.float()
     geo = raycaster.scene_mesh(scene, "cpu")
-    mesh = wp.Mesh(points=wp.array(scene.vertices, dtype=wp.vec3), indices=wp.array(scene.faces.reshape(-1),
-                                                                                      dtype=wp.int32))
+    mesh = wp.Mesh(
+        points=wp.array(scene.vertices, dtype=wp.vec3), indices=wp.array(scene.faces.reshape(-1), dtype=wp.int32)
+    )
     vis = torch.zeros(len(pos) * len(w), dtype=torch.uint8)
     shadows = scene.occluders
     if shadows:
-        wp.launch(_brute_visibility, dim=vis.numel(), inputs=[mesh.id, wp.from_torch(pos, dtype=wp.vec3),
-                  wp.from_torch(ns, dtype=wp.vec3), wp.from_torch(ng, dtype=wp.vec3), wp.from_torch(w, dtype=wp.vec3),
-                  len(w), float(geo.offset), int(scene.ground), float(scene.ground_extent), wp.from_torch(vis)])
+        wp.launch(
+            _brute_visibility,
+            dim=vis.numel(),
+            inputs=[
+                mesh.id,
+                wp.from_torch(pos, dtype=wp.vec3),
+                wp.from_torch(ns, dtype=wp.vec3),
+                wp.from_torch(ng, dtype=wp.vec3),
+                wp.from_torch(w, dtype=wp.vec3),
+                len(w),
+                float(geo.offset),
+                int(scene.ground),
+                float(scene.ground_extent),
+                wp.from_torch(vis),
+            ],
+        )
         vis = vis.view(len(pos), len(w)).bool()
     else:
         vis = ((ns @ w.T) > 0) & ((ng @ w.T) > 0)
-    cos_n = (ns.double() @ w.double().T)
+    cos_n = ns.double() @ w.double().T
     f = torch.full_like(cos_n, mat.kd / math.pi)
     if mat.ks > 0:
         mirror = 2.0 * (ns.double() * view.double()).sum(1, keepdim=True) * ns.double() - view.double()
         rv = (mirror @ w.double().T).clamp_min(0)
-        f = f + mat.ks * (mat.ns + 2) / (2 * math.pi) * rv ** mat.ns
+        f = f + mat.ks * (mat.ns + 2) / (2 * math.pi) * rv**mat.ns
     weight = torch.where(vis, f * cos_n, 0.0)
     radiance = weight @ lights.power.double() + mat.ka * ambient_of_map(env)
     image = raycaster.background(env, dirs).double()
@@ -91,15 +114,19 @@ CASES = [  # scene, view, material, map, image size, block, group
 @pytest.mark.parametrize("name,view,mat_name,map_name,size,block,group", CASES)
 def test_exact_ground_truth_matches_brute_force(name, view, mat_name, map_name, size, block, group):
     scene = get_scene(name)
-    env = {"sky": lambda: sky_with_sun(32, sun_elevation=35.0), "studio": lambda: studio(32),
-           "odd": lambda: torch.nn.functional.interpolate(sky_with_sun(32)[None], size=(18, 36))[0]}[map_name]()
+    env = {
+        "sky": lambda: sky_with_sun(32, sun_elevation=35.0),
+        "studio": lambda: studio(32),
+        "odd": lambda: torch.nn.functional.interpolate(sky_with_sun(32)[None], size=(18, 36))[0],
+    }[map_name]()
     mat = material(mat_name) if isinstance(mat_name, str) else mat_name
     camera = view_camera(scene, view)
     visibility_store.forget()
     hit = raycaster.trace_primary(scene, camera, size, size, torch.device("cpu"))[1]
     lit = torch.zeros(int(hit.sum()) * env.shape[-1] * env.shape[-2], dtype=torch.uint8)
-    image, mask, stats = exact.exact_render(scene, env, camera, size, size, mat, ambient_of_map(env), env, "cpu",
-                                            block=block, group=group, lit=lit)
+    image, mask, stats = exact.exact_render(
+        scene, env, camera, size, size, mat, ambient_of_map(env), env, "cpu", block=block, group=group, lit=lit
+    )
     ref, ref_mask, vis = brute_force(scene, env, camera, size, size, mat)
     assert torch.equal(mask, ref_mask) and mask.sum() > 50
     assert torch.equal(lit.view(vis.shape).bool(), vis)  # every visibility bit
@@ -108,8 +135,9 @@ def test_exact_ground_truth_matches_brute_force(name, view, mat_name, map_name, 
     err = (image.double() - ref).abs()
     assert (err <= 1e-6 * ref.abs() + 1e-12).all(), float((err / ref.abs().clamp_min(1e-30)).max())
     # The fast path (no light-by-light expansion) gives the same pixels.
-    fast, _, again = exact.exact_render(scene, env, camera, size, size, mat, ambient_of_map(env), env, "cpu",
-                                        block=block, group=group)
+    fast, _, again = exact.exact_render(
+        scene, env, camera, size, size, mat, ambient_of_map(env), env, "cpu", block=block, group=group
+    )
     assert again.visibility == "memory"
     assert ((fast.double() - ref).abs() <= 1e-6 * ref.abs() + 1e-12).all()
 
@@ -128,11 +156,21 @@ def test_full_ground_truth_rotation_and_disk_visibility(tmp_path):
     reads = visibility_store.DISK_READS
     turned, _, cached = ground_truth_entry("girl", env, rotation=90.0, material="phong", **kw)
     assert not cached and exact.TRACES == traces + 1 and visibility_store.DISK_READS == reads + 1
-    scratch, _, _ = ground_truth_entry("girl", env, rotation=90.0, material="phong", resolution="full", width=20,
-                                       height=20, cache=False, cache_dir=tmp_path / "other")
+    scratch, _, _ = ground_truth_entry(
+        "girl",
+        env,
+        rotation=90.0,
+        material="phong",
+        resolution="full",
+        width=20,
+        height=20,
+        cache=False,
+        cache_dir=tmp_path / "other",
+    )
     visibility_store.forget()
-    scratch2, _, _ = ground_truth_entry("girl", env, rotation=90.0, material="phong", resolution="full", width=20,
-                                        height=20, cache=False)
+    scratch2, _, _ = ground_truth_entry(
+        "girl", env, rotation=90.0, material="phong", resolution="full", width=20, height=20, cache=False
+    )
     assert torch.equal(turned, scratch) and torch.equal(turned, scratch2)
     ref, _, _ = brute_force(get_scene("girl"), rotate(env, 90.0), get_scene("girl").camera, 20, 20, material("phong"))
     assert ((turned.double() - ref).abs() <= 1e-6 * ref.abs() + 1e-12).all()

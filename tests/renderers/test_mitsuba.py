@@ -38,10 +38,12 @@ def variant():
 
 
 def _write_ply(path, vertices, faces, normals):
-    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(vertices)}\n"
-              "property float x\nproperty float y\nproperty float z\n"
-              "property float nx\nproperty float ny\nproperty float nz\n"
-              f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
+    header = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(vertices)}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        "property float nx\nproperty float ny\nproperty float nz\n"
+        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
     vert = np.concatenate([vertices, normals], axis=1).astype("<f4")
     face = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
     face["n"], face["i"] = 3, faces
@@ -53,9 +55,19 @@ def _write_ply(path, vertices, faces, normals):
 
 def _sensor(camera: Camera, width, height, spp):
     return {
-        "type": "perspective", "fov": camera.fov_deg, "fov_axis": "y",
-        "to_world": mi.ScalarTransform4f().look_at(origin=list(camera.eye), target=list(camera.target), up=list(camera.up)),
-        "film": {"type": "hdrfilm", "width": width, "height": height, "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+        "type": "perspective",
+        "fov": camera.fov_deg,
+        "fov_axis": "y",
+        "to_world": mi.ScalarTransform4f().look_at(
+            origin=list(camera.eye), target=list(camera.target), up=list(camera.up)
+        ),
+        "film": {
+            "type": "hdrfilm",
+            "width": width,
+            "height": height,
+            "rfilter": {"type": "box"},
+            "pixel_format": "rgb",
+        },
         "sampler": {"type": "independent", "sample_count": spp},
     }
 
@@ -78,8 +90,9 @@ def _mitsuba_direction(i, j, height, width):
 
 def _blob_centre(env, target):
     cam = Camera(eye=(0.0, 0.0, 0.0), target=target, fov_deg=30.0)
-    scene = mi.load_dict({"type": "scene", "integrator": {"type": "direct"}, "sensor": _sensor(cam, 41, 41, 16),
-                          "emitter": _envmap(env)})
+    scene = mi.load_dict(
+        {"type": "scene", "integrator": {"type": "direct"}, "sensor": _sensor(cam, 41, 41, 16), "emitter": _envmap(env)}
+    )
     image = np.array(mi.render(scene, seed=0))[..., 0].astype(np.float64)
     if image.sum() == 0:
         return None
@@ -131,20 +144,31 @@ def test_ball_ground_truth_matches_mitsuba_direct(variant, tmp_path):
         normals[ball.faces[:, c]] = ball.corner_normals[:, c]
     ply = tmp_path / "ball.ply"
     _write_ply(ply, ball.vertices, ball.faces, normals)
-    scene = mi.load_dict({
-        "type": "scene", "integrator": {"type": "direct"}, "sensor": _sensor(ball.camera, W, H, SPP),
-        "emitter": _envmap(env),
-        "ball": {"type": "ply", "filename": str(ply), "face_normals": False,
-                 "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.5, 0.5, 0.5]}}},
-    })
+    scene = mi.load_dict(
+        {
+            "type": "scene",
+            "integrator": {"type": "direct"},
+            "sensor": _sensor(ball.camera, W, H, SPP),
+            "emitter": _envmap(env),
+            "ball": {
+                "type": "ply",
+                "filename": str(ply),
+                "face_normals": False,
+                "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.5, 0.5, 0.5]}},
+            },
+        }
+    )
     runs = np.stack([np.array(mi.render(scene, seed=k)) for k in range(RUNS)]).astype(np.float64)  # (R, H, W, 3)
     theirs = runs.mean(axis=0)
     sem = runs.std(axis=0, ddof=1) / math.sqrt(RUNS)
 
     material = renderers.Material(ka=0.0, kd=0.5)
-    ours, mask = renderers.ground_truth(ball, env, resolution=(256, 128), width=W, height=H, material=material, cache=False)
-    as_mitsuba, _ = renderers.ground_truth(ball, _mitsuba_upsample(env, 2), resolution=(512, 256), width=W, height=H,
-                                         material=material, cache=False)
+    ours, mask = renderers.ground_truth(
+        ball, env, resolution=(256, 128), width=W, height=H, material=material, cache=False
+    )
+    as_mitsuba, _ = renderers.ground_truth(
+        ball, _mitsuba_upsample(env, 2), resolution=(512, 256), width=W, height=H, material=material, cache=False
+    )
     # Interior pixels only: at the silhouette Mitsuba's box filter mixes in the background.
     m = mask.numpy().copy()
     for _ in range(2):
@@ -155,20 +179,22 @@ def test_ball_ground_truth_matches_mitsuba_direct(variant, tmp_path):
     scale = theirs.mean()
     rel_noise = sem.mean() / scale  # Mitsuba's per-pixel standard error, relative
     # The aggregate over all pixels: its standard error from the per-pixel ones (independent pixels).
-    agg_noise = math.sqrt((sem ** 2).sum()) / theirs.sum()
+    agg_noise = math.sqrt((sem**2).sum()) / theirs.sum()
 
     def stats(image):
         z = (image - theirs) / np.maximum(sem, 1e-12)
-        return np.abs(image - theirs).mean() / scale, image.sum() / theirs.sum() - 1.0, float(np.sqrt((z ** 2).mean()))
+        return np.abs(image - theirs).mean() / scale, image.sum() / theirs.sum() - 1.0, float(np.sqrt((z**2).mean()))
 
     err_m, agg_m, rmsz_m = stats(as_mitsuba)
     err_c, agg_c, rmsz_c = stats(ours)
     gap = np.abs(ours - as_mitsuba).mean() / scale
-    print(f"\nMitsuba check, ball + diffuse, grace 256x128, {m.sum()} interior pixels, {SPP * RUNS} spp: "
-          f"Mitsuba noise {rel_noise:.2%} per pixel (s.e.m./mean), {agg_noise:.3%} aggregate.\n"
-          f"  our GT of the map as Mitsuba reads it: mean |diff|/mean {err_m:.2%}, aggregate {agg_m:+.3%}, rms z {rmsz_m:.2f}\n"
-          f"  our constant-pixel GT:                 mean |diff|/mean {err_c:.2%}, aggregate {agg_c:+.3%}, rms z {rmsz_c:.2f}\n"
-          f"  constant-pixel vs Mitsuba's reading of the map: {gap:.2%} per pixel")
+    print(
+        f"\nMitsuba check, ball + diffuse, grace 256x128, {m.sum()} interior pixels, {SPP * RUNS} spp: "
+        f"Mitsuba noise {rel_noise:.2%} per pixel (s.e.m./mean), {agg_noise:.3%} aggregate.\n"
+        f"  our GT of the map as Mitsuba reads it: mean |diff|/mean {err_m:.2%}, aggregate {agg_m:+.3%}, rms z {rmsz_m:.2f}\n"
+        f"  our constant-pixel GT:                 mean |diff|/mean {err_c:.2%}, aggregate {agg_c:+.3%}, rms z {rmsz_c:.2f}\n"
+        f"  constant-pixel vs Mitsuba's reading of the map: {gap:.2%} per pixel"
+    )
     # Accounting for the interpretation, the renderers agree within Mitsuba's noise ...
     assert rmsz_m < 1.3
     assert abs(agg_m) < 4 * agg_noise + 1e-3
@@ -182,8 +208,8 @@ def test_exported_lights_load_in_mitsuba_and_render_like_ours(variant, tmp_path)
     scene; the ball lit by it (path integrator, direct light only) matches our render of the
     same lights within Mitsuba's noise. Built-in map: no data needed."""
     from pipeline.core.lights import to_mitsuba_xml
-    from pipeline.samplers import sample
     from pipeline.core.synthetic import sky_with_sun
+    from pipeline.samplers import sample
 
     lights = sample(sky_with_sun(16), 6, method="median_cut")[0]
     (tmp_path / "lights.xml").write_text(to_mitsuba_xml(lights))
@@ -224,13 +250,15 @@ def test_exported_lights_load_in_mitsuba_and_render_like_ours(variant, tmp_path)
     ours, theirs, sem = ours.double().numpy()[m], theirs[m], sem[m]
     assert theirs.mean() > 0
     aggregate = ours.sum() / theirs.sum() - 1.0
-    agg_noise = math.sqrt((sem ** 2).sum()) / theirs.sum()
-    print(f"\nMitsuba path integrator vs ours, ball under 6 exported lights, {m.sum()} interior pixels: "
-          f"aggregate {aggregate:+.3%} (noise {agg_noise:.3%}), mean |diff|/mean "
-          f"{np.abs(ours - theirs).mean() / theirs.mean():.2%}")
+    agg_noise = math.sqrt((sem**2).sum()) / theirs.sum()
+    print(
+        f"\nMitsuba path integrator vs ours, ball under 6 exported lights, {m.sum()} interior pixels: "
+        f"aggregate {aggregate:+.3%} (noise {agg_noise:.3%}), mean |diff|/mean "
+        f"{np.abs(ours - theirs).mean() / theirs.mean():.2%}"
+    )
     assert abs(aggregate) < 4 * agg_noise + 2e-3
     # Pixel by pixel within Mitsuba's noise, and 1 % of the mean where a pixel has none
     # (lit by one light only, a pixel's samples all agree).
     z = np.abs(ours - theirs) / np.maximum(sem, 0.01 * theirs.mean())
-    print(f"rms z {float(np.sqrt((z ** 2).mean())):.2f}")
-    assert float(np.sqrt((z ** 2).mean())) < 2.0
+    print(f"rms z {float(np.sqrt((z**2).mean())):.2f}")
+    assert float(np.sqrt((z**2).mean())) < 2.0

@@ -29,8 +29,10 @@ def _unit(v):
 
 def _quad_scene(occluders=True) -> Scene:
     """A 2 m square in the plane z = 0 facing +Z, seen head-on from z = 3 (no ground)."""
-    part = Part(np.array([[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [-1.0, 1.0, 0.0]]),
-                np.array([[0, 1, 2], [0, 2, 3]]))
+    part = Part(
+        np.array([[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [-1.0, 1.0, 0.0]]),
+        np.array([[0, 1, 2], [0, 2, 3]]),
+    )
     v, f, n = merge([part])
     cam = Camera(eye=(0.3, 0.2, 3.0), target=(0.0, 0.0, 0.0), fov_deg=30.0)
     return Scene("quad", v, f, n, cam, ground=False, occluders=occluders)
@@ -110,7 +112,9 @@ def test_light_straight_above_girl_darkens_only_the_ground_under_her(device):
     ground = hit.bool().cpu().numpy() & (np.abs(pos[:, 1]) < 1e-5) & (ng[:, 1] == 1.0)
     lo, hi = scene.bounds()
     pad = 0.01
-    footprint = (pos[:, 0] > lo[0] - pad) & (pos[:, 0] < hi[0] + pad) & (pos[:, 2] > lo[2] - pad) & (pos[:, 2] < hi[2] + pad)
+    footprint = (
+        (pos[:, 0] > lo[0] - pad) & (pos[:, 0] < hi[0] + pad) & (pos[:, 2] > lo[2] - pad) & (pos[:, 2] < hi[2] + pad)
+    )
     value = image.reshape(-1, 3)[:, 1].double().cpu().numpy()
     shadowed = np.abs(value - KA) < 1e-5
     far, under = ground & ~footprint, ground & footprint
@@ -122,13 +126,16 @@ def test_light_straight_above_girl_darkens_only_the_ground_under_her(device):
     assert np.all(shadowed[under] | (np.abs(value[under] - lit) < 1e-4))
 
 
-@pytest.mark.parametrize("scene,skip,material", [
-    ("ball", "occluder_free", "diffuse"),
-    ("girl", "horizon", "phong"),
-    ("girl", "specular", "diffuse"),
-    ("tree", "background", "phong"),
-    ("tableset", "own_convex_group", "phong"),
-])
+@pytest.mark.parametrize(
+    "scene,skip,material",
+    [
+        ("ball", "occluder_free", "diffuse"),
+        ("girl", "horizon", "phong"),
+        ("girl", "specular", "diffuse"),
+        ("tree", "background", "phong"),
+        ("tableset", "own_convex_group", "phong"),
+    ],
+)
 def test_each_skip_changes_no_pixel(scene, skip, material):
     lights = random_lights(24, seed=3, zero_every=5)
     fast, mask = renderers.render(scene, lights, 40, 40, material=material)
@@ -202,17 +209,24 @@ def test_ambient_defaults_to_the_lights_mean_radiance():
     torch.testing.assert_close(image[mask], expected.expand(int(mask.sum()), 3), rtol=1e-6, atol=1e-7)
 
 
-@pytest.mark.parametrize("call,match", [
-    (lambda: renderers.render("nope", random_lights(2, 0)), "unknown scene"),
-    (lambda: renderers.render("ball", "lights.json"), "LightSet"),
-    (lambda: renderers.render("ball", LightSet(torch.tensor([[0.0, 1.0, 0.0]]), torch.tensor([[math.nan, 0.0, 0.0]]))),
-     "non-finite"),
-    (lambda: renderers.render("ball", random_lights(2, 0), material="glass"), "unknown material"),
-    (lambda: renderers.render("ball", random_lights(2, 0), material="phong", ns=-1), "ns"),
-    (lambda: renderers.render("ball", random_lights(2, 0), width=0), "image size"),
-    (lambda: renderers.render("ball", random_lights(2, 0), view=-2), "view"),
-    (lambda: renderers.render("ball", random_lights(2, 0), envmap=torch.ones(3, 8, 8)), "2:1"),
-])
+@pytest.mark.parametrize(
+    "call,match",
+    [
+        (lambda: renderers.render("nope", random_lights(2, 0)), "unknown scene"),
+        (lambda: renderers.render("ball", "lights.json"), "LightSet"),
+        (
+            lambda: renderers.render(
+                "ball", LightSet(torch.tensor([[0.0, 1.0, 0.0]]), torch.tensor([[math.nan, 0.0, 0.0]]))
+            ),
+            "non-finite",
+        ),
+        (lambda: renderers.render("ball", random_lights(2, 0), material="glass"), "unknown material"),
+        (lambda: renderers.render("ball", random_lights(2, 0), material="phong", ns=-1), "ns"),
+        (lambda: renderers.render("ball", random_lights(2, 0), width=0), "image size"),
+        (lambda: renderers.render("ball", random_lights(2, 0), view=-2), "view"),
+        (lambda: renderers.render("ball", random_lights(2, 0), envmap=torch.ones(3, 8, 8)), "2:1"),
+    ],
+)
 def test_bad_requests_raise_one_line_errors(call, match):
     with pytest.raises(EnvstrataError, match=match):
         call()

@@ -26,16 +26,16 @@ def _check_tree(flat: bvh.FlatBVH, vertices, faces, groups):
     first, count, node, child = _leaves(flat)
     cover = np.zeros(len(faces), int)
     for f, c in zip(first, count):
-        cover[f:f + c] += 1
+        cover[f : f + c] += 1
     assert (cover == 1).all()  # every triangle in exactly one leaf
     np.testing.assert_array_equal(flat.triangles.reshape(-1, 3, 3), vertices[faces[flat.face]])
     boxes = flat.nodes[:, :12].reshape(-1, 2, 2, 3)  # node, child, lo/hi, xyz
     ints = flat.nodes.view(np.int32)
     for f, c, n, k in zip(first, count, node, child):  # a leaf box holds its triangles; groups are right
         if c:
-            pts = flat.triangles[f:f + c].reshape(-1, 3)
+            pts = flat.triangles[f : f + c].reshape(-1, 3)
             assert (boxes[n, k, 0] < pts.min(0)).all() and (boxes[n, k, 1] > pts.max(0)).all()
-            assert set(groups[flat.face[f:f + c]]) == {ints[n, 14 + k]}
+            assert set(groups[flat.face[f : f + c]]) == {ints[n, 14 + k]}
     parent, side = np.nonzero(ints[:, 12:14] >= 0)  # an inner child's box holds its own children's
     inner = ints[parent, 12 + side]
     assert (boxes[parent, side, 0][:, None] <= boxes[inner, :, 0]).all()
@@ -64,20 +64,58 @@ def test_degenerate_and_tiny_meshes():
 
 
 @wp.kernel
-def _bits_of_rays(nodes: wp.array(dtype=float), triangles: wp.array(dtype=float), dirs: wp.array(dtype=wp.vec3),
-                  power: wp.array(dtype=wp.vec3), order: wp.array(dtype=wp.int32), per_origin: int,
-                  origins: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.vec3), own: wp.array(dtype=wp.int32),
-                  box_lo: wp.vec3, box_hi: wp.vec3, words: int, bits: wp.array(dtype=wp.uint32)):
+def _bits_of_rays(
+    nodes: wp.array(dtype=float),
+    triangles: wp.array(dtype=float),
+    dirs: wp.array(dtype=wp.vec3),
+    power: wp.array(dtype=wp.vec3),
+    order: wp.array(dtype=wp.int32),
+    per_origin: int,
+    origins: wp.array(dtype=wp.vec3),
+    normals: wp.array(dtype=wp.vec3),
+    own: wp.array(dtype=wp.int32),
+    box_lo: wp.vec3,
+    box_hi: wp.vec3,
+    words: int,
+    bits: wp.array(dtype=wp.uint32),
+):
     i = wp.tid()
     k0 = i * per_origin
-    bvh.occlusion_bits(nodes, triangles, dirs, power, order, k0, k0 + per_origin, k0, origins[i], normals[i],
-                       normals[i], own[i], 0, box_lo, box_hi, wp.vec4(0.0, 0.0, 0.0, 0.0), -2.0, bits, i, words,
-                       own, -1)
+    bvh.occlusion_bits(
+        nodes,
+        triangles,
+        dirs,
+        power,
+        order,
+        k0,
+        k0 + per_origin,
+        k0,
+        origins[i],
+        normals[i],
+        normals[i],
+        own[i],
+        0,
+        box_lo,
+        box_hi,
+        wp.vec4(0.0, 0.0, 0.0, 0.0),
+        -2.0,
+        bits,
+        i,
+        words,
+        own,
+        -1,
+    )
 
 
 @wp.kernel
-def _warp_anyhit(mesh: wp.uint64, roots: wp.array(dtype=wp.int32), origins: wp.array(dtype=wp.vec3),
-                 dirs: wp.array(dtype=wp.vec3), per_origin: int, out: wp.array2d(dtype=wp.int32)):
+def _warp_anyhit(
+    mesh: wp.uint64,
+    roots: wp.array(dtype=wp.int32),
+    origins: wp.array(dtype=wp.vec3),
+    dirs: wp.array(dtype=wp.vec3),
+    per_origin: int,
+    out: wp.array2d(dtype=wp.int32),
+):
     r, g = wp.tid()
     out[r, g] = wp.where(wp.mesh_query_ray_anyhit(mesh, origins[r // per_origin], dirs[r], 1.0e30, roots[g]), 1, 0)
 
@@ -116,19 +154,34 @@ def test_packet_query_agrees_with_warps_anyhit_also_skipping_the_own_group():
     wp.launch(_group_roots, dim=n_groups, inputs=[geo.mesh.id, roots])
     warp_hits = wp.zeros((n_org * per, n_groups + 1), dtype=wp.int32)
     wp_origins, wp_dirs = wp.array(origins, dtype=wp.vec3), wp.array(dirs, dtype=wp.vec3)
-    wp.launch(_warp_anyhit, dim=(n_org * per, n_groups + 1), inputs=[geo.mesh.id, roots, wp_origins, wp_dirs, per,
-                                                                      warp_hits])
+    wp.launch(
+        _warp_anyhit, dim=(n_org * per, n_groups + 1), inputs=[geo.mesh.id, roots, wp_origins, wp_dirs, per, warp_hits]
+    )
     hits = warp_hits.numpy()
     words = -(-per // 32)
     for use_own in (False, True):
         own_arg = own if use_own else np.full(n_org, -1)
         bits = wp.zeros(n_org * words, dtype=wp.uint32)
         order = np.arange(n_org * per, dtype=np.int32)
-        wp.launch(_bits_of_rays, dim=n_org, inputs=[
-            geo.bvh_nodes, geo.bvh_triangles, wp_dirs, wp.array(np.ones((n_org * per, 3), np.float32), dtype=wp.vec3),
-            wp.array(order, dtype=wp.int32), per, wp_origins, wp.array(normals, dtype=wp.vec3),
-            wp.array(own_arg.astype(np.int32), dtype=wp.int32), wp.vec3(*geo.box_lo), wp.vec3(*geo.box_hi), words,
-            bits])
+        wp.launch(
+            _bits_of_rays,
+            dim=n_org,
+            inputs=[
+                geo.bvh_nodes,
+                geo.bvh_triangles,
+                wp_dirs,
+                wp.array(np.ones((n_org * per, 3), np.float32), dtype=wp.vec3),
+                wp.array(order, dtype=wp.int32),
+                per,
+                wp_origins,
+                wp.array(normals, dtype=wp.vec3),
+                wp.array(own_arg.astype(np.int32), dtype=wp.int32),
+                wp.vec3(*geo.box_lo),
+                wp.vec3(*geo.box_hi),
+                words,
+                bits,
+            ],
+        )
         b = bits.numpy().reshape(n_org, words)
         k = np.arange(per)
         ours = ((b[:, k >> 5] >> (k & 31).astype(np.uint32)) & 1).reshape(-1)

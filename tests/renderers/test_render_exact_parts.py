@@ -25,16 +25,21 @@ def test_every_light_lies_in_its_block_and_superblock_cone(h, block, group):
     expected = directions(h, 2 * h, dtype=torch.float64).reshape(-1, 3).float()[b.pixel]
     assert torch.equal(b.directions, expected)
     super_of_block = torch.repeat_interleave(torch.arange(len(b.super_first) - 1), torch.diff(b.super_first.long()))
-    for cone, cos, owner in ((b.block_cone, b.block_cos, b.block_of), (b.super_cone, b.super_cos,
-                                                                       super_of_block[b.block_of])):
+    for cone, cos, owner in (
+        (b.block_cone, b.block_cos, b.block_of),
+        (b.super_cone, b.super_cos, super_of_block[b.block_of]),
+    ):
         ok = cos[owner] >= -1.0  # undecided cones (sentinels) claim nothing
         axis = cone[owner, :3].double()
         along = (axis * b.directions.double()).sum(1)
         angle = torch.acos(along.clamp(-1, 1))
         half = torch.acos(cos[owner].double().clamp(-1, 1))
         assert (angle[ok] <= half[ok] - 0.5 * CONE_MARGIN).all()
-        assert torch.allclose(cone[owner, 3][ok].double() ** 2 + cos[owner][ok].double() ** 2,
-                              torch.ones(int(ok.sum()), dtype=torch.float64), atol=1e-6)
+        assert torch.allclose(
+            cone[owner, 3][ok].double() ** 2 + cos[owner][ok].double() ** 2,
+            torch.ones(int(ok.sum()), dtype=torch.float64),
+            atol=1e-6,
+        )
     # Block sums: the 3x3 product equals the sum of the block's lights' cosine-weighted power.
     power = torch.rand(len(b.pixel), 3, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
     n = torch.tensor([0.3, 0.8, -0.52], dtype=torch.float64)
@@ -93,7 +98,8 @@ def test_lobe_moments_sum_the_phong_lobe_of_every_block(shininess, h, w):
     w = blocks.directions.double()
     term = (w @ m.T).T ** shininess * (w @ n.T).T  # (points, lights)
     want = torch.zeros(5, blocks.blocks, 3, dtype=torch.float64).index_add_(
-        1, blocks.block_of, term[:, :, None] * power[None])
+        1, blocks.block_of, term[:, :, None] * power[None]
+    )
     assert torch.allclose(got, want, rtol=1e-10, atol=1e-12 * float(want.abs().max()))
     super_got = blocks.super_sums(moments)
     assert torch.allclose(super_got.sum(0), moments.sum(0), rtol=1e-12)

@@ -8,7 +8,7 @@ import torch
 import renderers
 from renderers import raycaster
 from renderers.occluders import face_components, is_convex, occluder_groups
-from renderers.primitives import Part, box, ellipsoid, lathe, merge
+from renderers.primitives import box, ellipsoid, lathe, merge
 from renderers.scenes import get_scene
 from tests.conftest import random_lights
 

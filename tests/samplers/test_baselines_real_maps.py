@@ -19,7 +19,6 @@ import torch
 from pipeline.core import hdr_io
 from pipeline.core.envmap import downsample, total_power
 from pipeline.samplers import get, sample
-
 from tests.conftest import require_data
 
 METHODS = ["median_cut", "structured", "q2tree", "hsw", "lightcuts", "fhis", "mcis"]

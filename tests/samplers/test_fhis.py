@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from pipeline.core.envmap import directions, total_power
+from pipeline.core.synthetic import sky_with_sun
 from pipeline.samplers import sample
 from pipeline.samplers.fhis import FAT, THIN, _min_barycentric, prototile, subdivide
-from pipeline.core.synthetic import sky_with_sun
 
 
 def _area(a, b, c):
@@ -20,6 +20,7 @@ def _angles(a, b, c):
     def at(p, q, r):
         u, v = q - p, r - p
         return math.degrees(math.acos(np.dot(u, v) / np.linalg.norm(u) / np.linalg.norm(v)))
+
     return sorted(round(x) for x in (at(a, b, c), at(b, c, a), at(c, a, b)))
 
 

@@ -5,16 +5,18 @@ import torch
 
 from pipeline.core.envmap import total_power
 from pipeline.core.errors import EnvstrataError
-from pipeline.samplers import sample
 from pipeline.core.synthetic import sky_with_sun
+from pipeline.samplers import sample
 
 
 def test_every_pixel_is_a_light_with_its_own_power():
     x = sky_with_sun(16)
     lights = sample(x, 1, method="ground_truth")[0]
     assert len(lights) == 16 * 32
-    omega = (torch.cos(torch.arange(16, dtype=torch.float64) * torch.pi / 16)
-             - torch.cos(torch.arange(1, 17, dtype=torch.float64) * torch.pi / 16)) * (2 * torch.pi / 32)
+    omega = (
+        torch.cos(torch.arange(16, dtype=torch.float64) * torch.pi / 16)
+        - torch.cos(torch.arange(1, 17, dtype=torch.float64) * torch.pi / 16)
+    ) * (2 * torch.pi / 32)
     expected = (x.double() * omega[:, None]).reshape(3, -1).T
     assert torch.allclose(lights.power, expected, rtol=1e-12)
 

@@ -5,9 +5,9 @@ import pytest
 import torch
 
 from pipeline.core.envmap import REC709, directions, total_power
+from pipeline.core.synthetic import sky_with_sun
 from pipeline.samplers import sample
 from pipeline.samplers.lightcuts import LightTree
-from pipeline.core.synthetic import sky_with_sun
 
 
 def _naive_merges(dirs, intensity):
@@ -118,7 +118,7 @@ def test_warp_build_equals_numpy_reference_with_tied_costs():
     uniforms = np.random.default_rng(5).random(len(d) - 1)
     tree = LightTree(d, intensity, uniforms)
     left, right, rep, *_ = _numpy_build(d, intensity, uniforms)
-    assert np.array_equal(tree.left[len(d):], left) and np.array_equal(tree.right[len(d):], right)
+    assert np.array_equal(tree.left[len(d) :], left) and np.array_equal(tree.right[len(d) :], right)
     assert np.array_equal(tree.rep, rep)
 
 

@@ -48,8 +48,7 @@ def test_total_power_converges_as_n_grows(method):
     truth = float(total_power(x)[0])
     spread = {}
     for n in (16, 1024):
-        rel = torch.tensor([float(_draw(method, x, n, s).total_power()[0]) / truth - 1
-                            for s in range(24)])
+        rel = torch.tensor([float(_draw(method, x, n, s).total_power()[0]) / truth - 1 for s in range(24)])
         se = float(rel.std()) / math.sqrt(len(rel))
         assert abs(float(rel.mean())) < 4 * se + 1e-12
         spread[n] = float(rel.std())

@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from pipeline.core.envmap import EnvMapBatch, directions, row_solid_angles, total_power
+from pipeline.core.synthetic import sky_with_sun
 from pipeline.samplers import sample
 from pipeline.samplers.median_cut import median_cut_regions
-from pipeline.core.synthetic import sky_with_sun
 
 
 def test_one_bright_pixel_gets_a_light_on_it():

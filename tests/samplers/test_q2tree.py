@@ -6,10 +6,10 @@ import pytest
 import torch
 from scipy import stats
 
-from pipeline.core.envmap import EnvMapBatch, directions, row_solid_angles, total_power
+from pipeline.core.envmap import EnvMapBatch, directions, total_power
+from pipeline.core.synthetic import sky_with_sun
 from pipeline.samplers import sample
 from pipeline.samplers._healpix import ang2pix_nest, pix2ang_nest
-from pipeline.core.synthetic import sky_with_sun
 
 
 def test_healpix_matches_astropy_healpix():

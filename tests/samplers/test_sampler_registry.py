@@ -12,9 +12,9 @@ import torch
 
 from pipeline import samplers
 from pipeline.core.errors import EnvstrataError
+from pipeline.core.synthetic import sky_with_sun
 from pipeline.samplers import methods, sample
 from pipeline.samplers.tmms import Segmentation, TmmsParams
-from pipeline.core.synthetic import sky_with_sun
 
 
 def test_every_method_of_the_paper_is_registered_with_a_reference():
@@ -43,8 +43,18 @@ def test_unknown_method_lists_the_known_ones():
 
 
 def test_methods_are_listed_in_the_paper_order_from_the_discovered_modules():
-    assert list(methods()) == ["tmms", "tmms_temporal", "median_cut", "structured", "q2tree", "hsw", "lightcuts",
-                               "fhis", "mcis", "ground_truth"]
+    assert list(methods()) == [
+        "tmms",
+        "tmms_temporal",
+        "median_cut",
+        "structured",
+        "q2tree",
+        "hsw",
+        "lightcuts",
+        "fhis",
+        "mcis",
+        "ground_truth",
+    ]
     modules = {info.fn.__module__.rsplit(".", 1)[1] for info in methods().values()}
     package = Path(samplers.__file__).parent
     assert modules == {m.name for m in pkgutil.iter_modules([str(package)])} - {"base", "_healpix", "_points"}
@@ -58,7 +68,7 @@ def _parameter_table(doc: str) -> dict[str, tuple[str, str]]:
     for top, head, bottom in zip(borders[0::3], borders[1::3], borders[2::3]):
         spans = [m.span() for m in re.finditer(r"=+", lines[top])]
         assert lines[head - 1].split() == ["name", "type", "default", "meaning"]
-        for line in lines[head + 1:bottom]:
+        for line in lines[head + 1 : bottom]:
             cells = [line[a:b].strip() for a, b in spans[:3]]
             if cells[0]:
                 rows[cells[0]] = (cells[1], cells[2])
@@ -98,7 +108,17 @@ def test_the_segment_cache_key_holds_every_parameter_of_the_segmentation():
     steps_3_4 = {"a", "b", "zeta", "alpha", "epsilon", "cache", "placement", "prune"}
     keyed = {f.name for f in dataclasses.fields(Segmentation)}
     assert keyed | steps_3_4 == {f.name for f in dataclasses.fields(TmmsParams)} and not keyed & steps_3_4
-    other = {"h_s": 2.0, "h_r": 0.1, "truncation": 2.0, "tolerance": 0.2, "max_iter": 5, "grid": 1, "tonemap": False,
-             "rho": -1.0, "canonical_seam": False, "fusion": "bounded"}
+    other = {
+        "h_s": 2.0,
+        "h_r": 0.1,
+        "truncation": 2.0,
+        "tolerance": 0.2,
+        "max_iter": 5,
+        "grid": 1,
+        "tonemap": False,
+        "rho": -1.0,
+        "canonical_seam": False,
+        "fusion": "bounded",
+    }
     for name, value in other.items():
         assert TmmsParams(**{name: value}).segmentation() != TmmsParams().segmentation(), name

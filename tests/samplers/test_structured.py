@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from pipeline.core.envmap import angles_to_directions, directions, luminance, row_solid_angles, total_power
+from pipeline.core.synthetic import sky_with_sun
 from pipeline.samplers import sample
 from pipeline.samplers.structured import apportion, seam_components
-from pipeline.core.synthetic import sky_with_sun
 
 
 def test_apportion_is_proportional_capped_and_exact():
@@ -30,7 +30,10 @@ def test_component_across_the_seam_is_one_component():
 
 def _disc(h, elevation, azimuth, radius_deg):
     d = directions(h, 2 * h, dtype=torch.float64)
-    c = angles_to_directions(torch.tensor(math.radians(90 - elevation), dtype=torch.float64), torch.tensor(math.radians(azimuth), dtype=torch.float64))
+    c = angles_to_directions(
+        torch.tensor(math.radians(90 - elevation), dtype=torch.float64),
+        torch.tensor(math.radians(azimuth), dtype=torch.float64),
+    )
     return torch.acos((d @ c).clamp(-1, 1)) < math.radians(radius_deg)
 
 
@@ -57,11 +60,17 @@ def test_counts_follow_gamma():
     y = luminance(x.double())
     mu = float((y * omega).sum() / (4 * math.pi))
     sigma = math.sqrt(float(((y - mu) ** 2 * omega).sum() / (4 * math.pi)))
-    level_of = lambda v: sum(v >= mu + k * sigma for k in range(4))
+
+    def level_of(v):
+        return sum(v >= mu + k * sigma for k in range(4))
+
     masks = {"a": a_mask, "b": b_mask, "bg": ~(a_mask | b_mask)}
     value = {"a": 400.0, "b": 100.0, "bg": 1.0}
+
     # Γ = (∫ L dω) · Δω^(1/4): the integrated luminance, as the paper defines L for Eq. 5.
-    gamma = lambda m: float((y * omega)[m].sum()) * float(omega[m].sum()) ** 0.25
+    def gamma(m):
+        return float((y * omega)[m].sum()) * float(omega[m].sum()) ** 0.25
+
     levels = sorted({level_of(v) for v in value.values()})
     members = {lv: [k for k in masks if level_of(value[k]) == lv] for lv in levels}
     union = {lv: torch.stack([masks[k] for k in members[lv]]).any(dim=0) for lv in levels}
@@ -70,9 +79,25 @@ def test_counts_follow_gamma():
     for lv in levels:
         expected.update(zip(members[lv], _hamilton([gamma(masks[k]) for k in members[lv]], per_level[lv])))
 
-    centre_pixels = torch.stack([torch.tensor(divmod(int(torch.nonzero((lights.labels == k).reshape(-1) &
-                                 (directions(h, 2 * h, dtype=torch.float64).reshape(-1, 3) @ lights.directions[k] > 1 - 1e-12))[0]), 2 * h))
-                                 for k in range(n)])
+    centre_pixels = torch.stack(
+        [
+            torch.tensor(
+                divmod(
+                    int(
+                        torch.nonzero(
+                            (lights.labels == k).reshape(-1)
+                            & (
+                                directions(h, 2 * h, dtype=torch.float64).reshape(-1, 3) @ lights.directions[k]
+                                > 1 - 1e-12
+                            )
+                        )[0]
+                    ),
+                    2 * h,
+                )
+            )
+            for k in range(n)
+        ]
+    )
     got = {k: int(m[centre_pixels[:, 0], centre_pixels[:, 1]].sum()) for k, m in masks.items()}
     assert got == expected
 

@@ -6,12 +6,12 @@ import pytest
 import torch
 
 from pipeline.core import hdr_io
-from pipeline.numerics import strata
 from pipeline.core.envmap import EnvMapBatch, degrees_for_roll, downsample, rotation_matrix_y, total_power
 from pipeline.core.errors import EnvstrataError
+from pipeline.core.synthetic import sky_with_sun, studio
+from pipeline.numerics import strata
 from pipeline.samplers import methods, sample
 from pipeline.samplers.tmms import canonical_shift, clear_cache
-from pipeline.core.synthetic import sky_with_sun, studio
 from tests.conftest import real_map_names, require_data
 
 COUNTS = (1, 8, 80, 300, 400)
@@ -127,7 +127,9 @@ def test_classical_variant_runs_on_raw_radiance():
     assert lights.params["tonemap"] is False
 
 
-@pytest.mark.parametrize("kw,match", [(dict(h_s=0), "h_s"), (dict(bogus=1), "unknown"), (dict(h_r=float("nan")), "h_r")])
+@pytest.mark.parametrize(
+    "kw,match", [(dict(h_s=0), "h_s"), (dict(bogus=1), "unknown"), (dict(h_r=float("nan")), "h_r")]
+)
 def test_bad_parameters_are_clear_errors(kw, match):
     with pytest.raises(EnvstrataError, match=match):
         sample(sky_with_sun(8), 4, **kw)

@@ -15,12 +15,11 @@ import pytest
 
 from pipeline.core import data, hdr_io
 from pipeline.core.envmap import downsample
-from pipeline.numerics.meanshift import mean_shift_segments
-from pipeline.metrics import lighting_error, lighting_reference
-from pipeline.samplers import get, sample
-from pipeline.experiments.spec import ALL_METHODS
 from pipeline.core.tonemap import tone_map
-
+from pipeline.experiments.spec import ALL_METHODS
+from pipeline.metrics import lighting_error, lighting_reference
+from pipeline.numerics.meanshift import mean_shift_segments
+from pipeline.samplers import get, sample
 from tests.conftest import require_data
 
 COUNTS = (80, 200, 400)
@@ -47,8 +46,10 @@ def _score(maps, counts) -> dict:
         for method in ALL_METHODS:
             seeds = range(SEEDS if get(method).randomised else 1)
             for n in counts:
-                errors = [lighting_error(sample(x, n, method=method, seed=s)[0], x, lobes=LOBES, reference=reference)
-                          for s in seeds]
+                errors = [
+                    lighting_error(sample(x, n, method=method, seed=s)[0], x, lobes=LOBES, reference=reference)
+                    for s in seeds
+                ]
                 out.setdefault((method, n), []).append([np.mean([e[lobe] for e in errors]) for lobe in LOBES])
     return {key: np.array(value) for key, value in out.items()}
 
@@ -96,7 +97,8 @@ def test_the_block_grid_segments_and_matches_the_pixel_grids_accuracy(shared_map
     for _, x in shared_maps[:3] + shared_maps[8:]:  # three 1k maps and the probes: grid 1 is the slow part
         reference = lighting_reference(x, lobes=LOBES)
         for grid in (1, 2):
-            errors[grid].append(list(lighting_error(sample(x, 300, grid=grid)[0], x, lobes=LOBES,
-                                                    reference=reference).values()))
+            errors[grid].append(
+                list(lighting_error(sample(x, 300, grid=grid)[0], x, lobes=LOBES, reference=reference).values())
+            )
     one, two = np.mean(errors[1], axis=0), np.mean(errors[2], axis=0)
     assert (two <= 1.15 * one).all(), (one, two)

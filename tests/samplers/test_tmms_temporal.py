@@ -7,12 +7,12 @@ import torch
 
 from pipeline import metrics
 from pipeline.core import data, hdr_io
-from pipeline.numerics import strata
 from pipeline.core.envmap import degrees_for_roll, directions, luminance, rotation_matrix_y, solid_angles, total_power
 from pipeline.core.errors import EnvstrataError
+from pipeline.core.synthetic import flame_sequence, sky_with_sun, studio
+from pipeline.numerics import strata
 from pipeline.samplers import get, sample
 from pipeline.samplers.tmms_temporal import unbalanced
-from pipeline.core.synthetic import flame_sequence, sky_with_sun, studio
 from tests.conftest import require_data
 
 
@@ -135,7 +135,7 @@ def test_flickers_less_than_tmms_on_the_flame_with_the_same_quality():
         images, _ = renderers.render("girl", [per_frame[k], temporal[k]], 40, 40, envmap=frame)
         ours, ref = images.permute(0, 3, 1, 2), gt.permute(2, 0, 1)
         for i, method in enumerate(scores):
-            scores[method].append(float(metrics.relative_rmse(ours[i:i + 1], ref, mask)[0]))
+            scores[method].append(float(metrics.relative_rmse(ours[i : i + 1], ref, mask)[0]))
         if previous is not None:
             change = metrics.flicker(ours, previous[0], ref, previous[1], mask & previous[2])
             for i, method in enumerate(flicker):

@@ -114,14 +114,24 @@ def corpus(seed: int = 0, height: int = 16) -> list[StressMap]:
     add("black", torch.zeros(3, h, w), "all black: zero power, nothing to importance-sample")
     add("constant", torch.ones(3, h, w), "constant radiance 1: every pixel ties")
     for k, value in enumerate(HOT_VALUES):
-        add(f"hot_{value:.0e}".replace("+", ""), _hot_pixel(h, value, _generator(seed, 10 + k)),
-            f"one hot pixel at {value:g} on black")
+        add(
+            f"hot_{value:.0e}".replace("+", ""),
+            _hot_pixel(h, value, _generator(seed, 10 + k)),
+            f"one hot pixel at {value:g} on black",
+        )
     add("sun_1e6", _sun(h, _generator(seed, 20)), "a 2x2-pixel sun 1e6 times brighter than its sky")
-    add("float16_max", torch.full((3, h, w), FLOAT16_MAX, dtype=torch.float16),
-        "every pixel at the float16 maximum 65504")
+    add(
+        "float16_max",
+        torch.full((3, h, w), FLOAT16_MAX, dtype=torch.float16),
+        "every pixel at the float16 maximum 65504",
+    )
     g = _generator(seed, 21)
     mixed = torch.where(torch.rand((1, h, w), generator=g) < 0.5, FLOAT16_MAX, torch.finfo(torch.float16).tiny)
-    add("float16_mixed", mixed.expand(3, h, w).to(torch.float16), "half the pixels at 65504, half at the smallest normal float16")
+    add(
+        "float16_mixed",
+        mixed.expand(3, h, w).to(torch.float16),
+        "half the pixels at 65504, half at the smallest normal float16",
+    )
     add("sanitized", sanitize_map(dirty_map(h, seed))[0], "NaN/+Inf/-Inf/negative pixels set to 0 by sanitize_map")
     for name, size in (("single_row_2x1", 1), ("tiny_4x2", 2), ("odd_6x3", 3), ("tiny_8x4", 4), ("odd_10x5", 5)):
         add(name, _random_map(size, _generator(seed, 30 + size)), f"a {2 * size}x{size} map")
@@ -132,8 +142,8 @@ def corpus(seed: int = 0, height: int = 16) -> list[StressMap]:
     south[:, -1, :] = 1e3
     add("pole_south", south, "all energy in the nadir row")
     seam = torch.zeros(3, h, w)
-    seam[:, h // 4: 3 * h // 4, 0] = 1e2
-    seam[:, h // 4: 3 * h // 4, -1] = 1e2
+    seam[:, h // 4 : 3 * h // 4, 0] = 1e2
+    seam[:, h // 4 : 3 * h // 4, -1] = 1e2
     add("seam", seam, "energy in the first and last columns only (a source across the seam)")
     add("denormal", torch.full((3, h, w), DENORMAL), "every pixel a float32 subnormal (1e-40)")
     g = _generator(seed, 40)
@@ -196,8 +206,14 @@ def write_bad_files(folder: str | Path, seed: int = 0, height: int = 8) -> dict[
     files["text_as_hdr"] = folder / "text_as_hdr.hdr"
     files["text_as_hdr"].write_text("#?RADIANCE\nthis is not a picture\n")
 
-    valid = {"method": "stress", "n": 2, "width": 4, "height": 2,
-             "directions": [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], "power": [[1.0, 1.0, 1.0], [0.5, 0.5, 0.5]]}
+    valid = {
+        "method": "stress",
+        "n": 2,
+        "width": 4,
+        "height": 2,
+        "directions": [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]],
+        "power": [[1.0, 1.0, 1.0], [0.5, 0.5, 0.5]],
+    }
     lights = {
         "lights_valid": valid,
         "lights_wrong_shape": {**valid, "directions": [[0.0, 1.0], [1.0, 0.0]]},
@@ -250,8 +266,9 @@ def write_bad_files(folder: str | Path, seed: int = 0, height: int = 8) -> dict[
     return files
 
 
-def write_sequence(folder: str | Path, frames: int = 5, corrupt: int | None = 2, height: int = 8,
-                   seed: int = 0) -> list[Path]:
+def write_sequence(
+    folder: str | Path, frames: int = 5, corrupt: int | None = 2, height: int = 8, seed: int = 0
+) -> list[Path]:
     """Write an EXR sequence ``frame_0000.exr`` … into ``folder``; frame ``corrupt`` is truncated.
 
     The good frames are seeded log-normal maps of size (3, ``height``, 2·``height``).
@@ -299,15 +316,23 @@ def write_layered_exrs(folder: str | Path, seed: int = 0, height: int = 8) -> di
         OpenEXR.File(dict(header), chans).write(str(path))
         files[name] = (path, layers)
 
-    write("two_layers", {**channels("beauty.", maps[0]), **channels("specular.", maps[1])},
-          {"beauty": maps[0], "specular": maps[1]})
-    write("top_and_layer", {**channels("", maps[0]), **channels("specular.", maps[1])},
-          {"": maps[0], "specular": maps[1]})
+    write(
+        "two_layers",
+        {**channels("beauty.", maps[0]), **channels("specular.", maps[1])},
+        {"beauty": maps[0], "specular": maps[1]},
+    )
+    write(
+        "top_and_layer", {**channels("", maps[0]), **channels("specular.", maps[1])}, {"": maps[0], "specular": maps[1]}
+    )
     write("one_layer", channels("beauty.", maps[2]), {"beauty": maps[2]})
     write("mixed", {**channels("depth.", maps[0], "R"), **channels("", maps[1], "GB")}, {})
     path = folder / "rgb_in_part_1.exr"
-    OpenEXR.File([OpenEXR.Part(dict(header), {"Z": np.ascontiguousarray(maps[0][0])}, name="depth"),
-                  OpenEXR.Part(dict(header), channels("", maps[1]), name="beauty")]).write(str(path))
+    OpenEXR.File(
+        [
+            OpenEXR.Part(dict(header), {"Z": np.ascontiguousarray(maps[0][0])}, name="depth"),
+            OpenEXR.Part(dict(header), channels("", maps[1]), name="beauty"),
+        ]
+    ).write(str(path))
     files["rgb_in_part_1"] = (path, {})
     spec = oiio.ImageSpec(2 * height, height, 4, "float")
     spec.channelnames = ("R", "G", "B", "Z")
@@ -336,7 +361,7 @@ def write_huge_header_exr(path: str | Path, width: int, height: int, stored_heig
     for name in (b"dataWindow", b"displayWindow"):
         tag = name + b"\x00box2i\x00" + (16).to_bytes(4, "little")
         at = data.index(tag) + len(tag)
-        data[at:at + 16] = b"".join(v.to_bytes(4, "little", signed=True) for v in (0, 0, width - 1, height - 1))
+        data[at : at + 16] = b"".join(v.to_bytes(4, "little", signed=True) for v in (0, 0, width - 1, height - 1))
     path.write_bytes(bytes(data))
     return path
 

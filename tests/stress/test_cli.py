@@ -18,10 +18,9 @@ import torch
 
 from cli.main import main
 from pipeline.core import hdr_io
-from tests.stress.corpus import write_bad_files, write_sequence
 from tests.conftest import run_cli
-
 from tests.stress import CASES, case_counter
+from tests.stress.corpus import write_bad_files, write_sequence
 
 LABEL = "cli"
 _report = case_counter(LABEL)
@@ -29,13 +28,38 @@ _report = case_counter(LABEL)
 ROOT = os.geteuid() == 0
 ROOT_REASON = "runs as root: permission bits do not stop root, so an unreadable/read-only case cannot be staged"
 
-BAD_MAP_CASES = ("truncated_exr", "truncated_hdr", "png_as_exr", "empty_exr", "wrong_aspect", "nonfinite_exr",
-                 "text_as_hdr")
-BAD_LIGHTS_CASES = ("lights_wrong_shape", "lights_nan", "lights_inf", "lights_missing_power", "lights_not_unit",
-                    "lights_negative_power", "lights_count_mismatch", "lights_length_mismatch", "lights_strings",
-                    "lights_top_level_list", "lights_invalid_json", "lights_huge_integer", "lights_infinite_n",
-                    "lights_deep_nesting", "lights_no_lights", "lights_string_width", "lights_list_height",
-                    "lights_future_version", "lights_short_labels", "lights_label_out_of_range", "lights_not_utf8")
+BAD_MAP_CASES = (
+    "truncated_exr",
+    "truncated_hdr",
+    "png_as_exr",
+    "empty_exr",
+    "wrong_aspect",
+    "nonfinite_exr",
+    "text_as_hdr",
+)
+BAD_LIGHTS_CASES = (
+    "lights_wrong_shape",
+    "lights_nan",
+    "lights_inf",
+    "lights_missing_power",
+    "lights_not_unit",
+    "lights_negative_power",
+    "lights_count_mismatch",
+    "lights_length_mismatch",
+    "lights_strings",
+    "lights_top_level_list",
+    "lights_invalid_json",
+    "lights_huge_integer",
+    "lights_infinite_n",
+    "lights_deep_nesting",
+    "lights_no_lights",
+    "lights_string_width",
+    "lights_list_height",
+    "lights_future_version",
+    "lights_short_labels",
+    "lights_label_out_of_range",
+    "lights_not_utf8",
+)
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +102,9 @@ def expect_error(capsys, argv: list[str], names: str, out_dir: Path | None = Non
     if match:
         assert match in line, f"the error does not say {match!r}: {line}"
     if out_dir is not None:
-        assert snapshot(out_dir) == before, f"envstrata {' '.join(argv)} left files behind: {snapshot(out_dir) - before}"
+        assert snapshot(out_dir) == before, (
+            f"envstrata {' '.join(argv)} left files behind: {snapshot(out_dir) - before}"
+        )
     return line
 
 
@@ -137,10 +163,20 @@ def test_sample_rejects_bad_arguments(capsys, tmp_path, good_map, bad):
     expect_error(capsys, [*base, "-n", "4", "--method", "nosuch"], "nosuch", out, match="unknown method")
     expect_error(capsys, ["sample", str(bad["truncated_exr"]), "-n", "4", "--out", target], "truncated_exr.exr", out)
     expect_error(capsys, ["sample", str(bad["png_as_exr"]), "-n", "4", "--out", target], "png_as_exr.exr", out)
-    expect_error(capsys, ["sample", str(good_map), "-n", "4", "--out", str(out / "missing" / "lights.json")],
-                 "missing", out, match="does not exist")
-    expect_error(capsys, ["sample", str(good_map), "-n", "4", "--out", str(out / "lights.txt")], "lights.txt", out,
-                 match="unknown output type")
+    expect_error(
+        capsys,
+        ["sample", str(good_map), "-n", "4", "--out", str(out / "missing" / "lights.json")],
+        "missing",
+        out,
+        match="does not exist",
+    )
+    expect_error(
+        capsys,
+        ["sample", str(good_map), "-n", "4", "--out", str(out / "lights.txt")],
+        "lights.txt",
+        out,
+        match="unknown output type",
+    )
     if not torch.cuda.is_available():
         expect_error(capsys, [*base, "-n", "4", "--device", "cuda"], "cuda", out)
 
@@ -149,10 +185,29 @@ def test_sample_strata_into_missing_folder_leaves_no_files(capsys, tmp_path, goo
     """--strata into a missing folder: exit 2 before any work; the lights file is not written either."""
     out = tmp_path / "out"
     out.mkdir()
-    expect_error(capsys, ["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"),
-                          "--strata", str(tmp_path / "missing" / "s.png")], "missing", out, match="does not exist")
-    expect_error(capsys, ["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"),
-                          "--strata", str(out / "s.txt")], "s.txt", out, match="unknown --strata image type")
+    expect_error(
+        capsys,
+        [
+            "sample",
+            str(good_map),
+            "-n",
+            "4",
+            "--out",
+            str(out / "l.json"),
+            "--strata",
+            str(tmp_path / "missing" / "s.png"),
+        ],
+        "missing",
+        out,
+        match="does not exist",
+    )
+    expect_error(
+        capsys,
+        ["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"), "--strata", str(out / "s.txt")],
+        "s.txt",
+        out,
+        match="unknown --strata image type",
+    )
 
 
 def test_sample_rejects_a_bad_output_or_method_before_loading(capsys, tmp_path, bad):
@@ -161,10 +216,16 @@ def test_sample_rejects_a_bad_output_or_method_before_loading(capsys, tmp_path, 
     out = tmp_path / "out"
     out.mkdir()
     broken = str(bad["truncated_exr"])
-    expect_error(capsys, ["sample", broken, "-n", "4", "--out", str(out / "l.txt")], "l.txt", out,
-                 match="unknown output type")
-    expect_error(capsys, ["sample", broken, "-n", "4", "--method", "nosuch", "--out", str(out / "l.json")], "nosuch",
-                 out, match="unknown method")
+    expect_error(
+        capsys, ["sample", broken, "-n", "4", "--out", str(out / "l.txt")], "l.txt", out, match="unknown output type"
+    )
+    expect_error(
+        capsys,
+        ["sample", broken, "-n", "4", "--method", "nosuch", "--out", str(out / "l.json")],
+        "nosuch",
+        out,
+        match="unknown method",
+    )
 
 
 def test_sample_help_lists_the_methods(capsys):
@@ -184,12 +245,28 @@ def test_sample_reads_the_layer_asked_for(capsys, tmp_path):
     path, layers = files["two_layers"]
     out = tmp_path / "out"
     out.mkdir()
-    expect_error(capsys, ["sample", str(path), "-n", "4", "--out", str(out / "l.json")], "two_layers.exr", out,
-                 match="--layer")
+    expect_error(
+        capsys, ["sample", str(path), "-n", "4", "--out", str(out / "l.json")], "two_layers.exr", out, match="--layer"
+    )
     for layer in ("beauty", "specular"):
         CASES[LABEL] += 1
-        assert main(["sample", str(path), "-n", "4", "--method", "median_cut", "--layer", layer,
-                     "--out", str(out / f"{layer}.json")]) == 0
+        assert (
+            main(
+                [
+                    "sample",
+                    str(path),
+                    "-n",
+                    "4",
+                    "--method",
+                    "median_cut",
+                    "--layer",
+                    layer,
+                    "--out",
+                    str(out / f"{layer}.json"),
+                ]
+            )
+            == 0
+        )
         total = LightSet.from_json(out / f"{layer}.json").total_power()
         from pipeline.core.envmap import total_power
 
@@ -202,11 +279,21 @@ def test_sample_max_memory_is_checked_from_the_header(capsys, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     path = write_huge_header_exr(tmp_path / "claims_4k.exr", 4096, 2048)  # 8x16 pixels stored
-    expect_error(capsys, ["sample", str(path), "-n", "4", "--out", str(out / "l.json"), "--max-memory", "1G"],
-                 "4096x2048", out, match="over the --max-memory budget")
+    expect_error(
+        capsys,
+        ["sample", str(path), "-n", "4", "--out", str(out / "l.json"), "--max-memory", "1G"],
+        "4096x2048",
+        out,
+        match="over the --max-memory budget",
+    )
     huge = write_huge_header_exr(tmp_path / "claims_64k.exr", 65536, 32768)
-    expect_error(capsys, ["sample", str(huge), "-n", "4", "--out", str(out / "l.json")], "claims_64k.exr", out,
-                 match="claims 65536x32768 pixels, over the limit")
+    expect_error(
+        capsys,
+        ["sample", str(huge), "-n", "4", "--out", str(out / "l.json")],
+        "claims_64k.exr",
+        out,
+        match="claims 65536x32768 pixels, over the limit",
+    )
 
 
 @pytest.mark.skipif(ROOT, reason=ROOT_REASON)
@@ -235,15 +322,23 @@ def _sample_has_max_memory() -> bool:
     return hasattr(args, "max_memory")
 
 
-@pytest.mark.skipif(not _sample_has_max_memory(), reason="cli/sample.py has no --max-memory option yet (see pipeline/core/memory.py)")
+@pytest.mark.skipif(
+    not _sample_has_max_memory(), reason="cli/sample.py has no --max-memory option yet (see pipeline/core/memory.py)"
+)
 def test_sample_max_memory_budget(capsys, tmp_path, good_map):
     """A budget below the estimate: a clear error before any sampling, nothing written."""
     out = tmp_path / "out"
     out.mkdir()
-    expect_error(capsys, ["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"), "--max-memory", "100M"],
-                 "16x8", out, match="--max-memory")
-    expect_error(capsys, ["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"), "--max-memory", "lots"],
-                 "lots", out)
+    expect_error(
+        capsys,
+        ["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"), "--max-memory", "100M"],
+        "16x8",
+        out,
+        match="--max-memory",
+    )
+    expect_error(
+        capsys, ["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"), "--max-memory", "lots"], "lots", out
+    )
     CASES[LABEL] += 1
     assert main(["sample", str(good_map), "-n", "4", "--out", str(out / "l.json"), "--max-memory", "64G"]) == 0
 
@@ -255,10 +350,30 @@ def test_render_rejects_bad_lights_files(capsys, tmp_path, bad):
     out = tmp_path / "out"
     out.mkdir()
     for case in BAD_LIGHTS_CASES:
-        expect_error(capsys, ["render", "--scene", "ball", "--lights", str(bad[case]), "--out", str(out / "img.exr"),
-                              "--width", "4", "--height", "4"], bad[case].name, out)
-    expect_error(capsys, ["render", "--scene", "ball", "--lights", str(tmp_path / "none.json"),
-                          "--out", str(out / "img.exr")], "none.json", out)
+        expect_error(
+            capsys,
+            [
+                "render",
+                "--scene",
+                "ball",
+                "--lights",
+                str(bad[case]),
+                "--out",
+                str(out / "img.exr"),
+                "--width",
+                "4",
+                "--height",
+                "4",
+            ],
+            bad[case].name,
+            out,
+        )
+    expect_error(
+        capsys,
+        ["render", "--scene", "ball", "--lights", str(tmp_path / "none.json"), "--out", str(out / "img.exr")],
+        "none.json",
+        out,
+    )
 
 
 def test_render_rejects_bad_scene_and_outputs(capsys, tmp_path, bad):
@@ -266,47 +381,146 @@ def test_render_rejects_bad_scene_and_outputs(capsys, tmp_path, bad):
     out.mkdir()
     lights = str(bad["lights_valid"])
     small = ["--width", "4", "--height", "4"]
-    expect_error(capsys, ["render", "--scene", "nosuch", "--lights", lights, "--out", str(out / "a.exr"), *small],
-                 "nosuch", out, match="unknown scene")
-    expect_error(capsys, ["render", "--scene", str(tmp_path / "gone.obj"), "--lights", lights,
-                          "--out", str(out / "a.exr"), *small], "gone.obj", out)
-    expect_error(capsys, ["render", "--scene", "ball", "--lights", lights, "--out", str(out / "no" / "a.exr"), *small],
-                 "no", out, match="does not exist")
-    expect_error(capsys, ["render", "--scene", "ball", "--lights", lights, "--out", str(out / "a.exr"),
-                          "--width", "0", "--height", "4"], "0x4", out)
-    expect_error(capsys, ["render", "--scene", "ball", "--ground-truth", str(bad["truncated_hdr"]),
-                          "--out", str(out / "a.exr"), *small, "--no-cache"], "truncated_hdr.hdr", out)
+    expect_error(
+        capsys,
+        ["render", "--scene", "nosuch", "--lights", lights, "--out", str(out / "a.exr"), *small],
+        "nosuch",
+        out,
+        match="unknown scene",
+    )
+    expect_error(
+        capsys,
+        ["render", "--scene", str(tmp_path / "gone.obj"), "--lights", lights, "--out", str(out / "a.exr"), *small],
+        "gone.obj",
+        out,
+    )
+    expect_error(
+        capsys,
+        ["render", "--scene", "ball", "--lights", lights, "--out", str(out / "no" / "a.exr"), *small],
+        "no",
+        out,
+        match="does not exist",
+    )
+    expect_error(
+        capsys,
+        ["render", "--scene", "ball", "--lights", lights, "--out", str(out / "a.exr"), "--width", "0", "--height", "4"],
+        "0x4",
+        out,
+    )
+    expect_error(
+        capsys,
+        [
+            "render",
+            "--scene",
+            "ball",
+            "--ground-truth",
+            str(bad["truncated_hdr"]),
+            "--out",
+            str(out / "a.exr"),
+            *small,
+            "--no-cache",
+        ],
+        "truncated_hdr.hdr",
+        out,
+    )
 
 
 def test_render_rejects_bad_numbers_before_any_work(capsys, tmp_path, bad):
     out = tmp_path / "out"
     out.mkdir()
     base = ["render", "--scene", "ball", "--lights", str(bad["lights_valid"]), "--out", str(out / "a.exr")]
-    expect_error(capsys, [*base, "--width", "100000", "--height", "100000"], "100000x100000", out,
-                 match="at most 67108864 pixels")
+    expect_error(
+        capsys,
+        [*base, "--width", "100000", "--height", "100000"],
+        "100000x100000",
+        out,
+        match="at most 67108864 pixels",
+    )
     expect_error(capsys, [*base, "--width", "8", "--height", "20000"], "8x20000", out)
-    expect_error(capsys, ["render", "--scene", "ball", "--ground-truth", "synthetic:sky:8", "--out",
-                          str(out / "a.exr"), "--rotation", "nan", "--width", "4", "--height", "4"], "--rotation", out,
-                 match="finite")
-    expect_error(capsys, [*base, "--view", "1000000000", "--width", "4", "--height", "4"], "--view", out,
-                 match="from 1 to 1000000")
+    expect_error(
+        capsys,
+        [
+            "render",
+            "--scene",
+            "ball",
+            "--ground-truth",
+            "synthetic:sky:8",
+            "--out",
+            str(out / "a.exr"),
+            "--rotation",
+            "nan",
+            "--width",
+            "4",
+            "--height",
+            "4",
+        ],
+        "--rotation",
+        out,
+        match="finite",
+    )
+    expect_error(
+        capsys,
+        [*base, "--view", "1000000000", "--width", "4", "--height", "4"],
+        "--view",
+        out,
+        match="from 1 to 1000000",
+    )
     expect_error(capsys, [*base, "--view", "-1", "--width", "4", "--height", "4"], "--view", out)
-    expect_error(capsys, ["render", "--scene", "ball", "--lights", str(bad["lights_valid"]), "--out",
-                          str(out / "a.txt"), "--width", "4", "--height", "4"], "a.txt", out, match="unknown image type")
+    expect_error(
+        capsys,
+        [
+            "render",
+            "--scene",
+            "ball",
+            "--lights",
+            str(bad["lights_valid"]),
+            "--out",
+            str(out / "a.txt"),
+            "--width",
+            "4",
+            "--height",
+            "4",
+        ],
+        "a.txt",
+        out,
+        match="unknown image type",
+    )
 
 
 def test_render_reads_the_npz_that_sample_writes(capsys, tmp_path, good_map):
     """render --lights takes every lights format sample writes, and the same lights give the same image."""
     for suffix in (".json", ".npz"):
         CASES[LABEL] += 1
-        assert main(["sample", str(good_map), "-n", "5", "--method", "median_cut", "--out",
-                     str(tmp_path / f"l{suffix}")]) == 0
-        assert main(["render", "--scene", "ball", "--lights", str(tmp_path / f"l{suffix}"), "--out",
-                     str(tmp_path / f"{suffix[1:]}.exr"), "--width", "16", "--height", "8"]) == 0
+        assert (
+            main(["sample", str(good_map), "-n", "5", "--method", "median_cut", "--out", str(tmp_path / f"l{suffix}")])
+            == 0
+        )
+        assert (
+            main(
+                [
+                    "render",
+                    "--scene",
+                    "ball",
+                    "--lights",
+                    str(tmp_path / f"l{suffix}"),
+                    "--out",
+                    str(tmp_path / f"{suffix[1:]}.exr"),
+                    "--width",
+                    "16",
+                    "--height",
+                    "8",
+                ]
+            )
+            == 0
+        )
     assert torch.equal(hdr_io.load(tmp_path / "json.exr"), hdr_io.load(tmp_path / "npz.exr"))
     (tmp_path / "l.xml").write_text("<scene/>")
-    expect_error(capsys, ["render", "--scene", "ball", "--lights", str(tmp_path / "l.xml"), "--out",
-                          str(tmp_path / "x.exr")], "l.xml", match="an export for Mitsuba 3")
+    expect_error(
+        capsys,
+        ["render", "--scene", "ball", "--lights", str(tmp_path / "l.xml"), "--out", str(tmp_path / "x.exr")],
+        "l.xml",
+        match="an export for Mitsuba 3",
+    )
 
 
 def test_a_far_orbit_view_is_computed_directly():
@@ -328,16 +542,48 @@ def test_a_far_orbit_view_is_computed_directly():
 def test_render_valid_lights_still_works(capsys, tmp_path, bad):
     CASES[LABEL] += 1
     target = tmp_path / "img.exr"
-    assert main(["render", "--scene", "ball", "--lights", str(bad["lights_valid"]), "--out", str(target),
-                 "--width", "8", "--height", "4"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "--scene",
+                "ball",
+                "--lights",
+                str(bad["lights_valid"]),
+                "--out",
+                str(target),
+                "--width",
+                "8",
+                "--height",
+                "4",
+            ]
+        )
+        == 0
+    )
     assert torch.isfinite(hdr_io.load(target)).all()  # 8x4 so that read_map's 2:1 check accepts it
 
 
 # --------------------------------------------------------------------------- sequence
 
 
-SEQ_ARGS = ["--scene", "ball", "-n", "7", "--methods", "median_cut", "--width", "8", "--height", "8",
-            "--gt-resolution", "16x8", "--no-jod", "--no-progress", "--batch", "2"]
+SEQ_ARGS = [
+    "--scene",
+    "ball",
+    "-n",
+    "7",
+    "--methods",
+    "median_cut",
+    "--width",
+    "8",
+    "--height",
+    "8",
+    "--gt-resolution",
+    "16x8",
+    "--no-jod",
+    "--no-progress",
+    "--batch",
+    "2",
+]
 
 
 def test_sequence_bad_output_and_empty_input(capsys, tmp_path):
@@ -345,10 +591,17 @@ def test_sequence_bad_output_and_empty_input(capsys, tmp_path):
     empty.mkdir()
     expect_error(capsys, ["sequence", str(empty), *SEQ_ARGS, "--out", str(tmp_path / "o1")], "empty", match="no frames")
     assert not (tmp_path / "o1").exists()
-    expect_error(capsys, ["sequence", "synthetic:flame:8", *SEQ_ARGS, "--out", str(tmp_path / "a" / "b" / "o")],
-                 "a/b", match="does not exist")
-    expect_error(capsys, ["sequence", "synthetic:flame:8", *SEQ_ARGS, "--methods", "median_cut,nosuch",
-                          "--out", str(tmp_path / "o2")], "nosuch")
+    expect_error(
+        capsys,
+        ["sequence", "synthetic:flame:8", *SEQ_ARGS, "--out", str(tmp_path / "a" / "b" / "o")],
+        "a/b",
+        match="does not exist",
+    )
+    expect_error(
+        capsys,
+        ["sequence", "synthetic:flame:8", *SEQ_ARGS, "--methods", "median_cut,nosuch", "--out", str(tmp_path / "o2")],
+        "nosuch",
+    )
 
 
 # --------------------------------------------------------------------------- subprocesses: the user's real path
@@ -369,8 +622,19 @@ def test_subprocess_bad_inputs_exit_2_without_traceback(tmp_path, bad, good_map)
     out.mkdir()
     proc = _cli("sample", str(good_map), "-n", "-3", "--out", str(out / "l.json"))
     assert proc.returncode == 2 and "n = -3" in error_line(proc.stderr)
-    proc = _cli("render", "--scene", "ball", "--lights", str(bad["lights_nan"]), "--out", str(out / "i.exr"),
-                "--width", "4", "--height", "4")
+    proc = _cli(
+        "render",
+        "--scene",
+        "ball",
+        "--lights",
+        str(bad["lights_nan"]),
+        "--out",
+        str(out / "i.exr"),
+        "--width",
+        "4",
+        "--height",
+        "4",
+    )
     assert proc.returncode == 2 and "lights_nan.json" in error_line(proc.stderr)
     assert snapshot(out) == set()
 
@@ -379,10 +643,33 @@ def test_subprocess_a_cpu_user_sees_only_envstrata_lines_on_stderr(tmp_path):
     """No warp CUDA-driver warning, no torch 'No CUDA runtime' line: every stderr line is ours
     (a machine with CUDA prints neither of them anyway)."""
     with_jod = [a for a in SEQ_ARGS if a != "--no-jod"]  # ColorVideoVDP brings in torch's C++-extension helper
-    runs = [_cli("render", "--scene", "ball", "--ground-truth", "synthetic:sky:8", "--out", str(tmp_path / "gt.exr"),
-                 "--width", "8", "--height", "8", "--no-cache"),
-            _cli("sequence", "synthetic:flame:8", *with_jod, "--frames", "2", "--out", str(tmp_path / "seq"),
-                 "--cache-dir", str(tmp_path / "gt"))]
+    runs = [
+        _cli(
+            "render",
+            "--scene",
+            "ball",
+            "--ground-truth",
+            "synthetic:sky:8",
+            "--out",
+            str(tmp_path / "gt.exr"),
+            "--width",
+            "8",
+            "--height",
+            "8",
+            "--no-cache",
+        ),
+        _cli(
+            "sequence",
+            "synthetic:flame:8",
+            *with_jod,
+            "--frames",
+            "2",
+            "--out",
+            str(tmp_path / "seq"),
+            "--cache-dir",
+            str(tmp_path / "gt"),
+        ),
+    ]
     for proc in runs:
         assert proc.returncode == 0, proc.stderr[-2000:]
         strange = [line for line in proc.stderr.splitlines() if not line.startswith("envstrata: ")]
@@ -418,8 +705,16 @@ def test_subprocess_sequence_skips_a_corrupt_middle_frame(tmp_path):
 def test_subprocess_sequence_fail_fast_stops_at_the_corrupt_frame(tmp_path):
     frames = write_sequence(tmp_path / "frames", frames=5, corrupt=2, height=8, seed=0)
     out = tmp_path / "out"
-    proc = _cli("sequence", str(tmp_path / "frames"), *SEQ_ARGS, "--fail-fast", "--out", str(out),
-                "--cache-dir", str(tmp_path / "gt"))
+    proc = _cli(
+        "sequence",
+        str(tmp_path / "frames"),
+        *SEQ_ARGS,
+        "--fail-fast",
+        "--out",
+        str(out),
+        "--cache-dir",
+        str(tmp_path / "gt"),
+    )
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert frames[2].name in error_line(proc.stderr)
     done = sorted(p.stem for p in (out / "frames").glob("*.csv"))
@@ -439,6 +734,10 @@ def test_every_subcommand_help_ends_with_an_example(capsys):
 
 @pytest.mark.parametrize("command", [["sweep", "rotation"], ["sequence"]])
 def test_an_unknown_method_is_refused_before_the_input_is_read(capsys, tmp_path, bad, command):
-    line = expect_error(capsys, [*command, str(bad["truncated_exr"]), "--methods", "median_cut,nosuch",
-                                 "--out", str(tmp_path / "o")], "nosuch", match="unknown")
+    line = expect_error(
+        capsys,
+        [*command, str(bad["truncated_exr"]), "--methods", "median_cut,nosuch", "--out", str(tmp_path / "o")],
+        "nosuch",
+        match="unknown",
+    )
     assert "truncated_exr" not in line and not (tmp_path / "o").exists()

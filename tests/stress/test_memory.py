@@ -12,19 +12,27 @@ import pytest
 
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.memory import GIB, MIB, check_memory_budget, estimate_peak_bytes, parse_bytes
-from tests.stress.corpus import large_map
 from tests.conftest import REPO
-
 from tests.stress import CASES, case_counter
+from tests.stress.corpus import large_map
 
 LABEL = "memory"
 _report = case_counter(LABEL)
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("2G", 2 * GIB), ("2GiB", 2 * GIB), ("1.5g", int(1.5 * GIB)), ("512M", 512 * MIB), ("512 mb", 512 * MIB),
-    ("1000", 1000), ("64k", 65536), (" 3 T ", 3 * 1024 * GIB),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("2G", 2 * GIB),
+        ("2GiB", 2 * GIB),
+        ("1.5g", int(1.5 * GIB)),
+        ("512M", 512 * MIB),
+        ("512 mb", 512 * MIB),
+        ("1000", 1000),
+        ("64k", 65536),
+        (" 3 T ", 3 * 1024 * GIB),
+    ],
+)
 def test_parse_bytes(text, expected):
     CASES[LABEL] += 1
     assert parse_bytes(text) == expected
@@ -89,4 +97,6 @@ def test_estimate_bounds_a_measured_peak(tmp_path):
     assert result["exit"] == 0, result
     measured, model = result["vmhwm_bytes"], result["model_bytes"]
     assert model == estimate_peak_bytes(256, 512)
-    assert measured <= model, f"tmms at 512x256 peaked at {measured / MIB:.0f} MiB, over the {model / MIB:.0f} MiB estimate"
+    assert measured <= model, (
+        f"tmms at 512x256 peaked at {measured / MIB:.0f} MiB, over the {model / MIB:.0f} MiB estimate"
+    )

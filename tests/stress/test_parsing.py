@@ -21,11 +21,11 @@ from pipeline.core import data, hdr_io
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, read_npz, write_npz
 from pipeline.experiments.runner import Runner as SequenceRun
-from pipeline.experiments.spec import Frame, RunSettings as SequenceSettings
-from tests.stress.corpus import FLOAT16_MAX, write_bad_files
+from pipeline.experiments.spec import Frame
+from pipeline.experiments.spec import RunSettings as SequenceSettings
 from tests.conftest import REPO
-
 from tests.stress import CASES, assert_clear_error, case_counter
+from tests.stress.corpus import FLOAT16_MAX, write_bad_files
 
 LABEL = "parsing"
 _report = case_counter(LABEL)
@@ -66,7 +66,7 @@ def test_torch_load_always_passes_weights_only():
         text = path.read_text(encoding="utf-8")
         for match in re.finditer(r"\btorch\.load\s*\(", text):
             CASES[LABEL] += 1
-            call = text[match.start(): text.find(")", match.end()) + 1]
+            call = text[match.start() : text.find(")", match.end()) + 1]
             if "weights_only=True" not in call:
                 line = text.count("\n", 0, match.start()) + 1
                 hits.append(f"{path.relative_to(REPO)}:{line}: torch.load without weights_only=True")
@@ -168,8 +168,9 @@ def test_denormal_exr_round_trips(tmp_path):
 
 
 def _tiny_settings() -> SequenceSettings:
-    return SequenceSettings(scene="ball", n=2, methods=["median_cut"], width=4, height=4, gt_resolution=(8, 4),
-                            jod=False)
+    return SequenceSettings(
+        scene="ball", n=2, methods=["median_cut"], width=4, height=4, gt_resolution=(8, 4), jod=False
+    )
 
 
 def test_corrupt_run_json_is_a_clear_error(tmp_path):

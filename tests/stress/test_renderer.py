@@ -22,7 +22,6 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
 from renderers import Camera
 from tests.conftest import REPO
-
 from tests.stress import CASES, case_counter
 
 LABEL = "renderer"
@@ -55,8 +54,9 @@ def test_extreme_power_is_finite_and_linear(power, n):
     unit, _ = renderers.render("ball", random_lights(n, 1.0, seed=n), SIZE, SIZE)
     scaled = image.double() / power
     assert float(unit.max()) > 0
-    assert torch.allclose(scaled, unit.double(), rtol=1e-5, atol=1e-7 * float(unit.max())), \
+    assert torch.allclose(scaled, unit.double(), rtol=1e-5, atol=1e-7 * float(unit.max())), (
         f"power {power:g}: image / power differs from the unit-power image"
+    )
 
 
 def test_hundred_thousand_lights_tiny_image():
@@ -149,8 +149,9 @@ def test_mesh_of_only_degenerate_triangles(tmp_path):
     path = tmp_path / "flat.obj"
     _write_obj(path, [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (2.0, 0.0, 0.0), (0.0, 1.0, 0.0)], [(0, 1, 2), (3, 3, 3)])
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.run([sys.executable, "-c", ONLY_DEGENERATE, str(path)], capture_output=True, text=True,
-                          env=env, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-c", ONLY_DEGENERATE, str(path)], capture_output=True, text=True, env=env, timeout=300
+    )
     assert proc.returncode == 0, (
         f"a mesh of zero-area triangles: exit code {proc.returncode} "
         f"({'killed by signal ' + str(-proc.returncode) if proc.returncode < 0 else 'non-finite image'}); "
@@ -167,11 +168,14 @@ def test_unreadable_meshes_are_clear_errors(tmp_path, text):
         renderers.load_mesh(path)
 
 
-@pytest.mark.parametrize("scene, eye, target", [
-    ("ball", (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)),        # at the centre of the sphere
-    ("ball", (0.0, 0.0, 0.999), (0.0, 0.0, 0.0)),      # just inside its surface, looking through it
-    ("girl", (0.0, 1.0, 0.0), (0.0, 1.0, 1.0)),        # inside the torso
-])
+@pytest.mark.parametrize(
+    "scene, eye, target",
+    [
+        ("ball", (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)),  # at the centre of the sphere
+        ("ball", (0.0, 0.0, 0.999), (0.0, 0.0, 0.0)),  # just inside its surface, looking through it
+        ("girl", (0.0, 1.0, 0.0), (0.0, 1.0, 1.0)),  # inside the torso
+    ],
+)
 def test_camera_inside_geometry(scene, eye, target):
     CASES[LABEL] += 1
     image, mask = renderers.render(scene, random_lights(5, 1.0), SIZE, SIZE, view=Camera(eye=eye, target=target))

@@ -11,17 +11,30 @@ import pytest
 import torch
 
 from cli.main import main
-from pipeline.experiments import executor as executor_module
 from pipeline.core import hdr_io
-
+from pipeline.experiments import executor as executor_module
 from tests.stress import CASES, case_counter
 from tests.stress.test_cli import error_line
 
 LABEL = "resume"
 _report = case_counter(LABEL)
 
-TINY = ["--scene", "ball", "-n", "6", "--width", "16", "--height", "16", "--gt-resolution", "16x8",
-        "--methods", "median_cut", "--no-jod", "--no-progress"]
+TINY = [
+    "--scene",
+    "ball",
+    "-n",
+    "6",
+    "--width",
+    "16",
+    "--height",
+    "16",
+    "--gt-resolution",
+    "16x8",
+    "--methods",
+    "median_cut",
+    "--no-jod",
+    "--no-progress",
+]
 
 
 def _frames(path: Path) -> list[str]:
@@ -42,17 +55,29 @@ def _refused(capsys, argv: list[str], *needles: str) -> str:
 
 def test_a_resume_with_another_synthetic_size_is_refused(tmp_path, capsys):
     out = str(tmp_path / "o")
-    assert main(["sequence", "synthetic:flame:8", *TINY, "--out", out, "--frames", "2", "--cache-dir",
-                 str(tmp_path / "gt")]) == 0
+    assert (
+        main(
+            ["sequence", "synthetic:flame:8", *TINY, "--out", out, "--frames", "2", "--cache-dir", str(tmp_path / "gt")]
+        )
+        == 0
+    )
     before = (tmp_path / "o" / "metrics.csv").read_text()
-    line = _refused(capsys, ["sequence", "synthetic:flame:16", *TINY, "--out", out, "--frames", "3",
-                             "--cache-dir", str(tmp_path / "gt")], "frame flame_0000", "another input",
-                    "16x8 map then, 32x16 now")
+    line = _refused(
+        capsys,
+        ["sequence", "synthetic:flame:16", *TINY, "--out", out, "--frames", "3", "--cache-dir", str(tmp_path / "gt")],
+        "frame flame_0000",
+        "another input",
+        "16x8 map then, 32x16 now",
+    )
     assert "use a new --out folder" in line
     assert (tmp_path / "o" / "metrics.csv").read_text() == before  # nothing of the other input was added
     # The same input resumes as before.
-    assert main(["sequence", "synthetic:flame:8", *TINY, "--out", out, "--frames", "3", "--cache-dir",
-                 str(tmp_path / "gt")]) == 0
+    assert (
+        main(
+            ["sequence", "synthetic:flame:8", *TINY, "--out", out, "--frames", "3", "--cache-dir", str(tmp_path / "gt")]
+        )
+        == 0
+    )
     assert _frames(tmp_path / "o") == ["flame_0000", "flame_0001", "flame_0002"]
 
 
@@ -63,8 +88,12 @@ def test_a_sweep_over_another_file_of_the_same_name_is_refused(tmp_path, capsys)
         hdr_io.save(tmp_path / folder / "good.exr", torch.rand((3, 8, 16), generator=g) * 4)
     args = ["--angles", "2", *TINY, "--out", str(tmp_path / "o"), "--cache-dir", str(tmp_path / "gt")]
     assert main(["sweep", "rotation", str(tmp_path / "a" / "good.exr"), *args]) == 0
-    _refused(capsys, ["sweep", "rotation", str(tmp_path / "b" / "good.exr"), *args],
-             "frame good__rot000", "map content sha256")
+    _refused(
+        capsys,
+        ["sweep", "rotation", str(tmp_path / "b" / "good.exr"), *args],
+        "frame good__rot000",
+        "map content sha256",
+    )
 
 
 def test_a_frame_file_rewritten_between_runs_is_refused(tmp_path, capsys):
@@ -92,14 +121,26 @@ def test_a_rerun_with_fewer_frames_keeps_the_rows_already_done(tmp_path):
     assert _frames(tmp_path / "o") == ["flame_0000", "flame_0001", "flame_0002"]
 
 
-@pytest.mark.parametrize("extra, needle", [
-    (["--batch", "0"], "--batch must be at least 1"),
-    (["--scheduler", "tcp://127.0.0.1:1"], "cannot reach a Dask scheduler"),
-])
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--batch", "0"], "--batch must be at least 1"),
+        (["--scheduler", "tcp://127.0.0.1:1"], "cannot reach a Dask scheduler"),
+    ],
+)
 def test_a_refused_sequence_leaves_no_output_and_a_correct_rerun_works(tmp_path, capsys, monkeypatch, extra, needle):
     monkeypatch.setattr(executor_module, "CONNECT_TIMEOUT_S", 1.0)
-    args = ["sequence", "synthetic:flame:8", *TINY, "--frames", "1", "--out", str(tmp_path / "o"),
-            "--cache-dir", str(tmp_path / "gt")]
+    args = [
+        "sequence",
+        "synthetic:flame:8",
+        *TINY,
+        "--frames",
+        "1",
+        "--out",
+        str(tmp_path / "o"),
+        "--cache-dir",
+        str(tmp_path / "gt"),
+    ]
     _refused(capsys, [*args, *extra], needle)
     assert not (tmp_path / "o").exists()
     assert main(args) == 0
@@ -109,7 +150,17 @@ def test_a_setting_only_the_stored_run_has_is_named(tmp_path, capsys):
     import json
 
     out = tmp_path / "o"
-    args = ["sequence", "synthetic:flame:8", *TINY, "--frames", "1", "--out", str(out), "--cache-dir", str(tmp_path / "gt")]
+    args = [
+        "sequence",
+        "synthetic:flame:8",
+        *TINY,
+        "--frames",
+        "1",
+        "--out",
+        str(out),
+        "--cache-dir",
+        str(tmp_path / "gt"),
+    ]
     assert main(args) == 0
     stored = json.loads((out / "run.json").read_text())
     (out / "run.json").write_text(json.dumps({**stored, "a_newer_setting": True}))  # written by another version

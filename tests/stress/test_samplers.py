@@ -20,9 +20,8 @@ import torch
 from pipeline.core.envmap import EnvMapBatch, total_power
 from pipeline.core.errors import EnvstrataError
 from pipeline.samplers import methods, sample
-from tests.stress.corpus import corpus, dirty_map, finite_relative_error
-
 from tests.stress import CASES, case_counter
+from tests.stress.corpus import corpus, dirty_map, finite_relative_error
 
 LABEL = "samplers"
 _report = case_counter(LABEL)
@@ -88,8 +87,12 @@ def test_sampler_invariants_on_corpus(method, map_name):
         except AssertionError as exc:
             raise AssertionError(f"{method} on {map_name} ({CORPUS[map_name].note}), n={n}: {exc}") from None
         second = _run(method, radiance, n)
-        assert torch.equal(first[0].directions, second[0].directions), f"{method} on {map_name}, n={n}: directions differ between runs"
-        assert torch.equal(first[0].power, second[0].power), f"{method} on {map_name}, n={n}: power differs between runs"
+        assert torch.equal(first[0].directions, second[0].directions), (
+            f"{method} on {map_name}, n={n}: directions differ between runs"
+        )
+        assert torch.equal(first[0].power, second[0].power), (
+            f"{method} on {map_name}, n={n}: power differs between runs"
+        )
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -117,8 +120,9 @@ def test_sample_rejects_nonfinite_input(method):
     except EnvstrataError as exc:
         message = str(exc)
         assert "\n" not in message
-        assert re.search(r"(?i)nan|finite|inf|negative", message), \
+        assert re.search(r"(?i)nan|finite|inf|negative", message), (
             f"{method} on a NaN/Inf map: the error does not name the problem: {message}"
+        )
         return
     except Exception as exc:  # noqa: BLE001 - the point is to name the leak
         pytest.fail(f"{method} on a NaN/Inf map: raw {type(exc).__name__}: {exc}")
