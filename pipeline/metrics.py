@@ -261,10 +261,9 @@ def ssim_hdr(
     pixels there. The constants are absolute, so the score depends on the map's
     absolute scale: where the radiance is far above L the constants vanish and SSIM
     turns into a scale-free correlation that nearly flat regions (floors, dim shadow)
-    pull down for every method alike (``benchmarks/bench_ssim_variants.py``, girl 256²,
-    four maps: method means 0.993–0.998 at L = 1, 0.86–0.89 — the paper's range — with
-    L a tenth of the GT's mean luminance). Offered to show that dependence, not as a
-    ranking metric.
+    pull down for every method alike (``benchmarks/bench_ssim_variants.py`` measures it;
+    the README gives the figures). Offered to show that dependence, not as a ranking
+    metric.
     """
     if not data_range > 0:
         raise EnvstrataError(f"data_range must be positive, got {data_range!r}")
