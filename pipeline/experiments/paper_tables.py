@@ -19,7 +19,7 @@ from .report import METRICS
 LARGER_IS_BETTER = {key: larger for key, _, larger in METRICS}
 #: The metrics of the tables: the paper's three (JOD stands in for HDR-VDP2's MOS), the exact lighting error
 #: and, in a time sequence, the flicker.
-TABLE_METRICS = ("ssim", "rmse", "rel_rmse", "jod", "lighting_diffuse", "lighting_cos20", "flicker")
+TABLE_METRICS = ("ssim", "ssim_paper", "rmse", "rel_rmse", "jod", "lighting_diffuse", "lighting_cos20", "flicker")
 #: The metrics a verdict is taken on: the paper's image metrics, then the renderer-free one.
 IMAGE_METRICS = ("ssim", "rmse", "jod")
 LIGHTING_METRICS = ("lighting_diffuse", "lighting_cos20")
@@ -130,7 +130,9 @@ def paper_average_ranks_table4() -> dict[str, dict[str, float]]:
 
 def side_by_side(ours: dict, paper: dict) -> list[dict]:
     """Our average ranks next to the paper's, per paper method (metrics both have)."""
-    keys = [k for k in ("ssim", "rmse", "jod") if k in ours or k in paper] + [k for k in LIGHTING_METRICS if k in ours]
+    keys = [k for k in ("ssim", "ssim_paper", "rmse", "jod") if k in ours or k in paper] + [
+        k for k in LIGHTING_METRICS if k in ours
+    ]
     out = []
     for m in PAPER_METHODS:
         row = {"method": m}

@@ -28,6 +28,7 @@ from .result_folder import ResultFolder
 #: Metric columns, their labels, and whether larger is better.
 METRICS = (
     ("ssim", "SSIM", True),
+    ("ssim_paper", "SSIM (Wang 2004 on the 8-bit frame)", True),
     ("rmse", "RMSE", False),
     ("rel_rmse", "relative RMSE", False),
     ("jod", "JOD (ColorVideoVDP)", True),

@@ -3,7 +3,7 @@
 Layout of a result folder ``DIR``::
 
     DIR/run.json                      the settings (a rerun must use the same ones)
-    DIR/metrics.csv                   frame,method,n,ssim,rmse,rel_rmse,jod,sample_s,render_s
+    DIR/metrics.csv                   frame,method,n,ssim,ssim_paper,rmse,rel_rmse,jod,sample_s,render_s
     DIR/frames/<frame>.csv            the rows of one frame: written last, atomically — the
                                       frame's completion marker
     DIR/frames/<frame>.npz            its renders (methods + GT) and mask, for plots/report
@@ -36,7 +36,7 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.core.hdr_io import natural_key
 
 #: The standard columns of ``metrics.csv``, in order; sweep columns follow in first-seen order.
-COLUMNS = ("frame", "method", "n", "ssim", "rmse", "rel_rmse", "jod", "sample_s", "render_s")
+COLUMNS = ("frame", "method", "n", "ssim", "ssim_paper", "rmse", "rel_rmse", "jod", "sample_s", "render_s")
 
 
 class ResultFolder:

@@ -239,6 +239,9 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         "rmse": metrics.rmse(ours, reference, mask),
         "rel_rmse": metrics.relative_rmse(ours, reference, mask),
     }
+    if min(s.width, s.height) >= metrics.SSIM_WINDOW:  # Wang's protocol has no value for smaller images
+        # SSIM as Wang et al.'s code applies it to saved 8-bit renderings, whole frame: the paper's protocol
+        scores["ssim_paper"] = metrics.ssim_paper(ours, reference).score
     if s.jod:
         scores["jod"] = metrics.jod(ours, reference, mask)
     if s.lighting_error:  # the exact reference: every pixel of the frame at its full resolution
@@ -256,6 +259,7 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         row = {"frame": frame.name, "method": method, "n": len(lights[method][0])}
         for key, fmt in (
             ("ssim", ".6f"),
+            ("ssim_paper", ".6f"),
             ("rmse", ".6g"),
             ("rel_rmse", ".6g"),
             ("jod", ".4f"),

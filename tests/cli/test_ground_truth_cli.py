@@ -14,6 +14,9 @@ from pipeline.core.synthetic import sky_with_sun
 
 
 def test_render_full_ground_truth_is_the_exact_one(tmp_path):
+    from renderers import visibility_store
+
+    visibility_store.forget()  # an earlier test of this view would leave its visibility in memory, not on disk
     out = tmp_path / "gt.exr"
     code = main(
         [

@@ -78,6 +78,7 @@ def test_sequence_writes_complete_results_and_reproduces(tmp_path, capsys):
         "method",
         "n",
         "ssim",
+        "ssim_paper",
         "rmse",
         "rel_rmse",
         "jod",
@@ -87,6 +88,7 @@ def test_sequence_writes_complete_results_and_reproduces(tmp_path, capsys):
     ]
     for row in rows:
         assert row["n"] == "8" and 0 < float(row["ssim"]) <= 1 and float(row["rmse"]) >= 0
+        assert 0 < float(row["ssim_paper"]) <= 1
         assert (tmp_path / "a" / "lights" / row["method"] / f"{row['frame']}.json").is_file()
     assert (tmp_path / "a" / "report.html").is_file()
     second = run_inproc(capsys, "sequence", *args, "--out", str(tmp_path / "b"))
