@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from pipeline.core.atomic import write_bytes_atomic
-from pipeline.core.envmap import check_map_shape, content_hash, downsample, rotate
+from pipeline.core.envmap import check_map_shape, content_hash, downsample, downsample_factor, rotate
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, pixel_lights
 
@@ -55,12 +55,7 @@ def default_cache_dir() -> Path:
 def ground_truth_lights(radiance: torch.Tensor, resolution: tuple[int, int]) -> LightSet:
     """Every pixel of ``radiance`` downsampled to ``resolution`` = (width, height) as a light."""
     _, h, w = radiance.shape
-    res_w, res_h = int(resolution[0]), int(resolution[1])
-    if res_w < 1 or res_h < 1 or res_w != 2 * res_h:
-        raise EnvstrataError(f"ground-truth resolution must be 2:1 (e.g. 256x128), got {res_w}x{res_h}")
-    if w % res_w or res_w > w:
-        raise EnvstrataError(f"ground-truth resolution {res_w}x{res_h} must divide the map's {w}x{h} evenly")
-    factor = w // res_w
+    factor = downsample_factor(w, h, resolution)
     small = downsample(radiance, factor) if factor > 1 else radiance
     return pixel_lights(small)
 

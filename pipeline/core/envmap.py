@@ -179,6 +179,20 @@ def degrees_for_roll(pixels: int, width: int) -> float:
     return -pixels * 360.0 / width
 
 
+def downsample_factor(width: int, height: int, resolution, what: str = "ground-truth resolution") -> int:
+    """The integer factor that takes a width × height map to ``resolution`` = (W, H), or a
+    clear error naming ``what`` when no integer factor does."""
+    try:
+        target_w, target_h = (int(v) for v in resolution)
+    except (TypeError, ValueError):
+        raise EnvstrataError(f"{what} must be (W, H), got {resolution!r}") from None
+    if target_w < 1 or target_h < 1 or width % target_w or height % target_h or width // target_w != height // target_h:
+        raise EnvstrataError(
+            f"{what} {target_w}x{target_h} is not the {width}x{height} map divided by one integer factor"
+        )
+    return width // target_w
+
+
 def downsample(x: torch.Tensor, factor: int) -> torch.Tensor:
     """Downsample by an integer ``factor`` in both axes, preserving power exactly.
 

@@ -20,24 +20,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.core.envmap import EnvMapBatch, downsample
-from pipeline.core.errors import EnvstrataError
+from pipeline.core.envmap import EnvMapBatch, downsample, downsample_factor
 from pipeline.core.lights import LightSet, pixel_lights
 
 from .base import register
-
-
-def downsample_factor(width: int, height: int, resolution) -> int:
-    """The integer factor that takes a width × height map to ``resolution`` = (W, H)."""
-    try:
-        target_w, target_h = (int(v) for v in resolution)
-    except (TypeError, ValueError):
-        raise EnvstrataError(f"ground_truth resolution must be (W, H), got {resolution!r}") from None
-    if target_w < 1 or target_h < 1 or width % target_w or height % target_h or width // target_w != height // target_h:
-        raise EnvstrataError(
-            f"ground_truth resolution {target_w}x{target_h} is not the {width}x{height} map divided by one integer factor"
-        )
-    return width // target_w
 
 
 @dataclass(frozen=True)
@@ -55,7 +41,7 @@ def sample_ground_truth(
     resolution = params.resolution
     params = {}
     if resolution is not None:
-        factor = downsample_factor(batch.width, batch.height, resolution)
+        factor = downsample_factor(batch.width, batch.height, resolution, "ground_truth resolution")
         # In float64: a float32 downsampled map would hold the power to ~1e-8 only (README: 1e-9).
         radiance = downsample(radiance.double(), factor) if factor > 1 else radiance
         params["resolution"] = [radiance.shape[-1], radiance.shape[-2]]

@@ -146,3 +146,16 @@ def test_batch_type_validates_and_exposes_geometry():
         envmap.EnvMapBatch(torch.zeros(1, 3, 8, 8))
     with pytest.raises(envmap.EnvstrataError, match="share a size"):
         envmap.EnvMapBatch([sky_with_sun(8), sky_with_sun(4)])
+
+
+def test_downsample_factor_is_the_one_integer_factor_or_a_clear_error():
+    from pipeline.core.envmap import downsample_factor
+    from pipeline.core.errors import EnvstrataError
+
+    assert downsample_factor(1024, 512, (256, 128)) == 4
+    assert downsample_factor(64, 32, (64, 32)) == 1
+    for bad in [(300, 150), (256, 256), (0, 0), (2048, 1024)]:
+        with pytest.raises(EnvstrataError, match=f"ground-truth resolution {bad[0]}x{bad[1]} is not the 1024x512"):
+            downsample_factor(1024, 512, bad)
+    with pytest.raises(EnvstrataError, match="must be \\(W, H\\)"):
+        downsample_factor(1024, 512, "256x128")
