@@ -148,18 +148,11 @@ WANG_SIGMA = 1.5
 REC601_LUMA = (0.298936021293775, 0.587043074451121, 0.114020904255103)
 
 
-def gaussian_window(size: int = SSIM_WINDOW, sigma: float = WANG_SIGMA) -> torch.Tensor:
-    """(size, size) float64 Gaussian weights summing to 1 (MATLAB ``fspecial('gaussian')``)."""
-    x = torch.arange(size, dtype=torch.float64) - (size - 1) / 2
-    g = torch.exp(-(x * x) / (2 * sigma * sigma))
-    w = g[:, None] * g[None, :]
-    return w / w.sum()
-
-
 def ssim_wang_map(a: torch.Tensor, b: torch.Tensor, data_range: float) -> torch.Tensor:
     """Wang et al. 2004's SSIM map of two (B, C, H, W) images, per channel, 'valid' part only.
 
-    Local means, variances and covariance under :func:`gaussian_window` (population
+    Local means, variances and covariance under the 11×11 Gaussian window of σ = 1.5
+    summing to 1 (MATLAB ``fspecial('gaussian')``, kornia's Gaussian kernel) (population
     moments, no padding: the map is (B, C, H − 10, W − 10) for the 11×11 window), then
     ((2 μa μb + C1)(2 σab + C2)) / ((μa² + μb² + C1)(σa² + σb² + C2)) with
     C1 = (0.01 L)², C2 = (0.03 L)² for the dynamic range L = ``data_range``. This is
@@ -168,7 +161,9 @@ def ssim_wang_map(a: torch.Tensor, b: torch.Tensor, data_range: float) -> torch.
     """
     a, b = a.double(), b.double()
     channels = a.shape[1]
-    window = gaussian_window().to(a.device)[None, None].expand(channels, 1, -1, -1)
+    window = kornia.filters.get_gaussian_kernel2d(
+        (SSIM_WINDOW, SSIM_WINDOW), (WANG_SIGMA, WANG_SIGMA), device=a.device, dtype=torch.float64
+    )[None].expand(channels, 1, -1, -1)
 
     def blur(x):
         return torch.nn.functional.conv2d(x, window, groups=channels)

@@ -26,12 +26,12 @@ def quiet_libraries() -> None:
 
 
 def init_warp() -> None:
-    """``wp.init()`` without its banner and without the known CUDA-driver line on stderr."""
-    import warp as wp
+    """Warp's one set-up (:mod:`pipeline.core.warp_runtime`: no banner) and its start,
+    without the known CUDA-driver line on stderr."""
+    from . import warp_runtime
 
-    wp.config.quiet = True
     with filtered_native_stderr(KNOWN_NOISE):
-        wp.init()
+        warp_runtime.init()
 
 
 @contextlib.contextmanager
