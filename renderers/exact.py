@@ -23,9 +23,9 @@ import torch
 import warp as wp
 
 from pipeline.core.warp_runtime import launch_tiled
-from renderers import exact_kernels as ek
-from renderers import visibility_store
 
+from . import exact_kernels as ek
+from . import visibility_store
 from .bvh import build_bvh
 from .camera import Camera
 from .map_blocks import BLOCK, GROUP, lobe_coefficients, map_blocks

@@ -27,8 +27,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from renderers import bvh
-
+from . import bvh
 from .kernels import blocked, ground_hit
 
 COUNT = 0

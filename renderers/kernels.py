@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from renderers import bvh
+from . import bvh
 
 wp.set_module_options({"enable_backward": False})  # never differentiated: compile the forward code only
 

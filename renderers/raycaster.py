@@ -25,8 +25,8 @@ import warp as wp
 from pipeline.core import warp_runtime
 from pipeline.core.envmap import directions_to_pixels
 from pipeline.core.lights import LightSet
-from renderers import kernels
 
+from . import kernels
 from .bvh import build_bvh
 from .camera import Camera
 from .materials import Material
