@@ -1,0 +1,190 @@
+"""One directional light per stratum: the label map -> lights step, and every pixel a light.
+
+:func:`lights_from_labels` is the step every stratifying sampler ends with; :func:`pixel_lights`
+is the paper's ground truth (every pixel of the map a light at its centre).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .errors import EnvstrataError
+from .lights import LightSet
+
+
+def pixel_lights(radiance: torch.Tensor, method: str = "ground_truth") -> LightSet:
+    """Every pixel of a (3, H, W) map as its own directional light (the paper's ground truth).
+
+    Directions are the pixel centres, power is radiance × exact solid angle (float64).
+    Pixels with zero power are kept so that ``labels`` maps pixel (i, j) to light i·W + j.
+    """
+    from .envmap import directions, row_solid_angles
+
+    _, h, w = radiance.shape
+    dirs = directions(h, w, device=radiance.device, dtype=torch.float64).reshape(-1, 3)
+    power = (radiance.double() * row_solid_angles(h, w, device=radiance.device)[:, None]).reshape(3, -1).T
+    labels = torch.arange(h * w, device=radiance.device, dtype=torch.int32).reshape(h, w)
+    return LightSet(dirs, power.contiguous(), labels, method=method, width=w, height=h)
+
+
+def stratum_power(radiance: torch.Tensor, labels: torch.Tensor, n: int) -> torch.Tensor:
+    """RGB power (n, 3) float64 of every stratum: Σ radiance × Δω over its pixels.
+
+    Args:
+        radiance: (3, H, W) linear RGB radiance.
+        labels: (H, W) (or flat (H·W,)) integer stratum index in [0, n) of every pixel.
+    """
+    from .envmap import row_solid_angles
+
+    _, h, w = radiance.shape
+    weighted = (radiance.double() * row_solid_angles(h, w, device=radiance.device)[:, None]).reshape(3, -1)
+    idx = labels.reshape(-1).to(device=radiance.device, dtype=torch.int64)
+    return torch.zeros(n, 3, dtype=torch.float64, device=radiance.device).index_add_(0, idx, weighted.T)
+
+
+#: Where ``placement="energy"`` puts a stratum whose energy centroid is undefined (it is black,
+#: or its luminance-weighted mean direction vanishes): see :func:`lights_from_labels`.
+FALLBACKS = ("centre", "area")
+
+#: A mean direction shorter than this fraction of its total weight is "no direction".
+_DEGENERATE = 1e-9
+
+
+def lights_from_labels(
+    radiance: torch.Tensor,
+    labels: torch.Tensor,
+    method: str = "",
+    placement: str = "centre",
+    *,
+    fallback: str = "centre",
+    count: int | None = None,
+    empty: torch.Tensor | None = None,
+    directions: torch.Tensor | None = None,
+    params: dict | None = None,
+) -> LightSet:
+    """One directional light per stratum of a (3, H, W) map: the one label map → lights step.
+
+    Power: Σ radiance × Δω over the stratum, accumulated in float64 (so the lights sum to
+    the map's total power). Direction, with ``placement="centre"`` (the paper's "a
+    directional light source located at the center"): the stratum's solid-angle-weighted
+    mean direction, normalised; when that direction falls in a pixel of another stratum (a
+    non-convex stratum), the stratum's pixel centre closest to it instead. A stratum
+    whose mean vanishes (e.g. the whole sphere) uses its luminance-weighted mean
+    direction instead, and +Y if that vanishes too. With ``placement="energy"``: the
+    luminance × Δω weighted mean direction (where the stratum's light comes from, inside
+    the stratum or not). Every mean is of unit vectors, so a stratum astride the seam or
+    around a pole gets its true centre.
+
+    Args:
+        radiance: (3, H, W) linear RGB radiance.
+        labels: (H, W) stratum index of every pixel, in [0, count).
+        method: registry name recorded on the lights.
+        placement: "centre" or "energy" (above); not used when ``directions`` is given.
+        fallback: for ``placement="energy"``, a stratum without an energy centroid takes
+            "centre": its ``placement="centre"`` direction; "area": its solid-angle
+            centroid, else (a stratum wrapping the sphere) its first pixel's centre, else
+            (a stratum without pixels) its row of ``empty``.
+        count: number of strata, max label + 1 when None.
+        empty: (count, 3) directions of strata that hold no pixel (``fallback="area"``);
+            without it such a stratum is an error.
+        directions: (count, 3) the lights' directions chosen by the caller (e.g. a
+            stratum's k-centre pixel); only the power is computed then.
+        params: the sampler's parameters, recorded on the lights.
+
+    Returns:
+        A :class:`LightSet` whose light k is stratum k, ``labels`` the (H, W) int32 map.
+    """
+    if placement not in ("centre", "energy"):
+        raise EnvstrataError(f"light placement must be 'centre' or 'energy', got {placement!r}")
+    if fallback not in FALLBACKS:
+        raise EnvstrataError(f"light fallback must be one of {', '.join(FALLBACKS)}, got {fallback!r}")
+    from .envmap import directions as pixel_directions
+    from .envmap import luminance, row_solid_angles
+
+    _, h, w = radiance.shape
+    device = radiance.device
+    flat = labels.to(device=device, dtype=torch.int64).reshape(-1)
+    n = int(flat.max()) + 1 if count is None else count
+    power = stratum_power(radiance, flat, n)
+    if directions is None:
+        omega = row_solid_angles(h, w, device=device)[:, None].expand(h, w).reshape(-1)
+        dirs = pixel_directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
+        if placement == "centre":
+            directions = _geometric_centres(radiance, flat, dirs, omega, n)
+        else:
+            lum = luminance(radiance.double()).reshape(-1) * omega
+            weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
+            total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
+            length = weighted.norm(dim=1, keepdim=True)
+            usable = (length[:, 0] > _DEGENERATE * total) & (total > 0)
+            directions = weighted / length.clamp_min(1e-300)
+            if not usable.all():  # black strata (or a vanishing mean) fall back
+                other = (
+                    _geometric_centres(radiance, flat, dirs, omega, n)
+                    if fallback == "centre"
+                    else _area_centroids(flat, dirs, omega, n, empty)
+                )
+                directions = torch.where(usable[:, None], directions, other)
+    return LightSet(
+        directions.to(torch.float64),
+        power,
+        labels.to(torch.int32).reshape(h, w),
+        method=method,
+        params=dict(params or {}),
+        width=w,
+        height=h,
+    )
+
+
+def _area_centroids(
+    flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, n: int, empty: torch.Tensor | None
+) -> torch.Tensor:
+    """(n, 3) ``fallback="area"`` directions of the strata ``flat`` (H·W,): the solid-angle
+    centroid, else the first pixel's centre, else ``empty`` (strata without pixels)."""
+    pixels = flat.shape[0]
+    device = flat.device
+    mean = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * omega[:, None])
+    area = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, omega)
+    length = mean.norm(dim=1, keepdim=True)
+    usable = (length[:, 0] > _DEGENERATE * area) & (length[:, 0] > 0)
+    first = torch.full((n,), pixels, dtype=torch.int64, device=device)
+    first.scatter_reduce_(0, flat, torch.arange(pixels, device=device), reduce="amin")
+    hollow = first == pixels
+    if bool(hollow.any()) and empty is None:
+        raise EnvstrataError(f"{int(hollow.sum())} of {n} regions hold no pixel and no fallback direction was given")
+    by_pixel = dirs[first.clamp_max(pixels - 1)]
+    if empty is not None:
+        by_pixel = torch.where(hollow[:, None], empty.to(device, torch.float64), by_pixel)
+    return torch.where(usable[:, None], mean / length.clamp_min(1e-300), by_pixel)
+
+
+def _geometric_centres(
+    radiance: torch.Tensor, flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, n: int
+) -> torch.Tensor:
+    """(n, 3) placement="centre" directions of the strata ``flat`` (H·W,) of a (3, H, W) map."""
+    from .envmap import directions_to_pixels, luminance
+
+    _, h, w = radiance.shape
+    device = radiance.device
+    mean = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * omega[:, None])
+    norm = mean.norm(dim=1, keepdim=True)
+    degenerate = norm[:, 0] < 1e-9
+    if degenerate.any():
+        lum = luminance(radiance.double()).reshape(-1) * omega
+        by_lum = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
+        mean = torch.where(degenerate[:, None], by_lum, mean)
+        norm = mean.norm(dim=1, keepdim=True)
+        up = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64, device=device).expand(n, 3)
+        mean = torch.where(norm < 1e-300, up, mean)
+        norm = mean.norm(dim=1, keepdim=True)
+    centre = mean / norm
+    row, col = directions_to_pixels(centre, h, w)
+    outside = flat[row * w + col] != torch.arange(n, device=device)
+    if outside.any():
+        # closest pixel of the stratum to its mean: max over its pixels of d · centre
+        score = (dirs * centre[flat]).sum(dim=1)
+        best = torch.full((n,), -2.0, dtype=torch.float64, device=device).scatter_reduce(0, flat, score, "amax")
+        hit = torch.nonzero(score == best[flat])[:, 0]
+        pick = torch.full((n,), h * w, dtype=torch.int64, device=device).scatter_reduce(0, flat[hit], hit, "amin")
+        centre = torch.where(outside[:, None], dirs[pick.clamp_max(h * w - 1)], centre)
+    return centre
