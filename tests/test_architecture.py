@@ -44,6 +44,8 @@ def layer(module: str) -> str | None:
         return "core"  # the package's facade
     if parts[1] in ("core", "numerics", "samplers", "metrics", "experiments"):
         return parts[1]
+    if parts[1] == "lighting_error":
+        return "metrics"  # the renderer-free metric, beside the image metrics
     return "unlayered"
 
 
