@@ -230,12 +230,25 @@ def add_material_arguments(parser, help: str) -> None:
     parser.add_argument("--ns", type=float, help="phong shininess")
 
 
+def add_light_model_argument(parser) -> None:
+    """--light-model: lights shaded as directions, or as their strata's lobes."""
+    parser.add_argument(
+        "--light-model",
+        choices=("delta", "lobe"),
+        default="delta",
+        help="delta: every light a direction (default); lobe: each light the vMF lobe of its stratum's "
+        "spread (stratifying samplers; point samplers' lights stay deltas)",
+    )
+
+
 def add_run_arguments(
     parser, jod_help: str = JOD_HELP, cache_help: str = CACHE_DIR_HELP, progress_help: str = PROGRESS_HELP
 ) -> None:
     """What every command that runs experiments takes (sequence, sweep, bench, paper): --no-jod,
-    --device, --cache-dir, --no-progress, and where the units run (:func:`add_executor_arguments`)."""
+    --light-model, --device, --cache-dir, --no-progress, and where the units run
+    (:func:`add_executor_arguments`)."""
     parser.add_argument("--no-jod", action="store_true", help=jod_help)
+    add_light_model_argument(parser)
     add_device_argument(parser)
     add_cache_dir_argument(parser, cache_help)
     parser.add_argument("--no-progress", action="store_true", help=progress_help)

@@ -86,6 +86,7 @@ def _config(args) -> PaperConfig:
         config.gt_resolution = parse_gt_resolution(args.gt_resolution)
     if args.no_jod:
         config.jod = False
+    config.light_model = args.light_model
     if args.sequence:
         config.sequence, config.sequence_frames = args.sequence, None
     return config

@@ -23,6 +23,7 @@ from .common import (
     add_cache_dir_argument,
     add_device_argument,
     add_gt_resolution_argument,
+    add_light_model_argument,
     add_render_size_arguments,
     check_image_size,
     load_input,
@@ -49,6 +50,7 @@ def add_parser(subparsers) -> None:
         "--view", type=int, default=0, help=f"0: the scene's camera; K from 1 to {MAX_ORBIT_VIEW}: the K-th orbit view"
     )
     p.add_argument("--envmap", metavar="MAP", help="with --lights: the map for the background and the ambient term")
+    add_light_model_argument(p)
     add_gt_resolution_argument(p)
     p.add_argument(
         "--rotation", type=float, default=0.0, help="with --ground-truth: rotate the map by degrees about +Y"
@@ -114,7 +116,7 @@ def run(args) -> int:
     if args.lights:
         lights = read_lights(args.lights)
         envmap = _one_map(args.envmap)[1] if args.envmap else None
-        image, mask = renderers.render(scene, lights.to(device), envmap=envmap, **common)
+        image, mask = renderers.render(scene, lights.to(device), envmap=envmap, light_model=args.light_model, **common)
         log.info(
             "%s: %s lit by %d lights from %s, %dx%d", out, scene.name, len(lights), args.lights, args.width, args.height
         )

@@ -86,6 +86,7 @@ def run(args) -> int:
         view=args.view,
         seed=args.seed,
         jod=not args.no_jod,
+        light_model=args.light_model,
         save_images=args.save_images,
         unchanged_tolerance=args.unchanged_tolerance,
     )

@@ -88,6 +88,7 @@ def run(args) -> int:
         view=0,
         seed=args.seed,
         jod=not args.no_jod,
+        light_model=args.light_model,
         runs=args.runs if args.kind == "samples" else 1,
         x_column=x_column,
         temporal=False,

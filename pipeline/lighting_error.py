@@ -77,6 +77,7 @@ def lighting_error(
     lobes=DEFAULT_LOBES,
     occluder: CapOccluder | None = None,
     reference: torch.Tensor | None = None,
+    light_model: str = "delta",
 ) -> dict[int, float]:
     """How well N lights reproduce a map's lighting, without a renderer: relative RMSE per lobe.
 
@@ -93,6 +94,9 @@ def lighting_error(
         normals, lobes, occluder: the queries.
         reference: the map's integrals from :func:`lighting_reference` with the same
             queries, to skip recomputing them for every light set of one map.
+        light_model: "delta" scores each light as its direction; "lobe" as its vMF lobe
+            (``lights.sharpness``), integrated by :func:`pipeline.core.lobes.vmf_quadrature`
+            (24 × 32 nodes a lobe; a delta light stays one direction).
 
     Returns:
         {e: relative RMSE} per lobe exponent; 0.0 where both are zero, inf where only the
@@ -109,8 +113,7 @@ def lighting_error(
             f"lighting_error: the reference is {tuple(reference.shape)}, these queries need "
             f"({len(lobes)}, {normals}, 3)"
         )
-    directions = lights.directions.to(device=device, dtype=torch.float64)
-    power = lights.power.to(device=device, dtype=torch.float64)
+    directions, power = _light_directions(lights, device, light_model)
     if occluder is not None:
         power = power * occluder.visible(directions)[:, None]
     ours = lobe_integrals(directions, power, query, lobes)
@@ -120,6 +123,29 @@ def lighting_error(
         diff = (ours[slot] - reference[slot]).norm()
         result[e] = float(diff / scale) if scale > 0 else (0.0 if diff == 0 else float("inf"))
     return result
+
+
+def _light_directions(lights, device, light_model: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """(P, 3) directions and (P, 3) float64 power the lights put on the sphere: one per light,
+    or (light_model "lobe") the quadrature nodes of every lobe, each with its share of the power."""
+    directions = lights.directions.to(device=device, dtype=torch.float64)
+    power = lights.power.to(device=device, dtype=torch.float64)
+    if light_model == "delta":
+        return directions, power
+    if light_model != "lobe":
+        raise EnvstrataError(f"light model must be delta or lobe, got {light_model!r}")
+    if lights.sharpness is None:
+        raise EnvstrataError(f"lighting_error: light set {lights.method or ''!r} has no lobes (light model 'lobe')")
+    from .core.lobes import vmf_quadrature
+
+    kappa = lights.sharpness.to(device)
+    spread = torch.isfinite(kappa)
+    nodes, weights = vmf_quadrature(directions[spread], kappa[spread])
+    lobe_power = power[spread][:, None, :] * weights[None, :, None]
+    return (
+        torch.cat([directions[~spread], nodes.reshape(-1, 3)]),
+        torch.cat([power[~spread], lobe_power.reshape(-1, 3)]),
+    )
 
 
 def lighting_reference(

@@ -40,6 +40,24 @@ def resolve_ambient(ambient, envmap: torch.Tensor | None, total_power: torch.Ten
     return total_power.double().cpu() / (4.0 * math.pi)
 
 
+#: How a light is shaded: a direction, or the vMF lobe of its stratum (see renderers.materials).
+LIGHT_MODELS = ("delta", "lobe")
+
+
+def check_light_model(light_model: str, sets: Sequence[LightSet] = ()) -> str:
+    """``light_model`` checked, and for "lobe" every set checked to carry lobes."""
+    if light_model not in LIGHT_MODELS:
+        raise EnvstrataError(f"light model must be one of {', '.join(LIGHT_MODELS)}, got {light_model!r}")
+    if light_model == "lobe":
+        for k, ls in enumerate(sets):
+            if ls.sharpness is None:
+                raise EnvstrataError(
+                    f"light set {ls.method or k!r} has no lobes (a point sampler's, or a file before schema "
+                    "version 3): light model 'lobe' needs lights from a stratifying sampler"
+                )
+    return light_model
+
+
 def _check_lights(lights) -> tuple[list[LightSet], bool]:
     batched = isinstance(lights, (list, tuple))
     sets = list(lights) if batched else [lights]
@@ -74,6 +92,7 @@ def render(
     ambient=None,
     skips: Skips = Skips(),
     reuse_visibility: bool = False,
+    light_model: str = "delta",
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Ray-cast ``scene`` lit by ``lights``.
 
@@ -90,6 +109,9 @@ def render(
         reuse_visibility: keep the shadow rays' answers in memory for a later render of the
             same view with the same light directions (any power, any material); the ground
             truth uses it, since its directions do not depend on the map.
+        light_model: "delta" shades every light as a direction; "lobe" as the vMF lobe of
+            its stratum (``LightSet.sharpness``; every set must carry lobes), with the shadow
+            of its centre direction (see :mod:`renderers.materials`).
 
     Returns:
         image (height, width, 3) float32 linear radiance — or (S, height, width, 3) for a
@@ -97,6 +119,7 @@ def render(
     """
     scene = get_scene(scene)
     sets, batched = _check_lights(lights)
+    check_light_model(light_model, sets)
     mat = make_material(material, ks, ns)
     if (
         isinstance(width, bool)
@@ -117,6 +140,6 @@ def render(
     upload = upload_lights(sets, device)
     amb = resolve_ambient(ambient, envmap, upload.total_power)
     images, mask = render_view(
-        scene, upload, camera, int(width), int(height), mat, amb, envmap, device, skips, reuse_visibility
+        scene, upload, camera, int(width), int(height), mat, amb, envmap, device, skips, reuse_visibility, light_model
     )
     return (images if batched else images[0]), mask

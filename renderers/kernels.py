@@ -17,7 +17,11 @@ into tiles run in parallel on the CPU without changing a pixel.
 
 from __future__ import annotations
 
+import math
+
 import warp as wp
+
+from pipeline.core import lobes as lobe_math
 
 from . import bvh
 
@@ -174,6 +178,122 @@ def blocked(bits: wp.array(dtype=wp.uint32), row: int, words: int, b: int):
     return (word >> wp.uint32(b & 31)) & wp.uint32(1) != wp.uint32(0)
 
 
+# The cosine table of pipeline.core.lobes, as the kernels index it.
+_ROWS = wp.constant(lobe_math.TABLE_ROWS)
+_COLUMNS = wp.constant(lobe_math.TABLE_COLUMNS)
+_KAPPA_MIN = wp.constant(lobe_math.KAPPA_MIN)
+_KAPPA_MAX = wp.constant(lobe_math.KAPPA_MAX)
+_LOG_KAPPA_MIN = wp.constant(math.log(lobe_math.KAPPA_MIN))
+_ROWS_PER_LOG = wp.constant(
+    (lobe_math.TABLE_ROWS - 1) / (math.log(lobe_math.KAPPA_MAX) - math.log(lobe_math.KAPPA_MIN))
+)
+
+
+@wp.func
+def _cosine_row(
+    table: wp.array(dtype=float), reach: wp.array(dtype=float), slope: wp.array(dtype=float), j: int, c: float
+):
+    r = reach[j]
+    if c > r:
+        return slope[j] * c
+    if c < -r:
+        return 0.0
+    col = (c / r + 1.0) * 0.5 * float(_COLUMNS - 1)
+    i0 = wp.clamp(int(wp.floor(col)), 0, _COLUMNS - 2)
+    g = wp.clamp(col - float(i0), 0.0, 1.0)
+    return table[j * _COLUMNS + i0] * (1.0 - g) + table[j * _COLUMNS + i0 + 1] * g
+
+
+@wp.func
+def lobe_cosine(
+    table: wp.array(dtype=float), reach: wp.array(dtype=float), slope: wp.array(dtype=float), kappa: float, c: float
+):
+    """∫ vMF_κ(ω) max(0, n·ω) dω for n·μ = c, read from pipeline.core.lobes.cosine_table
+    exactly as :func:`pipeline.core.lobes.lookup_cosine` reads it (κ ≥ KAPPA_MAX: a delta)."""
+    if kappa >= _KAPPA_MAX:
+        return wp.max(c, 0.0)
+    pos = (wp.log(wp.max(kappa, _KAPPA_MIN)) - _LOG_KAPPA_MIN) * _ROWS_PER_LOG
+    j0 = wp.clamp(int(wp.floor(pos)), 0, _ROWS - 2)
+    f = wp.clamp(pos - float(j0), 0.0, 1.0)
+    return _cosine_row(table, reach, slope, j0, c) * (1.0 - f) + _cosine_row(table, reach, slope, j0 + 1, c) * f
+
+
+@wp.func
+def mean_resultant(kappa: float):
+    """A₃(κ) = coth κ − 1/κ (pipeline.core.lobes.mean_resultant), in float32."""
+    if kappa >= _KAPPA_MAX:
+        return 1.0
+    if kappa < 1.0e-3:
+        return kappa / 3.0
+    e = wp.exp(-2.0 * kappa)
+    return 1.0 + 2.0 * e / (1.0 - e) - 1.0 / kappa
+
+
+@wp.func
+def _shade_lobes(
+    acc: wp.vec3,
+    k0: int,
+    k1: int,
+    x: wp.vec3,
+    n: wp.vec3,
+    g: wp.vec3,
+    v: wp.vec3,
+    origin: wp.vec3,
+    light_dir: wp.array(dtype=wp.vec3),
+    light_pow: wp.array(dtype=wp.vec3),
+    light_kappa: wp.array(dtype=float),
+    has_ground: int,
+    ground_extent: float,
+    diffuse: float,
+    ks: float,
+    shininess: float,
+    shadows: int,
+    cull: int,
+    specular: int,
+    cos_table: wp.array(dtype=float),
+    table_reach: wp.array(dtype=float),
+    table_slope: wp.array(dtype=float),
+    bits: wp.array(dtype=wp.uint32),
+    row: int,
+    words: int,
+):
+    """:func:`shade`'s sum over lights k0 .. k1 − 1 as vMF lobes (see renderers.materials)."""
+    mirror = 2.0 * wp.dot(n, v) * n - v  # the view mirrored about n: r_k·v = ω·mirror
+    for k in range(k0, k1):
+        w = light_dir[k]
+        e = light_pow[k]
+        cos_g = wp.dot(g, w)
+        if cull != 0:
+            if e[0] + e[1] + e[2] <= 0.0:
+                continue
+        if shadows != 0:
+            # no ray is cast below the geometric horizon: the lobe's part above it is unshadowed
+            if blocked(bits, row, words, k - k0):
+                continue
+            if has_ground != 0:
+                if ground_hit(origin, w, ground_extent, 1.0e30) < 1.0e30:
+                    continue
+        kappa = light_kappa[k]
+        d = lobe_cosine(cos_table, table_reach, table_slope, kappa, wp.dot(n, w))
+        if cos_g <= 0.0:  # centred behind the facet: only what the lobe puts in front of it
+            d = wp.min(d, lobe_cosine(cos_table, table_reach, table_slope, kappa, cos_g))
+        f = diffuse * d
+        if specular != 0 and cos_g > 0.0:
+            rv = wp.dot(w, mirror)
+            if rv > 0.0:
+                # first-moment match (renderers.materials): the Phong lobe as a density,
+                # (e + 1)/(2π)·x^e with mean x (e + 1)/(e + 2), convolved with the vMF
+                r_phong = (shininess + 1.0) / (shininess + 2.0)
+                r_both = r_phong * mean_resultant(kappa)
+                e_lobe = wp.max((2.0 * r_both - 1.0) / (1.0 - r_both), 0.0)
+                k_phong = r_phong * (3.0 - r_phong * r_phong) / (1.0 - r_phong * r_phong)
+                axis = wp.normalize(w + (k_phong / wp.max(kappa, _KAPPA_MIN)) * mirror)  # their product's axis
+                density = (e_lobe + 1.0) / (2.0 * wp.pi) * wp.pow(rv, e_lobe)
+                f = f + ks * (shininess + 2.0) / (shininess + 1.0) * density * wp.max(wp.dot(n, axis), 0.0)
+        acc = acc + e * f
+    return acc
+
+
 @wp.kernel
 def shade(
     has_ground: int,
@@ -184,6 +304,7 @@ def shade(
     view: wp.array(dtype=wp.vec3),
     light_dir: wp.array(dtype=wp.vec3),
     light_pow: wp.array(dtype=wp.vec3),
+    light_kappa: wp.array(dtype=float),
     set_start: wp.array(dtype=wp.int32),
     ambient: wp.array(dtype=wp.vec3),
     kd: float,
@@ -193,6 +314,10 @@ def shade(
     shadows: int,
     cull: int,
     specular: int,
+    lobes: int,
+    cos_table: wp.array(dtype=float),
+    table_reach: wp.array(dtype=float),
+    table_slope: wp.array(dtype=float),
     chunk_first: int,
     chunk_len: int,
     words: int,
@@ -210,7 +335,10 @@ def shade(
     to chunk, and the ``last`` chunk adds the ambient term. ``cull`` skips lights below
     the shading or geometric horizon or with zero power; ``specular`` evaluates the Phong
     lobe; ``shadows`` applies shadows at all. Each skip only avoids work whose result is
-    multiplied by zero.
+    multiplied by zero. With ``lobes`` each light is a vMF lobe of sharpness ``light_kappa``
+    (∞: a delta) shaded as :mod:`renderers.materials` states, its shadow that of its centre
+    direction; ``cull`` then skips only lights of zero power, since a lobe centred below a
+    horizon may still light the point.
     """
     i = wp.tid() + start
     if i >= count:
@@ -228,6 +356,35 @@ def shade(
     if chunk_first > 0:
         acc = out[i]
     k0 = set_start[s] + chunk_first
+    if lobes != 0:
+        acc = _shade_lobes(
+            acc,
+            k0,
+            wp.min(set_start[s + 1], k0 + chunk_len),
+            x,
+            n,
+            g,
+            v,
+            origin,
+            light_dir,
+            light_pow,
+            light_kappa,
+            has_ground,
+            ground_extent,
+            diffuse,
+            ks,
+            shininess,
+            shadows,
+            cull,
+            specular,
+            cos_table,
+            table_reach,
+            table_slope,
+            bits,
+            i,
+            words,
+        )
+        k0 = set_start[s + 1]  # the delta loop below has nothing left to do
     for k in range(k0, wp.min(set_start[s + 1], k0 + chunk_len)):
         w = light_dir[k]
         e = light_pow[k]

@@ -15,6 +15,21 @@ back of a facet. The diffuse lobe integrates to kd for a constant environment: w
 every pixel a light, Σ_k L Δω_k max(0, n·ω_k)/π → L, so such an environment gives
 kd·L + ka·A on an unoccluded surface.
 
+Lobe lights (``render(..., light_model="lobe")``): light k spreads E_k over the sphere as the
+vMF lobe of sharpness κ_k about ω_k (:mod:`pipeline.core.lobes`), and its term becomes
+
+    E_k · V(x, ω_k) · [ kd/π · D(κ_k, n·ω_k)
+                        + ks·(e_k + 2)/(2π) · max(0, ω_k·r_v)^e_k · max(0, n·a_k) ]
+
+with D(κ, c) = ∫ vMF_κ(ω) max(0, n·ω) dω (tabulated by 1D quadrature; the table reads it to 1e-4),
+r_v = 2(n·v)n − v the mirrored view (so r_k·v = ω_k·r_v), e_k = 1/(1/ns + 1/κ_k) the Phong
+lobe widened by the light's (two Gaussians in angle convolve to one whose variances add),
+and a_k = normalise(ω_k + (ns/κ_k)·r_v) the axis of their product, where its cosine is taken.
+The shadow V and the geometric horizon are those of the centre direction ω_k. κ = ∞ gives
+the delta formula above term for term. The lobe term is exact for the diffuse part and an
+approximation for the Phong part whose error tests/renderers/test_render_lobes.py measures
+against quadrature of the lobe.
+
 The ambient term A is one RGB constant per environment map, shared by every light set
 of that map so that it never favours a sampling method: envstrata uses the map's
 mean radiance over the sphere, A = total_power / (4π) (see :func:`ambient_of_map`).

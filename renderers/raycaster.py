@@ -166,6 +166,7 @@ class LightUpload:
     total_power: torch.Tensor  # float64 (S, 3), for the default ambient term
     sources: tuple  # the LightSet tensors, kept alive so their ids stay unique while cached
     sizes: tuple = ()  # lights per set, on the host
+    sharpness: torch.Tensor | None = None  # float32 (L,) lobe sharpness, inf for a delta (light_model "lobe")
     _orders: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -227,7 +228,8 @@ def upload_lights(light_sets: Sequence[LightSet], device: torch.device) -> Light
     """
     global UPLOAD_COUNT
     key = (str(device),) + tuple(
-        (id(ls.directions), ls.directions._version, id(ls.power), ls.power._version) for ls in light_sets
+        (id(ls.directions), ls.directions._version, id(ls.power), ls.power._version, _sharpness_key(ls))
+        for ls in light_sets
     )
     with _LOCK:
         if key in _UPLOADS:
@@ -243,8 +245,9 @@ def upload_lights(light_sets: Sequence[LightSet], device: torch.device) -> Light
         power.float().contiguous(),
         start,
         total,
-        tuple((ls.directions, ls.power) for ls in light_sets),
+        tuple((ls.directions, ls.power, ls.sharpness) for ls in light_sets),
         tuple(counts),
+        torch.cat([_delta_or_sharpness(ls).to(device) for ls in light_sets]).float().contiguous(),
     )
     with _LOCK:
         UPLOAD_COUNT += 1
@@ -252,6 +255,32 @@ def upload_lights(light_sets: Sequence[LightSet], device: torch.device) -> Light
         while len(_UPLOADS) > _UPLOAD_CACHE_SIZE:
             _UPLOADS.popitem(last=False)
     return upload
+
+
+def _sharpness_key(ls: LightSet) -> tuple:
+    return (None, 0) if ls.sharpness is None else (id(ls.sharpness), ls.sharpness._version)
+
+
+def _delta_or_sharpness(ls: LightSet) -> torch.Tensor:
+    """(N,) float64 lobe sharpness of a set; ∞ (deltas) for a set without lobes."""
+    if ls.sharpness is None:
+        return torch.full((len(ls),), float("inf"), dtype=torch.float64, device=ls.directions.device)
+    return ls.sharpness
+
+
+_TABLES: dict = {}
+
+
+def cosine_table(device: torch.device) -> list:
+    """:func:`pipeline.core.lobes.cosine_table` as flat float32 device arrays (once per device)."""
+    from pipeline.core.lobes import cosine_table as table
+
+    key = str(device)
+    with _LOCK:
+        if key not in _TABLES:
+            tensors = [t.to(device=device, dtype=torch.float32).reshape(-1).contiguous() for t in table()]
+            _TABLES[key] = (tensors, [wp.from_torch(t) for t in tensors])  # the tensors kept alive with their views
+        return _TABLES[key][1]
 
 
 # --------------------------------------------------------------------------- rendering
@@ -330,6 +359,7 @@ def render_view(
     device: torch.device,
     skips: Skips = Skips(),
     reuse_visibility: bool = False,
+    light_model: str = "delta",
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Render one view under every uploaded light set.
 
@@ -339,6 +369,8 @@ def render_view(
         reuse_visibility: keep the shadow rays' answers in memory and reuse them for a
             later render of the same view and light directions, whatever the light power
             or material (ground truth: its directions do not depend on the map).
+        light_model: "delta" (every light a direction) or "lobe" (each light the vMF lobe of
+            its sharpness, a set without lobes as deltas; see :mod:`renderers.materials`).
 
     Returns:
         images (S, height, width, 3) float32 linear radiance, mask (height, width) bool
@@ -366,6 +398,7 @@ def render_view(
                 skips.horizon,
                 lights.sizes,
                 digest,
+                light_model,  # lobes trace the rays below the shading horizon too
             )
         gather = lambda t: t[shade_idx].contiguous()  # noqa: E731
         out = _shade_pixels(
@@ -381,6 +414,7 @@ def render_view(
             gather(own),
             (-dirs[shade_idx]).contiguous(),
             key,
+            light_model == "lobe",
         )
         hit_rows = mask[shade_idx]
         images[:, shade_idx[hit_rows]] = out[:, hit_rows]
@@ -400,6 +434,7 @@ def _shade_pixels(
     own,
     view,
     key,
+    lobes: bool = False,
 ) -> torch.Tensor:
     """(S, P, 3) radiance of P shaded points under every light set.
 
@@ -430,9 +465,12 @@ def _shade_pixels(
     ka_ambient = (material.ka * ambient.to(device=device, dtype=torch.float64)).float().contiguous()
     cull = 1 if skips.horizon else 0
     # Kept visibility must hold for any light power, so only then are zero-power lights traced.
-    ray_cull = (1 if skips.horizon else 0) | (2 if skips.horizon and key is None else 0)
+    # A lobe centred below the shading horizon still lights the point: its ray is traced
+    # (rays below the geometric horizon never are).
+    ray_cull = (1 if skips.horizon and not lobes else 0) | (2 if skips.horizon and key is None else 0)
     point_args = [_vec3(pos), _vec3(ns), _vec3(ng)]
     light_args = [_vec3(lights.directions), _vec3(lights.power)]
+    table = cosine_table(device) if lobes else [wp.zeros(1, dtype=float, device=wdev)] * 3
     for c, first in enumerate(starts):
         chunk_bits = bits[min(c, len(bits) - 1)]
         if shadows and kept is None:
@@ -464,6 +502,7 @@ def _shade_pixels(
             + [_vec3(view)]
             + light_args
             + [
+                wp.from_torch(lights.sharpness),
                 wp.from_torch(lights.set_start),
                 _vec3(ka_ambient),
                 float(material.kd),
@@ -473,6 +512,8 @@ def _shade_pixels(
                 1 if shadows else 0,
                 cull,
                 1 if (material.ks > 0 or not skips.specular) else 0,
+                1 if lobes else 0,
+                *table,
                 first,
                 chunk,
                 words,

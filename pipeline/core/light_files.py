@@ -7,6 +7,7 @@ the ``.npz`` form holds the same fields, labels as an array.
 from __future__ import annotations
 
 import json
+import math
 import os
 import zipfile
 from pathlib import Path
@@ -54,6 +55,8 @@ def write_npz(lights: LightSet, path: str | os.PathLike) -> None:
     }
     if lights.labels is not None:
         arrays["labels"] = lights.labels.cpu().numpy()
+    if lights.sharpness is not None:
+        arrays["sharpness"] = lights.sharpness.cpu().numpy()  # inf: a delta light
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
@@ -83,6 +86,7 @@ def read_npz(path: str | os.PathLike) -> LightSet:
             if "schema" in data:
                 payload.update(schema=str(data["schema"]), version=data["version"].tolist())
             labels = torch.from_numpy(data["labels"].astype("int32")) if "labels" in data else None
+            sharpness = data["sharpness"].astype("float64") if "sharpness" in data else None
     except FileNotFoundError:
         raise EnvstrataError(f"{path}: no such lights file") from None
     except (OSError, ValueError, KeyError, RecursionError, zipfile.BadZipFile) as exc:
@@ -92,6 +96,10 @@ def read_npz(path: str | os.PathLike) -> LightSet:
         if tuple(labels.shape) != (lights.height, lights.width) or labels.min() < 0 or labels.max() >= len(lights):
             raise EnvstrataError(f"{path}: 'labels' is not a {lights.width}x{lights.height} map of light indices")
         lights.labels = labels
+    if sharpness is not None:
+        if sharpness.shape != (len(lights),) or np.isnan(sharpness).any() or (sharpness < 0).any():
+            raise EnvstrataError(f"{path}: 'sharpness' must hold one lobe sharpness >= 0 (inf: a delta) per light")
+        lights.sharpness = torch.from_numpy(sharpness)
     return lights
 
 
@@ -110,7 +118,9 @@ def to_mitsuba_xml(lights: LightSet) -> str:
         '    <!-- envstrata: %d directional lights (%s); +Y up; use <include filename="..."/> from a scene '
         "and the path integrator -->" % (len(lights), _xml_comment(lights.method or "unknown")),
     ]
-    for d, p in zip(lights.directions.cpu().tolist(), lights.power.cpu().tolist()):
+    for d, p, lobe in zip(lights.directions.cpu().tolist(), lights.power.cpu().tolist(), _lobe_notes(lights)):
+        if lobe:
+            lines.append("    <!-- %s -->" % lobe)
         lines.append('    <emitter type="directional">')
         lines.append('        <vector name="direction" x="%r" y="%r" z="%r"/>' % (-d[0], -d[1], -d[2]))
         lines.append('        <rgb name="irradiance" value="%r, %r, %r"/>' % tuple(p))
@@ -141,9 +151,24 @@ def to_pbrt(lights: LightSet) -> str:
         "#   AttributeEnd",
         "# L is each light's irradiance on a facing surface (radiance x solid angle of its stratum).",
     ]
-    for d, p in zip(lights.directions.cpu().tolist(), lights.power.cpu().tolist()):
+    for d, p, lobe in zip(lights.directions.cpu().tolist(), lights.power.cpu().tolist(), _lobe_notes(lights)):
+        if lobe:
+            lines.append("# " + lobe)
         lines.append(
             'LightSource "distant" "point3 from" [ %r %r %r ] "point3 to" [ 0 0 0 ] "rgb L" [ %r %r %r ]'
             % (d[0], d[1], d[2], p[0], p[1], p[2])
         )
     return "\n".join(lines) + "\n"
+
+
+def _lobe_notes(lights: LightSet) -> list[str]:
+    """Per light, a note of its lobe for the exports (whose distant lights are deltas), or ''."""
+    if lights.sharpness is None:
+        return [""] * len(lights)
+    from .lobes import half_power_angle
+
+    angles = half_power_angle(lights.sharpness.cpu()).tolist()
+    return [
+        "lobe: vMF sharpness %r, half-power cone %.4g deg (exported as a delta)" % (k, a) if math.isfinite(k) else ""
+        for k, a in zip(lights.sharpness.cpu().tolist(), angles)
+    ]

@@ -125,15 +125,35 @@ def lights_from_labels(
                     else _area_centroids(flat, dirs, omega, n, empty)
                 )
                 directions = torch.where(usable[:, None], directions, other)
+    directions = directions.to(torch.float64)
     return LightSet(
-        directions.to(torch.float64),
+        directions,
         power,
         labels.to(torch.int32).reshape(h, w),
         method=method,
         params=dict(params or {}),
         width=w,
         height=h,
+        sharpness=_sharpness(radiance, flat, directions, n),
     )
+
+
+def _sharpness(radiance: torch.Tensor, flat: torch.Tensor, axes: torch.Tensor, n: int) -> torch.Tensor:
+    """(n,) vMF sharpness of each stratum's light (:func:`pipeline.core.lobes.stratum_sharpness`):
+    pixels weighted by luminance × Δω, or by Δω alone in a stratum without light."""
+    from .envmap import directions as pixel_directions
+    from .envmap import luminance, row_solid_angles
+    from .lobes import stratum_sharpness
+
+    _, h, w = radiance.shape
+    device = radiance.device
+    omega = row_solid_angles(h, w, device=device)[:, None].expand(h, w).reshape(-1)
+    lum = luminance(radiance.double()).reshape(-1).clamp_min(0.0) * omega
+    lit = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum) > 0
+    weights = torch.where(lit[flat], lum, omega)
+    counts = torch.bincount(flat, minlength=n)
+    dirs = pixel_directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
+    return stratum_sharpness(weights, dirs, flat, axes, counts)
 
 
 def _area_centroids(

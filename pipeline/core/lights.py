@@ -5,9 +5,9 @@ A :class:`LightSet` is N directional lights: unit ``directions`` (N, 3) and RGB 
 (W/m² of irradiance on a surface facing the light), so a stratifying sampler's powers sum
 to the map's total power.
 
-Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema version 2::
+Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema version 3::
 
-    {"schema": "envstrata.lights", "version": 2,
+    {"schema": "envstrata.lights", "version": 3,
      "units": {...},                   # the two lines below, in words
      "method": str, "params": {...},   # the sampler and its parameters
      "n": int,
@@ -20,14 +20,21 @@ Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema versio
      "labels": {"runs": [label, count, label, count, ...]},  # the strata, if any: the (height,
                                        # width) label map, row-major, run-length encoded;
                                        # stratum k is light k
+     "lobes": {"kind": "vmf",          # each light's spread, if any (pipeline.core.lobes):
+               "sharpness": [κ or null, ...],     # concentration ≥ 0; null: a delta light
+               "amplitude": [[r, g, b] or null, ...],  # peak radiance a: a·exp(κ(d·ω − 1))
+                                       # integrates to the light's power (written for other
+                                       # tools; checked against power and κ on reading)
+               "half_power_angle_deg": [θ, ...]},  # diameter of the cone holding half the power
      "timing_s": {stage: seconds}}
 
-Version 1 (files without ``schema``) had no ``units``, ``map`` or ``labels`` and is read as
-well. The ``.npz`` form (:func:`write_npz`) holds the same fields, labels as an array.
+Version 1 (files without ``schema``) had no ``units``, ``map`` or ``labels``, version 2 no
+``lobes``; both are read as well. The ``.npz`` form (:func:`write_npz`) holds the same fields, labels as an array.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -53,6 +60,10 @@ class LightSet:
         params: the sampler's parameters (JSON-serialisable).
         timing_s: seconds per stage, e.g. {"meanshift": 0.4, "total": 0.9}.
         width, height: size of the map it was sampled from.
+        sharpness: (N,) float64 vMF concentration κ ≥ 0 of each light's lobe, ∞ for a delta
+            light (:mod:`pipeline.core.lobes`), or None for lights without lobes (point
+            samplers, the ground truth, files before schema version 3). The lobe spreads the
+            light's power about its direction; directions and power do not depend on it.
     """
 
     directions: torch.Tensor
@@ -65,6 +76,7 @@ class LightSet:
     height: int = 0
     #: The map sampled, when known: {"name": ..., "sha256": content hash}.
     source: dict[str, str] = field(default_factory=dict)
+    sharpness: torch.Tensor | None = None
 
     def __post_init__(self):
         self.directions = torch.as_tensor(self.directions, dtype=torch.float64)
@@ -77,6 +89,16 @@ class LightSet:
             )
         if self.labels is not None and self.labels.dtype != torch.int32:
             self.labels = self.labels.to(torch.int32)
+        if self.sharpness is not None:
+            self.sharpness = torch.as_tensor(self.sharpness, dtype=torch.float64, device=self.directions.device)
+            if tuple(self.sharpness.shape) != (len(self),):
+                raise EnvstrataError(f"light sharpness must be ({len(self)},), got {tuple(self.sharpness.shape)}")
+            bad = torch.isnan(self.sharpness) | (self.sharpness < 0)
+            if bool(bad.any()):
+                k = int(bad.nonzero()[0, 0])
+                raise EnvstrataError(
+                    f"light {k}'s lobe sharpness is {float(self.sharpness[k])}; it must be >= 0 (inf: a delta)"
+                )
 
     def __len__(self) -> int:
         return self.directions.shape[0]
@@ -89,8 +111,28 @@ class LightSet:
         """Σ power over lights, (3,) float64."""
         return self.power.sum(dim=0)
 
+    @property
+    def has_lobes(self) -> bool:
+        return self.sharpness is not None
+
+    def as_lobes(self) -> "LightSet":
+        """These lights with lobes: themselves, or (lights without lobes) as many delta lobes (κ = ∞)."""
+        if self.sharpness is not None:
+            return self
+        deltas = torch.full((len(self),), math.inf, dtype=torch.float64, device=self.directions.device)
+        return dataclasses.replace(self, sharpness=deltas)
+
+    def lobe_amplitude(self) -> torch.Tensor:
+        """(N, 3) peak radiance of each lobe: its integral over the sphere is the light's power."""
+        from .lobes import amplitude
+
+        if self.sharpness is None:
+            raise EnvstrataError("these lights have no lobes")
+        return amplitude(self.power, self.sharpness)
+
     def to(self, device) -> "LightSet":
         labels = None if self.labels is None else self.labels.to(device)
+        sharpness = None if self.sharpness is None else self.sharpness.to(device)
         return LightSet(
             self.directions.to(device),
             self.power.to(device),
@@ -101,6 +143,7 @@ class LightSet:
             self.width,
             self.height,
             dict(self.source),
+            sharpness,
         )
 
     # ------------------------------------------------------------------ JSON
@@ -124,6 +167,8 @@ class LightSet:
         if self.labels is not None:
             values, counts = torch.unique_consecutive(self.labels.cpu().reshape(-1), return_counts=True)
             data["labels"] = {"runs": torch.stack([values.long(), counts]).T.reshape(-1).tolist()}
+        if self.sharpness is not None:
+            data["lobes"] = _lobes_entry(self)
         data["timing_s"] = self.timing_s
         return data
 
@@ -170,6 +215,7 @@ class LightSet:
             raise EnvstrataError(f"{source}: 'params', 'timing_s' and 'map' must be JSON objects")
         width, height = (_count(data.get(key, 0) or 0, source, key) for key in ("width", "height"))
         labels = _labels(data["labels"], source, width, height, len(dirs)) if data.get("labels") is not None else None
+        sharpness = _sharpness(data["lobes"], source, power) if data.get("lobes") is not None else None
         return cls(
             torch.tensor(dirs, dtype=torch.float64).reshape(-1, 3),
             torch.tensor(power, dtype=torch.float64).reshape(-1, 3),
@@ -180,6 +226,7 @@ class LightSet:
             width=width,
             height=height,
             source={str(k): str(v) for k, v in mapped.items()},
+            sharpness=sharpness,
         )
 
     @classmethod
@@ -206,13 +253,70 @@ class LightSet:
 
 #: The ``schema`` and ``version`` a lights file carries (see the module docstring).
 SCHEMA = "envstrata.lights"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 UNITS = {
     "directions": "unit vectors from the scene towards each light, world frame, +Y up (Mitsuba 3's envmap frame)",
     "power": "RGB, sum of radiance x solid angle over the light's stratum: the irradiance the light gives a "
     "surface facing it (W/m^2 for a map in W/(m^2 sr))",
     "labels": "row-major (height, width) strata map, run-length encoded as label, count pairs; stratum k is light k",
+    "lobes": "von Mises-Fisher lobe per light: radiance amplitude*exp(sharpness*(direction . w - 1)) integrates "
+    "over the sphere to the light's power; sharpness null is a delta light",
 }
+
+
+def _lobes_entry(lights: "LightSet") -> dict[str, Any]:
+    """The ``lobes`` object of a lights file (infinite sharpness, a delta, written as null)."""
+    from .lobes import half_power_angle
+
+    kappa = lights.sharpness.cpu()
+    amp = lights.lobe_amplitude().cpu()
+    finite = torch.isfinite(kappa).tolist()
+    return {
+        "kind": "vmf",
+        "sharpness": [k if f else None for k, f in zip(kappa.tolist(), finite)],
+        "amplitude": [a if f else None for a, f in zip(amp.tolist(), finite)],
+        "half_power_angle_deg": half_power_angle(kappa).tolist(),
+    }
+
+
+def _sharpness(value: Any, source: str, power: list[list[float]]) -> torch.Tensor:
+    """Check a file's ``lobes`` object and return its (n,) sharpness (null -> inf)."""
+    from .lobes import amplitude
+
+    n = len(power)
+    if not isinstance(value, dict) or value.get("kind", "vmf") != "vmf":
+        raise EnvstrataError(f'{source}: \'lobes\' must be {{"kind": "vmf", "sharpness": [...]}}')
+    raw = value.get("sharpness")
+    if not isinstance(raw, list) or len(raw) != n:
+        raise EnvstrataError(f"{source}: 'lobes' must hold one sharpness per light ({n})")
+    kappa = []
+    for i, k in enumerate(raw):
+        if k is None:
+            kappa.append(math.inf)
+        elif isinstance(k, bool) or not isinstance(k, (int, float)) or not (math.isfinite(k) and k >= 0):
+            raise EnvstrataError(
+                f"{source}: lobe {i} has sharpness {_short(k)}; it must be a finite number >= 0 or null"
+            )
+        else:
+            kappa.append(float(k))
+    kappa_t = torch.tensor(kappa, dtype=torch.float64)
+    if value.get("amplitude") is not None:
+        amp = value["amplitude"]
+        if not isinstance(amp, list) or len(amp) != n:
+            raise EnvstrataError(f"{source}: 'lobes' must hold one amplitude per light ({n})")
+        expected = amplitude(torch.tensor(power, dtype=torch.float64).reshape(-1, 3), kappa_t)
+        for i, a in enumerate(amp):
+            if a is None:
+                if math.isfinite(kappa[i]):
+                    raise EnvstrataError(f"{source}: lobe {i} has no amplitude but a finite sharpness")
+                continue
+            if not isinstance(a, list) or len(a) != 3 or not all(isinstance(c, (int, float)) for c in a):
+                raise EnvstrataError(f"{source}: lobe {i}'s amplitude must be 3 numbers, got {_short(a)}")
+            if not torch.allclose(torch.tensor(a, dtype=torch.float64), expected[i], rtol=1e-6, atol=0.0):
+                raise EnvstrataError(
+                    f"{source}: lobe {i}'s amplitude {_short(a)} does not integrate to its power (damaged file?)"
+                )
+    return kappa_t
 
 
 def _short(value: Any) -> str:

@@ -147,6 +147,8 @@ class PaperConfig:
     sequence_frames: int | None = None
     #: Table 1's materials to run (their ``material`` labels); None: all thirteen.
     materials: tuple[str, ...] | None = None
+    #: How the renders shade the lights: "delta" (the paper's) or "lobe".
+    light_model: str = "delta"
 
     @classmethod
     def for_mode(cls, quick: bool) -> "PaperConfig":
@@ -205,6 +207,7 @@ def _settings(config: PaperConfig, scene: str, methods, x_column: str, **extra) 
         view=0,
         seed=config.seed,
         jod=config.jod,
+        light_model=config.light_model,
         x_column=x_column,
         temporal=False,
         lighting_error=True,

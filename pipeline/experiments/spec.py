@@ -48,6 +48,8 @@ class RunSettings:
     material: str = "diffuse"
     ks: float | None = None
     ns: float | None = None
+    #: "delta" or "lobe": how the renderer shades the lights (renderers.render's light_model).
+    light_model: str = "delta"
     view: int = 0
     seed: int = 0
     jod: bool = True

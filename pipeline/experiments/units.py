@@ -218,10 +218,12 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         **look,
     )
     flat = [(m, r) for m in s.methods for r in range(len(lights[m]))]
+    # Under the lobe model a point sampler's lights (no strata, so no lobes) stay deltas.
+    shaded = [lights[m][r].as_lobes() if s.light_model == "lobe" else lights[m][r] for m, r in flat]
     start = time.perf_counter()
     images, _ = renderers.render(
         s.scene,
-        [lights[m][r] for m, r in flat],
+        shaded,
         s.width,
         s.height,
         look["material"],
@@ -230,6 +232,7 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         view=look["view"],
         device=device,
         envmap=radiance,
+        light_model=s.light_model,
     )
     render_s = (time.perf_counter() - start) / len(flat)
     ours = images.permute(0, 3, 1, 2)  # (S, 3, H, W)
@@ -247,7 +250,8 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
     if s.lighting_error:  # the exact reference: every pixel of the frame at its full resolution
         lighting = metrics.lighting_reference(radiance, lobes=LIGHTING_LOBES)
         errors = [
-            metrics.lighting_error(lights[m][r], radiance, lobes=LIGHTING_LOBES, reference=lighting) for m, r in flat
+            metrics.lighting_error(ls, radiance, lobes=LIGHTING_LOBES, reference=lighting, light_model=s.light_model)
+            for ls in shaded
         ]
         scores.update(
             {key: torch.tensor([e[lobe] for e in errors]) for key, lobe in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)}

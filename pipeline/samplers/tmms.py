@@ -317,6 +317,7 @@ def lights_at_seam(
         method=method,
         width=w,
         height=h,
+        sharpness=lights.sharpness,  # a turn of the map leaves every spread as it is
     )
 
 

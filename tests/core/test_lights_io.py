@@ -159,7 +159,7 @@ def test_json_is_versioned_and_keeps_the_strata(tmp_path):
     lights.source = {"name": "test", "sha256": "ab" * 32}
     lights.to_json(tmp_path / "l.json")
     raw = json.loads((tmp_path / "l.json").read_text())
-    assert raw["schema"] == SCHEMA == "envstrata.lights" and raw["version"] == SCHEMA_VERSION == 2
+    assert raw["schema"] == SCHEMA == "envstrata.lights" and raw["version"] == SCHEMA_VERSION == 3
     assert "towards" in raw["units"]["directions"] and "solid angle" in raw["units"]["power"]
     assert raw["map"] == {"name": "test", "sha256": "ab" * 32} and raw["method"] == "tmms"
     assert raw["params"] == {"h_s": 3.0}
@@ -188,9 +188,9 @@ def test_a_version_1_file_is_still_read_and_a_future_one_is_refused(tmp_path):
     }
     (tmp_path / "v1.json").write_text(json.dumps(legacy))
     assert LightSet.from_json(tmp_path / "v1.json").method == "old"
-    (tmp_path / "v3.json").write_text(json.dumps({**legacy, "schema": "envstrata.lights", "version": 3}))
-    with pytest.raises(EnvstrataError, match="v3.json: lights schema version 3; this envstrata reads versions 1 to 2"):
-        LightSet.from_json(tmp_path / "v3.json")
+    (tmp_path / "v4.json").write_text(json.dumps({**legacy, "schema": "envstrata.lights", "version": 4}))
+    with pytest.raises(EnvstrataError, match="v4.json: lights schema version 4; this envstrata reads versions 1 to 3"):
+        LightSet.from_json(tmp_path / "v4.json")
     (tmp_path / "other.json").write_text(json.dumps({**legacy, "schema": "something.else", "version": 1}))
     with pytest.raises(EnvstrataError, match="not an envstrata lights file"):
         LightSet.from_json(tmp_path / "other.json")
