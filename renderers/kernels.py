@@ -274,6 +274,18 @@ def _shade_lobes(
                 if ground_hit(origin, w, ground_extent, 1.0e30) < 1.0e30:
                     continue
         kappa = light_kappa[k]
+        if kappa >= _KAPPA_MAX:  # a delta: the delta loop's formula, operation for operation (same bits)
+            cos_n = wp.dot(n, w)
+            if cos_g <= 0.0:
+                continue
+            f = diffuse
+            if specular != 0:
+                r = 2.0 * cos_n * n - w
+                rv = wp.dot(r, v)
+                if rv > 0.0:
+                    f = f + ks * (shininess + 2.0) / (2.0 * wp.pi) * wp.pow(rv, shininess)
+            acc = acc + e * (1.0 * f * wp.max(cos_n, 0.0))
+            continue
         d = lobe_cosine(cos_table, table_reach, table_slope, kappa, wp.dot(n, w))
         if cos_g <= 0.0:  # centred behind the facet: only what the lobe puts in front of it
             d = wp.min(d, lobe_cosine(cos_table, table_reach, table_slope, kappa, cos_g))

@@ -236,3 +236,26 @@ def test_flicker_is_zero_when_render_changes_like_the_ground_truth():
     assert flicker((gt1 + offset)[None], (gt0 + offset)[None], gt1, gt0, mask).item() == pytest.approx(0.0, abs=1e-6)
     frozen = flicker(gt0[None], gt0[None], gt1, gt0, mask).item()  # a render that does not move at all
     assert frozen == pytest.approx((gt1 - gt0).abs().double().mean().item() / gt1.double().mean().item())
+
+
+def test_light_model_reaches_the_renders(tmp_path, capsys):
+    """--light-model lobe: recorded in run.json; a stratifying method's glossy renders change,
+    a point sampler's (mcis: no strata, no lobes) stay those of delta lights."""
+    import json
+
+    frames = tmp_path / "frames"
+    _write_flame(frames, frames=2)
+    rows = {}
+    for model in ("delta", "lobe"):
+        out = tmp_path / model
+        args = [str(frames), "--out", str(out), "--methods", "median_cut,mcis", "--material", "phong"]
+        result = run_inproc(capsys, "sequence", *args, "--ns", "100", "--light-model", model, *SMALL)
+        assert result.returncode == 0, result.stderr
+        assert json.loads((out / "run.json").read_text())["light_model"] == model
+        with open(out / "metrics.csv") as fh:
+            rows[model] = {(r["frame"], r["method"]): r["rmse"] for r in csv.DictReader(fh)}
+    for (frame, method), rmse in rows["delta"].items():
+        if method == "mcis":
+            assert rows["lobe"][frame, method] == rmse
+        else:
+            assert rows["lobe"][frame, method] != rmse

@@ -66,14 +66,14 @@ def test_delta_model_ignores_lobes(device):
 
 
 def test_delta_lobes_shade_as_deltas(device):
-    """κ = ∞ everywhere: the lobe formula reduces to the delta one (to float32 rounding)."""
+    """κ = ∞ everywhere: the lobe model shades delta lights exactly as the delta model does."""
     lights = random_lights(48, seed=5)
     deltas = LightSet(lights.directions, lights.power, sharpness=torch.full((48,), math.inf))
     for scene in ("ball", "girl"):
         args = dict(width=24, height=24, material="phong", ks=0.6, ns=100, device=device)
         a, mask = renderers.render(scene, deltas, **args)
         b, _ = renderers.render(scene, deltas, light_model="lobe", **args)
-        assert torch.allclose(a, b, rtol=2e-4, atol=1e-6)
+        assert torch.equal(a, b)
 
 
 def test_lobe_model_needs_lobes():
