@@ -66,7 +66,9 @@ def main() -> int:
     counts = [int(n) for n in args.n.split(",")]
     methods = args.methods.split(",")
     materials = parse_materials(args.materials)
-    print(f"machine: {platform.machine()} {platform.processor() or ''} cores={os.cpu_count()} torch {torch.__version__}")
+    print(
+        f"machine: {platform.machine()} {platform.processor() or ''} cores={os.cpu_count()} torch {torch.__version__}"
+    )
     print(f"load average at start: {os.getloadavg()}")
     rows, times = [], {"delta": [], "lobe": []}
     for name in names:
