@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 TORCH_PINS := torch==2.14.1 torchvision==0.29.1
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test test-fast lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -20,6 +20,11 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# A few minutes for newcomers: everything but the end-to-end runs (tests/experiments), the
+# stress corpus (tests/stress) and the command-line subprocess tests (tests/cli); stops at the first failure.
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -x --ignore=tests/experiments --ignore=tests/stress --ignore=tests/cli
 
 # Lint and formatting (ruff, configured in pyproject.toml); CI runs it before the tests.
 lint: $(STAMP)
