@@ -20,7 +20,9 @@ Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema versio
      "labels": {"runs": [label, count, label, count, ...]},  # the strata, if any: the (height,
                                        # width) label map, row-major, run-length encoded;
                                        # stratum k is light k
-     "timing_s": {stage: seconds}}
+     "timing_s": {stage: seconds},
+     "power_dropped": [r, g, b]}       # scene-aware sampling only: the power of the directions
+                                       # the scene cannot receive, left out of every light
 
 Version 1 (files without ``schema``) had no ``units``, ``map`` or ``labels`` and is read as
 well. The ``.npz`` form (:func:`write_npz`) holds the same fields, labels as an array.
@@ -54,6 +56,8 @@ class LightSet:
         params: the sampler's parameters (JSON-serialisable).
         timing_s: seconds per stage, e.g. {"meanshift": 0.4, "total": 0.9}.
         width, height: size of the map it was sampled from.
+        power_dropped: (3,) float64 power of the map's directions the scene cannot receive
+            (scene-aware sampling, :func:`pipeline.samplers.sample`'s ``receptance``), else None.
     """
 
     directions: torch.Tensor
@@ -66,6 +70,7 @@ class LightSet:
     height: int = 0
     #: The map sampled, when known: {"name": ..., "sha256": content hash}.
     source: dict[str, str] = field(default_factory=dict)
+    power_dropped: torch.Tensor | None = None
 
     def __post_init__(self):
         self.directions = torch.as_tensor(self.directions, dtype=torch.float64)
@@ -102,6 +107,7 @@ class LightSet:
             self.width,
             self.height,
             dict(self.source),
+            None if self.power_dropped is None else self.power_dropped.to(device),
         )
 
     # ------------------------------------------------------------------ JSON
@@ -126,6 +132,8 @@ class LightSet:
             values, counts = torch.unique_consecutive(self.labels.cpu().reshape(-1), return_counts=True)
             data["labels"] = {"runs": torch.stack([values.long(), counts]).T.reshape(-1).tolist()}
         data["timing_s"] = self.timing_s
+        if self.power_dropped is not None:
+            data["power_dropped"] = self.power_dropped.cpu().tolist()
         return data
 
     def to_json(self, path: str | os.PathLike) -> None:
@@ -181,6 +189,7 @@ class LightSet:
             width=width,
             height=height,
             source={str(k): str(v) for k, v in mapped.items()},
+            power_dropped=_dropped(data.get("power_dropped"), source),
         )
 
     @classmethod
@@ -214,6 +223,16 @@ UNITS = {
     "surface facing it (W/m^2 for a map in W/(m^2 sr))",
     "labels": "row-major (height, width) strata map, run-length encoded as label, count pairs; stratum k is light k",
 }
+
+
+def _dropped(value: Any, source: str) -> torch.Tensor | None:
+    """The optional ``power_dropped`` triple (finite, ≥ 0) as (3,) float64."""
+    if value is None:
+        return None
+    triple = _triples([value], source, "power_dropped")[0]
+    if min(triple) < 0:
+        raise EnvstrataError(f"{source}: power_dropped is negative ({triple})")
+    return torch.tensor(triple, dtype=torch.float64)
 
 
 def _short(value: Any) -> str:
@@ -479,6 +498,8 @@ def write_npz(lights: LightSet, path: str | os.PathLike) -> None:
     }
     if lights.labels is not None:
         arrays["labels"] = lights.labels.cpu().numpy()
+    if lights.power_dropped is not None:
+        arrays["power_dropped"] = lights.power_dropped.cpu().numpy()
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
@@ -504,6 +525,7 @@ def read_npz(path: str | os.PathLike) -> LightSet:
                 "map": json.loads(str(data["map"])) if "map" in data else {},
                 "width": size[0] if len(size) == 2 else None,
                 "height": size[1] if len(size) == 2 else None,
+                "power_dropped": data["power_dropped"].tolist() if "power_dropped" in data else None,
             }
             if "schema" in data:
                 payload.update(schema=str(data["schema"]), version=data["version"].tolist())

@@ -16,6 +16,7 @@ import torch
 from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
+from pipeline.core.scene_cut import check_receptance, cut, place_received
 
 from .base import NoParams, Sampler, SamplerInfo, TemporalSampler, get, methods, register
 
@@ -55,7 +56,9 @@ def _check_previous(previous, batch: EnvMapBatch, method: str):
     return radiance.to(batch.radiance.device, torch.float32), lights
 
 
-def sample(envmap_batch, n: int, method: str = "tmms", seed: int = 0, previous=None, **params) -> list[LightSet]:
+def sample(
+    envmap_batch, n: int, method: str = "tmms", seed: int = 0, previous=None, receptance=None, **params
+) -> list[LightSet]:
     """Sample ``n`` directional lights from each frame of ``envmap_batch``.
 
     Args:
@@ -65,6 +68,10 @@ def sample(envmap_batch, n: int, method: str = "tmms", seed: int = 0, previous=N
         seed: seed of randomised methods; same input + seed → bit-identical lights.
         previous: temporal methods only: ``(radiance, LightSet)`` of the frame before the
             batch, or None at the start of a sequence (:class:`~pipeline.samplers.base.TemporalSampler`).
+        receptance: scene-aware sampling: an (H, W) or (B, H, W) tensor ≥ 0 per map pixel
+            (:func:`renderers.receptance.receptance`); its zeros are cut out of the map
+            first, and each LightSet's ``power_dropped`` says how much power that left out
+            (:mod:`pipeline.core.scene_cut`). None: the whole map.
         **params: the method's own parameters (the table at the top of its module); an
             unknown name is an error.
 
@@ -84,13 +91,22 @@ def sample(envmap_batch, n: int, method: str = "tmms", seed: int = 0, previous=N
     elif previous is not None:
         raise EnvstrataError(f"{method} samples every frame alone; only temporal methods take previous=")
     chosen = info.make_params(params)
+    dropped = None
+    if receptance is not None:
+        mask = check_receptance(receptance, batch)
+        batch, dropped = cut(batch, mask)
+        if info.temporal and before is not None:  # the previous frame is cut alike, so it stays comparable
+            before = (before[0] * mask[0], before[1])
     start = time.perf_counter()
     if info.temporal:
         results = info.fn(batch, n, seed=seed, params=chosen, previous=before)
     else:
         results = info.fn(batch, n, seed=seed, params=chosen)
     elapsed = time.perf_counter() - start
-    for lights in results:
+    for k, lights in enumerate(results):
+        if dropped is not None:
+            lights.power_dropped = dropped[k]
+            place_received(lights, mask[k])
         lights.method = lights.method or method
         lights.width, lights.height = batch.width, batch.height
         lights.timing_s.setdefault("total", elapsed / len(results))
