@@ -106,6 +106,7 @@ def run(args) -> int:
         height=args.height,
         gt_resolution=parse_gt_resolution(args.gt_resolution),
         jod=not args.no_jod,
+        scene_aware=args.scene_aware,
         x_column="n",
         temporal=False,
         lighting_error=True,

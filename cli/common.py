@@ -234,8 +234,14 @@ def add_run_arguments(
     parser, jod_help: str = JOD_HELP, cache_help: str = CACHE_DIR_HELP, progress_help: str = PROGRESS_HELP
 ) -> None:
     """What every command that runs experiments takes (sequence, sweep, bench, paper): --no-jod,
-    --device, --cache-dir, --no-progress, and where the units run (:func:`add_executor_arguments`)."""
+    --scene-aware, --device, --cache-dir, --no-progress, and where the units run (:func:`add_executor_arguments`)."""
     parser.add_argument("--no-jod", action="store_true", help=jod_help)
+    parser.add_argument(
+        "--scene-aware",
+        action="store_true",
+        help="sample for the scene rendered: leave out the directions none of its visible points can receive "
+        "(metrics.csv gains power_dropped, the share of the map's power left out)",
+    )
     add_device_argument(parser)
     add_cache_dir_argument(parser, cache_help)
     parser.add_argument("--no-progress", action="store_true", help=progress_help)

@@ -82,6 +82,7 @@ def _config(args) -> PaperConfig:
     if args.height is not None:
         config.height = args.height
     check_image_size(config.width, config.height)
+    config.scene_aware = args.scene_aware
     if args.gt_resolution is not None:
         config.gt_resolution = parse_gt_resolution(args.gt_resolution)
     if args.no_jod:

@@ -86,6 +86,7 @@ def run(args) -> int:
         view=args.view,
         seed=args.seed,
         jod=not args.no_jod,
+        scene_aware=args.scene_aware,
         save_images=args.save_images,
         unchanged_tolerance=args.unchanged_tolerance,
     )

@@ -88,6 +88,7 @@ def run(args) -> int:
         view=0,
         seed=args.seed,
         jod=not args.no_jod,
+        scene_aware=args.scene_aware,
         runs=args.runs if args.kind == "samples" else 1,
         x_column=x_column,
         temporal=False,

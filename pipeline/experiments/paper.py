@@ -147,6 +147,9 @@ class PaperConfig:
     sequence_frames: int | None = None
     #: Table 1's materials to run (their ``material`` labels); None: all thirteen.
     materials: tuple[str, ...] | None = None
+    #: Sample for each experiment's scene and view (``--scene-aware``; the timing and
+    #: ablation experiments, which render nothing, stay scene-blind).
+    scene_aware: bool = False
 
     @classmethod
     def for_mode(cls, quick: bool) -> "PaperConfig":
@@ -208,6 +211,7 @@ def _settings(config: PaperConfig, scene: str, methods, x_column: str, **extra) 
         x_column=x_column,
         temporal=False,
         lighting_error=True,
+        scene_aware=config.scene_aware,
         **extra,
     )
 

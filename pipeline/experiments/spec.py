@@ -67,9 +67,14 @@ class RunSettings:
     #: Also score every method's lights with the renderer-free, exact
     #: :func:`pipeline.metrics.lighting_error` (columns ``lighting_diffuse``, ``lighting_cos20``).
     lighting_error: bool = False
+    #: Sample for the scene rendered (``--scene-aware``): directions its visible points cannot
+    #: receive are left out (:mod:`pipeline.experiments.scene_aware`); rows gain ``power_dropped``.
+    scene_aware: bool = False
 
     def to_json(self) -> dict:
         data = asdict(self)
+        if not self.scene_aware:  # run.json of scene-blind runs as before, so they still resume
+            del data["scene_aware"]
         data["gt_resolution"] = self.gt_resolution if isinstance(self.gt_resolution, str) else list(self.gt_resolution)
         return data
 

@@ -26,6 +26,7 @@ from pipeline.samplers import get as get_sampler
 from pipeline.samplers import sample
 
 from .executor import prepare_worker
+from .scene_aware import dropped_fraction, run_receptance
 from .spec import Frame, RunSettings, unit_label
 
 #: Lobes of the lighting-error columns (diffuse, a Phong-like cos^20) and their names.
@@ -118,6 +119,7 @@ def _sample_chained(spec: UnitSpec, items: list, prev, out: TemporalResult) -> N
             batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(torch.device(spec.device))
             if prev is not None and tuple(prev[0].shape) != tuple(items[0][1].shape):
                 prev = None  # another map size: nothing to carry over
+            receptance = run_receptance(s, [f for f, _ in items], batch)
             per_method = {
                 m: sample(
                     batch,
@@ -125,6 +127,7 @@ def _sample_chained(spec: UnitSpec, items: list, prev, out: TemporalResult) -> N
                     method=m,
                     seed=s.seed,
                     previous=None if prev is None else (prev[0], prev[1][m]),
+                    receptance=receptance,
                     **s.sampler_params.get(m, {}),
                 )
                 for m in spec.chained
@@ -175,8 +178,12 @@ def _process(spec: UnitSpec, items: list, chained: dict) -> list[FrameResult]:
     device = torch.device(spec.device)
     try:
         batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(device)
+        receptance = run_receptance(s, [f for f, _ in items], batch)
         per_method = {
-            m: [sample(batch, n, method=m, seed=s.seed + r, **s.sampler_params.get(m, {})) for r in range(_runs(s, m))]
+            m: [
+                sample(batch, n, method=m, seed=s.seed + r, receptance=receptance, **s.sampler_params.get(m, {}))
+                for r in range(_runs(s, m))
+            ]
             for m in s.methods
             if m not in spec.chained
         }
@@ -268,6 +275,8 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
             row[key] = format(float(scores[key][picks].mean()), fmt) if key in scores else ""
         row["sample_s"] = f"{sum(ls.timing_s.get('total', 0.0) for ls in lights[method]) / len(picks):.4f}"
         row["render_s"] = f"{render_s:.4f}"
+        if s.scene_aware:  # share of the map's power in directions the scene cannot receive
+            row["power_dropped"] = format(dropped_fraction(lights[method][0], radiance), ".6g")
         if s.temporal:
             row["flicker"] = ""  # the runner fills it in: it needs the previous frame's renders
         row.update({key: str(value) for key, value in frame.columns.items()})
