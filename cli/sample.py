@@ -11,15 +11,17 @@ from pipeline.core.atomic import write_text_atomic
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, to_mitsuba_xml, to_pbrt, write_npz
 from pipeline.core.memory import check_memory_budget, parse_bytes
+from pipeline.experiments import target_error
+from pipeline.experiments.scene_aware import scene_receptance
 from pipeline.samplers import methods, sample
 
-from .common import add_input_arguments, input_sizes, load_input
+from .common import add_input_arguments, add_render_size_arguments, check_image_size, input_sizes, load_input
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("sample", help="turn an environment map into N directional lights")
     add_input_arguments(p)
-    p.add_argument("-n", type=int, required=True, help="lights per frame")
+    p.add_argument("-n", type=int, help="lights per frame (or --target-error)")
     p.add_argument(
         "--method",
         default="tmms",
@@ -36,6 +38,29 @@ def add_parser(subparsers) -> None:
     p.add_argument("--h-s", type=float, help="tmms spatial bandwidth sigma (pixels)")
     p.add_argument("--h-r", type=float, help="tmms range bandwidth sigma (tone-mapped units)")
     p.add_argument("--seed", type=int, default=0, help="seed of randomised methods")
+    p.add_argument(
+        "--for-scene",
+        metavar="SCENE",
+        help="sample for what SCENE (ball, girl, tableset, tree or a mesh file) shows: directions none of its "
+        "visible points can receive get no light; their power is the lights file's power_dropped",
+    )
+    p.add_argument(
+        "--view",
+        type=int,
+        help="with --for-scene: 0 the scene's camera (default), K >= 1 the K-th orbit view",
+    )
+    add_render_size_arguments(p)
+    p.add_argument(
+        "--target-error",
+        type=float,
+        metavar="E",
+        help="instead of -n: the fewest lights whose exact lighting error (relative RMSE of the lobe's "
+        "integrals over all normals; with --for-scene, of the received directions) is <= E",
+    )
+    p.add_argument("--lobe", type=int, default=1, help="with --target-error: lobe cos^1 (diffuse), 20 or 100")
+    p.add_argument(
+        "--max-n", type=int, help=f"with --target-error: the most lights tried (default {target_error.DEFAULT_MAX_N})"
+    )
     p.add_argument(
         "--max-memory",
         metavar="SIZE",
@@ -90,6 +115,24 @@ def _numbered(path: Path, name: str, many: bool) -> Path:
     return path.with_name(f"{path.stem}_{Path(name).stem}{path.suffix}") if many else path
 
 
+def _check_scene(args):
+    """The --for-scene scene (None without it), its --view and image size checked."""
+    if args.for_scene is None:
+        if args.view is not None:
+            raise EnvstrataError("--view goes with --for-scene")
+        return None
+    import renderers  # only for a scene: the renderer is slow to import
+    from renderers.camera import MAX_ORBIT_VIEW
+
+    scene = renderers.get_scene(args.for_scene)
+    if args.view is not None and not 0 <= args.view <= MAX_ORBIT_VIEW:
+        raise EnvstrataError(
+            f"--view must be 0 (the scene's camera) or an orbit view from 1 to {MAX_ORBIT_VIEW}, got {args.view}"
+        )
+    check_image_size(args.width, args.height)
+    return scene
+
+
 def run(args) -> int:
     if args.method not in methods():
         raise EnvstrataError(f"unknown method {args.method!r}; known methods: {', '.join(methods())}")
@@ -100,6 +143,13 @@ def run(args) -> int:
         if args.method != "tmms":
             raise EnvstrataError("--h-s / --h-r apply to --method tmms only")
         params.update({k: v for k, v in (("h_s", args.h_s), ("h_r", args.h_r)) if v is not None})
+    scene = _check_scene(args)
+    if (args.n is None) == (args.target_error is None):
+        raise EnvstrataError("give either -n N or --target-error E")
+    if args.target_error is not None:
+        target_error.check_target(args.target_error, args.lobe, args.max_n)
+    elif args.max_n is not None or args.lobe != 1:
+        raise EnvstrataError("--lobe and --max-n go with --target-error")
     out = Path(args.out)
     _check_output(out, "output", tuple(WRITERS))
     if args.strata:
@@ -114,13 +164,31 @@ def run(args) -> int:
         raise EnvstrataError(f"{args.input}: no frames")
     names = [name for name, _ in frames]
     batch = envmap.EnvMapBatch([t for _, t in frames], names).to(args.device)
-    results = sample(batch, args.n, method=args.method, seed=args.seed, **params)
+    receptance = None
+    if scene is not None:
+        receptance = scene_receptance(
+            scene, args.view or 0, args.width, args.height, batch.height, batch.width, batch.device
+        )
+    found = {}
+    if args.target_error is None:
+        results = sample(batch, args.n, method=args.method, seed=args.seed, receptance=receptance, **params)
+    else:  # every frame's N first, so that a target missed on any frame writes nothing
+        for name, radiance in zip(names, batch.radiance):
+            found[name] = target_error.sample_to_target(
+                radiance, args.target_error, args.method, args.lobe, args.max_n, receptance, seed=args.seed, **params
+            )
+        results = [found[name].lights for name in names]
     many = len(results) > 1
     for name, radiance, lights in zip(names, batch.radiance, results):
         target = _numbered(out, name, many)
         lights.source = {"name": name, "sha256": envmap.content_hash(radiance)}
         WRITERS[out.suffix.lower()](lights, target)
         line = f"{name}: {len(lights)} lights -> {target} ({lights.timing_s.get('total', 0.0):.2f} s)"
+        if name in found:
+            line += f", lighting error {found[name].error:.6g} <= {args.target_error:g} (lobe {args.lobe})"
+        if lights.power_dropped is not None:
+            share = float(lights.power_dropped.sum() / envmap.total_power(radiance).sum().clamp_min(1e-300))
+            line += f", {100 * share:.1f} % of the power where {args.for_scene} receives nothing"
         if args.strata:
             png = _numbered(Path(args.strata), name, many)
             hdr_io.save(png, strata_image(radiance, lights, args.seed))
