@@ -252,10 +252,11 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
     if s.jod:
         scores["jod"] = metrics.jod(ours, reference, mask)
     if s.lighting_error:  # the exact reference: every pixel of the frame at its full resolution
-        lighting = metrics.lighting_reference(radiance, lobes=LIGHTING_LOBES)
-        errors = [
-            metrics.lighting_error(lights[m][r], radiance, lobes=LIGHTING_LOBES, reference=lighting) for m, r in flat
-        ]
+        seen = radiance  # scene-aware: the directions the scene cannot receive left out of both sums
+        if s.scene_aware:
+            seen = radiance * (run_receptance(s, [frame], EnvMapBatch(radiance))[0] > 0)
+        lighting = metrics.lighting_reference(seen, lobes=LIGHTING_LOBES)
+        errors = [metrics.lighting_error(lights[m][r], seen, lobes=LIGHTING_LOBES, reference=lighting) for m, r in flat]
         scores.update(
             {key: torch.tensor([e[lobe] for e in errors]) for key, lobe in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)}
         )

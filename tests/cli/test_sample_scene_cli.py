@@ -11,6 +11,7 @@ from cli.main import main
 from pipeline.core.lights import LightSet
 from pipeline.core.synthetic import sky_with_sun
 from pipeline.experiments.target_error import sample_to_target
+from pipeline.metrics import lighting_error
 from pipeline.samplers import sample
 from renderers.receptance import receptance
 
@@ -78,3 +79,46 @@ def test_sequence_scene_aware(tmp_path, capsys):
     # A rerun of the scene-blind folder with --scene-aware is another run: refused.
     assert main([*common, "--scene-aware", "--out", str(tmp_path / "blind")]) == 2
     assert "scene_aware" in capsys.readouterr().err
+
+
+def test_bench_scene_aware_lighting_error_leaves_blocked_directions_out(tmp_path, capsys):
+    out = tmp_path / "bench"
+    args = [
+        "bench",
+        "synthetic:sky:16",
+        "-n",
+        "12",
+        "--methods",
+        "median_cut",
+        "--scene",
+        "girl",
+        "--width",
+        "12",
+        "--height",
+        "12",
+    ]
+    assert (
+        main(
+            [
+                *args,
+                "--gt-resolution",
+                "32x16",
+                "--no-jod",
+                "--no-progress",
+                "--scene-aware",
+                "--cache-dir",
+                str(tmp_path / "gt"),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    with open(out / "metrics.csv", newline="") as fh:
+        row = next(csv.DictReader(fh))
+    lights = LightSet.from_json(out / "lights" / "median_cut" / f"{row['frame']}.json")
+    x = sky_with_sun(16)
+    seen = x * (receptance("girl", 0, 12, 12, 16, 32) > 0)
+    assert float(row["lighting_diffuse"]) == pytest.approx(lighting_error(lights, seen, lobes=(1,))[1], rel=1e-5)
+    assert float(row["lighting_diffuse"]) != pytest.approx(lighting_error(lights, x, lobes=(1,))[1], rel=1e-3)
