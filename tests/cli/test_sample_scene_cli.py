@@ -10,6 +10,7 @@ import torch
 from cli.main import main
 from pipeline.core.lights import LightSet
 from pipeline.core.synthetic import sky_with_sun
+from pipeline.experiments.scene_aware import sample_for_scene
 from pipeline.experiments.target_error import sample_to_target
 from pipeline.metrics import lighting_error
 from pipeline.samplers import sample
@@ -26,7 +27,8 @@ def test_sample_for_scene_matches_python(tmp_path, capsys):
     )
     assert "of the power where girl receives nothing" in capsys.readouterr().out
     x = sky_with_sun(32)
-    want = sample(x, 30, receptance=receptance("girl", 1, 24, 24, 32, 64))[0]
+    want = sample_for_scene(x, 30, scene="girl", view=1, width=24, height=24)[0]
+    assert torch.equal(want.directions, sample(x, 30, receptance=receptance("girl", 1, 24, 24, 32, 64))[0].directions)
     got = LightSet.from_json(out)
     assert torch.allclose(got.directions, want.directions) and torch.allclose(got.power_dropped, want.power_dropped)
     assert got.power_dropped.sum() > 0
