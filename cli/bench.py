@@ -107,6 +107,7 @@ def run(args) -> int:
         gt_resolution=parse_gt_resolution(args.gt_resolution),
         jod=not args.no_jod,
         light_model=args.light_model,
+        scene_aware=args.scene_aware,
         x_column="n",
         temporal=False,
         lighting_error=True,

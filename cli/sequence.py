@@ -87,6 +87,7 @@ def run(args) -> int:
         seed=args.seed,
         jod=not args.no_jod,
         light_model=args.light_model,
+        scene_aware=args.scene_aware,
         save_images=args.save_images,
         unchanged_tolerance=args.unchanged_tolerance,
     )

@@ -89,6 +89,7 @@ def run(args) -> int:
         seed=args.seed,
         jod=not args.no_jod,
         light_model=args.light_model,
+        scene_aware=args.scene_aware,
         runs=args.runs if args.kind == "samples" else 1,
         x_column=x_column,
         temporal=False,

@@ -57,6 +57,8 @@ def write_npz(lights: LightSet, path: str | os.PathLike) -> None:
         arrays["labels"] = lights.labels.cpu().numpy()
     if lights.sharpness is not None:
         arrays["sharpness"] = lights.sharpness.cpu().numpy()  # inf: a delta light
+    if lights.power_dropped is not None:
+        arrays["power_dropped"] = lights.power_dropped.cpu().numpy()
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
@@ -82,6 +84,7 @@ def read_npz(path: str | os.PathLike) -> LightSet:
                 "map": json.loads(str(data["map"])) if "map" in data else {},
                 "width": size[0] if len(size) == 2 else None,
                 "height": size[1] if len(size) == 2 else None,
+                "power_dropped": data["power_dropped"].tolist() if "power_dropped" in data else None,
             }
             if "schema" in data:
                 payload.update(schema=str(data["schema"]), version=data["version"].tolist())

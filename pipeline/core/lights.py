@@ -26,7 +26,9 @@ Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema versio
                                        # integrates to the light's power (written for other
                                        # tools; checked against power and κ on reading)
                "half_power_angle_deg": [θ, ...]},  # diameter of the cone holding half the power
-     "timing_s": {stage: seconds}}
+     "timing_s": {stage: seconds},
+     "power_dropped": [r, g, b]}       # scene-aware sampling only: the power of the directions
+                                       # the scene cannot receive, left out of every light
 
 Version 1 (files without ``schema``) had no ``units``, ``map`` or ``labels``, version 2 no
 ``lobes``; both are read as well. The ``.npz`` form (:func:`write_npz`) holds the same fields, labels as an array.
@@ -64,6 +66,8 @@ class LightSet:
             light (:mod:`pipeline.core.lobes`), or None for lights without lobes (point
             samplers, the ground truth, files before schema version 3). The lobe spreads the
             light's power about its direction; directions and power do not depend on it.
+        power_dropped: (3,) float64 power of the map's directions the scene cannot receive
+            (scene-aware sampling, :func:`pipeline.samplers.sample`'s ``receptance``), else None.
     """
 
     directions: torch.Tensor
@@ -77,6 +81,7 @@ class LightSet:
     #: The map sampled, when known: {"name": ..., "sha256": content hash}.
     source: dict[str, str] = field(default_factory=dict)
     sharpness: torch.Tensor | None = None
+    power_dropped: torch.Tensor | None = None
 
     def __post_init__(self):
         self.directions = torch.as_tensor(self.directions, dtype=torch.float64)
@@ -144,6 +149,7 @@ class LightSet:
             self.height,
             dict(self.source),
             sharpness,
+            None if self.power_dropped is None else self.power_dropped.to(device),
         )
 
     # ------------------------------------------------------------------ JSON
@@ -170,6 +176,8 @@ class LightSet:
         if self.sharpness is not None:
             data["lobes"] = _lobes_entry(self)
         data["timing_s"] = self.timing_s
+        if self.power_dropped is not None:
+            data["power_dropped"] = self.power_dropped.cpu().tolist()
         return data
 
     def to_json(self, path: str | os.PathLike) -> None:
@@ -227,6 +235,7 @@ class LightSet:
             height=height,
             source={str(k): str(v) for k, v in mapped.items()},
             sharpness=sharpness,
+            power_dropped=_dropped(data.get("power_dropped"), source),
         )
 
     @classmethod
@@ -317,6 +326,16 @@ def _sharpness(value: Any, source: str, power: list[list[float]]) -> torch.Tenso
                     f"{source}: lobe {i}'s amplitude {_short(a)} does not integrate to its power (damaged file?)"
                 )
     return kappa_t
+
+
+def _dropped(value: Any, source: str) -> torch.Tensor | None:
+    """The optional ``power_dropped`` triple (finite, ≥ 0) as (3,) float64."""
+    if value is None:
+        return None
+    triple = _triples([value], source, "power_dropped")[0]
+    if min(triple) < 0:
+        raise EnvstrataError(f"{source}: power_dropped is negative ({triple})")
+    return torch.tensor(triple, dtype=torch.float64)
 
 
 def _short(value: Any) -> str:

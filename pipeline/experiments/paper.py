@@ -149,6 +149,9 @@ class PaperConfig:
     materials: tuple[str, ...] | None = None
     #: How the renders shade the lights: "delta" (the paper's) or "lobe".
     light_model: str = "delta"
+    #: Sample for each experiment's scene and view (``--scene-aware``; the timing and
+    #: ablation experiments, which render nothing, stay scene-blind).
+    scene_aware: bool = False
 
     @classmethod
     def for_mode(cls, quick: bool) -> "PaperConfig":
@@ -211,6 +214,7 @@ def _settings(config: PaperConfig, scene: str, methods, x_column: str, **extra) 
         x_column=x_column,
         temporal=False,
         lighting_error=True,
+        scene_aware=config.scene_aware,
         **extra,
     )
 
