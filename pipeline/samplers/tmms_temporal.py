@@ -29,6 +29,11 @@ brightness, which the shadows show.
    rose. ``resegment=True`` starts the released area from frame t's mean-shift segments
    instead of the released strata themselves; by default Algorithm 1's k-centre alone
    splits them (README, "Sequences without flicker", says why).
+   N may differ from the previous frame's (``sequence --target-error`` picks N per frame):
+   with fewer lights Algorithm 2's merges over the whole map take the count down; with more
+   than the previous N₀, the N − N₀ carried strata of largest Γ (those split-to-count would
+   split first) are released too. Either way the other strata stay as they were (a stratum
+   carried unchanged keeps its index where that index is below the new N).
 4. **Lights.** One light per stratum with power Σ radiance × Δω of frame t, so power is
    conserved per frame as in tmms, at the stratum's luminance-weighted mean direction
    (``placement="energy"``, tmms's default too): a carried stratum's light then follows a
@@ -126,18 +131,22 @@ def follow(
     clock = time.perf_counter
     t0 = clock()
     before, before_lights = previous
-    if before_lights.labels is None or before_lights.n != n:
-        raise EnvstrataError(f"{METHOD}: the previous frame has {before_lights.n} lights, this one asks for {n}")
+    if before_lights.labels is None:
+        raise EnvstrataError(f"{METHOD}: the previous frame's lights carry no strata")
     w = frame.shape[-1]
     content_seam = canonical_shift(frame)  # also the motion estimate's, whatever canonical_seam says
     shift = turn(frame, before, content_seam)
     seam = content_seam if params.canonical_seam else 0
     old = np.roll(before_lights.labels.cpu().numpy().astype(np.int64), shift, axis=1)
     pix = strata.PixelData.from_radiance(frame)
-    released = unbalanced(strata.Regions(old, pix), params.a, params.b, float(params.hysteresis) * params.alpha)
+    regions = strata.Regions(old, pix)
+    released = unbalanced(regions, params.a, params.b, float(params.hysteresis) * params.alpha)
+    if n > before_lights.n:  # more lights: free the strata that split-to-count would split first
+        gamma = regions.gamma(params.a, params.b)
+        released[np.lexsort((np.arange(len(gamma)), -gamma))[: n - before_lights.n]] = True
     frozen = ~released[old]
     timing = {"carry": clock() - t0, "tonemap": 0.0, "meanshift": 0.0, "prune": 0.0, "split": 0.0, "merge": 0.0}
-    if frozen.all():
+    if frozen.all() and n == before_lights.n:
         labels, unchanged = old, np.ones(n, bool)
     else:
         if params.resegment:
@@ -198,9 +207,10 @@ def keep_numbering(labels: np.ndarray, old: np.ndarray) -> tuple[np.ndarray, np.
     Returns the new labels and, per new index, whether that stratum was carried unchanged."""
     flat, before = labels.reshape(-1), old.reshape(-1)
     count = int(flat.max()) + 1
-    same = strata_unchanged(labels, old)
     first = np.full(count, flat.size, np.int64)
     np.minimum.at(first, flat, np.arange(flat.size, dtype=np.int64))
+    same = strata_unchanged(labels, old)
+    same[same] = before[first[same]] < count  # with fewer strata than before, an old index may be gone
     index = np.full(count, -1, np.int64)
     index[same] = before[first[same]]
     free = np.setdiff1d(np.arange(count), index[same])

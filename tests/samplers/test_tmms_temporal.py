@@ -12,7 +12,7 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.core.synthetic import flame_sequence, sky_with_sun, studio
 from pipeline.numerics import strata
 from pipeline.samplers import get, sample
-from pipeline.samplers.tmms_temporal import unbalanced
+from pipeline.samplers.tmms_temporal import strata_unchanged, unbalanced
 from tests.conftest import require_data
 
 
@@ -145,6 +145,28 @@ def test_flickers_less_than_tmms_on_the_flame_with_the_same_quality():
     assert np.mean(scores["tmms_temporal"]) < 1.1 * np.mean(scores["tmms"])
 
 
+@pytest.mark.parametrize("n", [14, 26])
+def test_another_n_than_the_previous_frame_keeps_the_other_strata(n):
+    """A light count that changes (sequence --target-error) gives a valid frame whose strata
+    are mostly the previous ones: on a still map each merge or split touches at most two of
+    them; on a moving flame far more survive than in a fresh tmms."""
+    still = sky_with_sun(32, sun_elevation=30.0)
+    flame = flame_sequence(2, height=32)
+    for before, now in ((still, still), (flame[0], flame[1])):
+        first = sample(before, 20, "tmms_temporal")[0]
+        lights = sample(now, n, "tmms_temporal", previous=(before, first))[0]
+        _check_frame(lights, now, n)
+        old, labels = first.labels.numpy(), lights.labels.numpy()
+        kept = strata_unchanged(labels, old)
+        for k in np.nonzero(kept)[0]:  # a stratum carried unchanged keeps its index where it still exists
+            index = int(old[labels == k][0])
+            assert index == k or index >= n
+        if before is still:
+            assert kept.sum() >= 20 - 2 * abs(n - 20)
+        else:
+            assert kept.sum() > strata_unchanged(sample(now, n, "tmms")[0].labels.numpy(), old).sum() + 3
+
+
 def test_bad_previous_is_a_clear_error():
     x = studio(16)
     first = sample(x, 20, "tmms_temporal")[0]
@@ -152,8 +174,6 @@ def test_bad_previous_is_a_clear_error():
         sample(x, 20, "tmms_temporal", previous=(studio(32), first))
     with pytest.raises(EnvstrataError, match="strata map"):
         sample(x, 20, "tmms_temporal", previous=(x, sample(x, 20, "mcis")[0]))
-    with pytest.raises(EnvstrataError, match="previous frame has 20 lights"):
-        sample(x, 21, "tmms_temporal", previous=(x, first))
     with pytest.raises(EnvstrataError, match="only temporal methods"):
         sample(x, 20, "tmms", previous=(x, first))
     with pytest.raises(EnvstrataError, match="unknown parameter"):
