@@ -12,6 +12,7 @@ import torch
 from pipeline.core import data, hdr_io, synthetic
 from pipeline.core.errors import EnvstrataError
 from pipeline.experiments.spec import Frame
+from pipeline.experiments.target_error import DEFAULT_MAX_N, check_target
 
 #: Height of a built-in synthetic map when the spec gives none.
 DEFAULT_SYNTHETIC_HEIGHT = 128
@@ -280,3 +281,28 @@ def executor_from_args(args):
     from pipeline.experiments.executor import make_executor
 
     return make_executor(args.scheduler, args.workers)
+
+
+def add_target_arguments(parser, what: str) -> None:
+    """--target-error E, --lobe and --max-n (``sample``, ``sequence``): N chosen for an error, instead of -n."""
+    parser.add_argument(
+        "--target-error",
+        type=float,
+        metavar="E",
+        help=f"instead of -n: {what} the fewest lights whose exact lighting error (relative RMSE of the lobe's "
+        "integrals over all normals; scene-aware: of the received directions) is <= E",
+    )
+    parser.add_argument("--lobe", type=int, default=1, help="with --target-error: lobe cos^1 (diffuse), 20 or 100")
+    parser.add_argument(
+        "--max-n", type=int, help=f"with --target-error: the most lights tried (default {DEFAULT_MAX_N})"
+    )
+
+
+def check_target_arguments(args) -> None:
+    """Exactly one of -n and --target-error; a valid target; --lobe and --max-n only with one."""
+    if (args.n is None) == (args.target_error is None):
+        raise EnvstrataError("give either -n N or --target-error E")
+    if args.target_error is not None:
+        check_target(args.target_error, args.lobe, args.max_n)
+    elif args.max_n is not None or args.lobe != 1:
+        raise EnvstrataError("--lobe and --max-n go with --target-error")

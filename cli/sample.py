@@ -15,7 +15,15 @@ from pipeline.experiments import target_error
 from pipeline.experiments.scene_aware import scene_receptance
 from pipeline.samplers import methods, sample
 
-from .common import add_input_arguments, add_render_size_arguments, check_image_size, input_sizes, load_input
+from .common import (
+    add_input_arguments,
+    add_render_size_arguments,
+    add_target_arguments,
+    check_image_size,
+    check_target_arguments,
+    input_sizes,
+    load_input,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -50,17 +58,7 @@ def add_parser(subparsers) -> None:
         help="with --for-scene: 0 the scene's camera (default), K >= 1 the K-th orbit view",
     )
     add_render_size_arguments(p)
-    p.add_argument(
-        "--target-error",
-        type=float,
-        metavar="E",
-        help="instead of -n: the fewest lights whose exact lighting error (relative RMSE of the lobe's "
-        "integrals over all normals; with --for-scene, of the received directions) is <= E",
-    )
-    p.add_argument("--lobe", type=int, default=1, help="with --target-error: lobe cos^1 (diffuse), 20 or 100")
-    p.add_argument(
-        "--max-n", type=int, help=f"with --target-error: the most lights tried (default {target_error.DEFAULT_MAX_N})"
-    )
+    add_target_arguments(p, "each frame gets")
     p.add_argument(
         "--max-memory",
         metavar="SIZE",
@@ -144,12 +142,7 @@ def run(args) -> int:
             raise EnvstrataError("--h-s / --h-r apply to --method tmms only")
         params.update({k: v for k, v in (("h_s", args.h_s), ("h_r", args.h_r)) if v is not None})
     scene = _check_scene(args)
-    if (args.n is None) == (args.target_error is None):
-        raise EnvstrataError("give either -n N or --target-error E")
-    if args.target_error is not None:
-        target_error.check_target(args.target_error, args.lobe, args.max_n)
-    elif args.max_n is not None or args.lobe != 1:
-        raise EnvstrataError("--lobe and --max-n go with --target-error")
+    check_target_arguments(args)
     out = Path(args.out)
     _check_output(out, "output", tuple(WRITERS))
     if args.strata:

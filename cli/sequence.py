@@ -17,6 +17,8 @@ from .common import (
     add_render_size_arguments,
     add_run_arguments,
     add_sanitize_argument,
+    add_target_arguments,
+    check_target_arguments,
     executor_from_args,
     frame_sources,
     parse_gt_resolution,
@@ -28,6 +30,7 @@ log = logging.getLogger("envstrata")
 
 #: With no FRAMES: the built-in flame sequence at a size that finishes in minutes on a laptop.
 DEFAULT_FRAMES = "synthetic:flame:32"
+DEFAULT_N = 300
 
 
 def add_parser(subparsers) -> None:
@@ -40,10 +43,11 @@ def add_parser(subparsers) -> None:
         help=f"{INPUT_HELP}; default: the built-in flame sequence ({DEFAULT_FRAMES})",
     )
     p.add_argument("--scene", default="girl", help="ball, girl, tableset, tree or a mesh file (default girl)")
-    p.add_argument("-n", type=int, default=300, help="lights per frame (default 300)")
+    p.add_argument("-n", type=int, help=f"lights per frame (default {DEFAULT_N}; or --target-error)")
     p.add_argument("--methods", default=",".join(SEQUENCE_METHODS), help="comma-separated sampler names")
     p.add_argument("--out", required=True, help="output folder (created; a rerun resumes it)")
     add_render_size_arguments(p)
+    add_target_arguments(p, "each frame and method gets")
     p.add_argument("--frames", dest="max_frames", type=int, metavar="K", help="only the first K frames")
     add_gt_resolution_argument(p)
     add_material_arguments(p, "diffuse or phong (default diffuse)")
@@ -69,13 +73,16 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    if args.n < 1:
+    if args.n is None and args.target_error is None:
+        args.n = DEFAULT_N
+    check_target_arguments(args)
+    if args.n is not None and args.n < 1:
         raise EnvstrataError(f"-n must be at least 1, got {args.n}")
     executor = executor_from_args(args)
     methods = parse_methods(args.methods)
     settings = RunSettings(
         scene=args.scene,
-        n=args.n,
+        n=DEFAULT_N if args.n is None else args.n,  # unused with a target
         methods=methods,
         width=args.width,
         height=args.height,
@@ -90,6 +97,9 @@ def run(args) -> int:
         scene_aware=args.scene_aware,
         save_images=args.save_images,
         unchanged_tolerance=args.unchanged_tolerance,
+        target_error=args.target_error,
+        target_lobe=args.lobe,
+        target_max_n=args.max_n,
     )
     if not args.unchanged_tolerance >= 0:
         raise EnvstrataError(f"--unchanged-tolerance must be >= 0, got {args.unchanged_tolerance}")
@@ -104,7 +114,8 @@ def run(args) -> int:
     with executor:
         csv_path = job.run(frames, batch_size=args.batch, progress=not args.no_progress, executor=executor)
     gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
-    report = write_report(args.out, title=f"{args.frames} — {args.scene}, n = {args.n}")
+    count = f"n = {args.n}" if args.target_error is None else f"N for lighting error <= {args.target_error:g}"
+    report = write_report(args.out, title=f"{args.frames} — {args.scene}, {count}")
     print(f"metrics: {csv_path}\nreport: {report}")
     if job.failed:
         raise EnvstrataError(

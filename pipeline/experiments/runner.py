@@ -41,6 +41,7 @@ from .executor import Executor, Handle, InProcess, Timings
 from .progress import NoBar, progress_bar
 from .result_folder import ResultFolder, ensure_parent
 from .spec import Frame, RunSettings, unit_label
+from .target_error import check_target_run
 from .temporal import FrameHistory
 from .units import FrameResult, TemporalResult, UnitSpec, compute_unit, sample_temporal
 
@@ -110,6 +111,8 @@ class Runner:
         for method in self._chained:
             if get_sampler(method).randomised and settings.runs > 1:
                 raise EnvstrataError(f"{method}: a temporal method is sampled once per frame; runs must be 1")
+        if settings.target_error is not None:
+            check_target_run(settings)
         self.folder.check_settings(self.settings.to_json())
 
     # ------------------------------------------------------------------ inputs

@@ -72,11 +72,22 @@ class RunSettings:
     #: Sample for the scene rendered (``--scene-aware``): directions its visible points cannot
     #: receive are left out (:mod:`pipeline.experiments.scene_aware`); rows gain ``power_dropped``.
     scene_aware: bool = False
+    #: ``--target-error E``: each method's N chosen per frame, the fewest lights whose exact
+    #: lighting error of lobe ``target_lobe`` is ≤ E (:mod:`pipeline.experiments.target_error`,
+    #: searched up to ``target_max_n``); ``n`` is then unused, rows gain ``target_reached``.
+    target_error: float | None = None
+    target_lobe: int = 1
+    target_max_n: int | None = None
 
     def to_json(self) -> dict:
         data = asdict(self)
         if not self.scene_aware:  # run.json of scene-blind runs as before, so they still resume
             del data["scene_aware"]
+        if self.target_error is None:  # likewise runs of a fixed N
+            for key in ("target_error", "target_lobe", "target_max_n"):
+                del data[key]
+        else:  # N is chosen per frame and method
+            del data["n"]
         data["gt_resolution"] = self.gt_resolution if isinstance(self.gt_resolution, str) else list(self.gt_resolution)
         return data
 

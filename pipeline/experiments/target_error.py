@@ -12,6 +12,7 @@ not, the N returned still meets E and N − 1 does not.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import torch
@@ -21,6 +22,8 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
 from pipeline.metrics import lighting_error, lighting_reference
 from pipeline.samplers import sample
+
+from .spec import REFERENCE_METHOD
 
 #: The lobes a target may be set for (:data:`pipeline.metrics.DEFAULT_LOBES`).
 LOBES = (1, 20, 100)
@@ -49,6 +52,17 @@ def check_target(target_error, lobe: int, max_n: int | None) -> None:
         raise EnvstrataError(f"--lobe must be one of {', '.join(map(str, LOBES))}, got {lobe!r}")
     if max_n is not None and (isinstance(max_n, bool) or not isinstance(max_n, int) or max_n < 1):
         raise EnvstrataError(f"--max-n must be a whole number >= 1, got {max_n!r}")
+
+
+def check_target_run(settings) -> None:
+    """Refuse a run's target (:class:`pipeline.experiments.spec.RunSettings`) that is no valid
+    target, that averages several runs, or that names a method whose light count is not N."""
+    check_target(settings.target_error, settings.target_lobe, settings.target_max_n)
+    if settings.runs > 1:
+        raise EnvstrataError("--target-error picks one N per frame and method: runs must be 1")
+    for method in settings.methods:
+        if method == REFERENCE_METHOD:  # every pixel a light, whatever N
+            raise EnvstrataError(f"{method} cannot honour a target error: its light count is not N")
 
 
 def sample_to_target(
@@ -110,3 +124,32 @@ def sample_to_target(
         else:
             lo = mid
     return TargetResult(tried[hi][1], hi, tried[hi][0], len(tried))
+
+
+def sample_batch_to_target(
+    batch: EnvMapBatch,
+    target_error: float,
+    method: str,
+    lobe: int = 1,
+    max_n: int | None = None,
+    receptance: torch.Tensor | None = None,
+    **kwargs,
+) -> list[TargetResult]:
+    """:func:`sample_to_target` for every frame of ``batch`` alone (``receptance``: (B, H, W) or
+    None); each result's ``lights.timing_s["total"]`` is the seconds of its whole search. A
+    temporal method's ``previous=`` is that of the first frame: give such a method one frame."""
+    results = []
+    for k in range(len(batch)):
+        start = time.perf_counter()
+        found = sample_to_target(
+            batch.radiance[k],
+            target_error,
+            method,
+            lobe,
+            max_n,
+            None if receptance is None else receptance[k],
+            **kwargs,
+        )
+        found.lights.timing_s["total"] = time.perf_counter() - start
+        results.append(found)
+    return results

@@ -28,6 +28,7 @@ from pipeline.samplers import sample
 from .executor import prepare_worker
 from .scene_aware import dropped_fraction, run_receptance
 from .spec import Frame, RunSettings, unit_label
+from .target_error import sample_batch_to_target
 
 #: Lobes of the lighting-error columns (diffuse, a Phong-like cos^20) and their names.
 LIGHTING_LOBES = (1, 20)
@@ -114,21 +115,24 @@ def sample_temporal(
 
 def _sample_chained(spec: UnitSpec, items: list, prev, out: TemporalResult) -> None:
     s = spec.settings
-    if len(items) == 1 or len({(tuple(x.shape), f.setting(s, "n")) for f, x in items}) == 1:
+    # With a target error each frame's N is searched after the frame before it (frame by frame).
+    if len(items) == 1 or (
+        s.target_error is None and len({(tuple(x.shape), f.setting(s, "n")) for f, x in items}) == 1
+    ):
         try:
             batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(torch.device(spec.device))
             if prev is not None and tuple(prev[0].shape) != tuple(items[0][1].shape):
                 prev = None  # another map size: nothing to carry over
             receptance = run_receptance(s, [f for f, _ in items], batch)
             per_method = {
-                m: sample(
+                m: _sample(
+                    s,
                     batch,
                     items[0][0].setting(s, "n"),
-                    method=m,
-                    seed=s.seed,
+                    m,
+                    s.seed,
+                    receptance,
                     previous=None if prev is None else (prev[0], prev[1][m]),
-                    receptance=receptance,
-                    **s.sampler_params.get(m, {}),
                 )
                 for m in spec.chained
             }
@@ -180,10 +184,7 @@ def _process(spec: UnitSpec, items: list, chained: dict) -> list[FrameResult]:
         batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(device)
         receptance = run_receptance(s, [f for f, _ in items], batch)
         per_method = {
-            m: [
-                sample(batch, n, method=m, seed=s.seed + r, receptance=receptance, **s.sampler_params.get(m, {}))
-                for r in range(_runs(s, m))
-            ]
+            m: [_sample(s, batch, n, m, s.seed + r, receptance) for r in range(_runs(s, m))]
             for m in s.methods
             if m not in spec.chained
         }
@@ -201,6 +202,18 @@ def _process(spec: UnitSpec, items: list, chained: dict) -> list[FrameResult]:
         except EnvstrataError as exc:
             out.append(FrameResult(frame.name, error=exc))
     return out
+
+
+def _sample(s: RunSettings, batch: EnvMapBatch, n: int, method: str, seed: int, receptance, **kwargs) -> list:
+    """One LightSet per frame of ``batch``: ``n`` lights, or with ``s.target_error`` the N that
+    frame needs for it (searched per frame and per method: every method its own N)."""
+    params = {**s.sampler_params.get(method, {}), **kwargs}
+    if s.target_error is None:
+        return sample(batch, n, method=method, seed=seed, receptance=receptance, **params)
+    found = sample_batch_to_target(
+        batch, s.target_error, method, s.target_lobe, s.target_max_n, receptance, seed=seed, **params
+    )
+    return [f.lights for f in found]
 
 
 def _runs(settings: RunSettings, method: str) -> int:
@@ -254,10 +267,10 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         scores["ssim_paper"] = metrics.ssim_paper(ours, reference).score
     if s.jod:
         scores["jod"] = metrics.jod(ours, reference, mask)
+    seen = radiance  # scene-aware: the directions the scene cannot receive left out of both sums
+    if s.scene_aware and (s.lighting_error or s.target_error is not None):
+        seen = radiance * (run_receptance(s, [frame], EnvMapBatch(radiance))[0] > 0)
     if s.lighting_error:  # the exact reference: every pixel of the frame at its full resolution
-        seen = radiance  # scene-aware: the directions the scene cannot receive left out of both sums
-        if s.scene_aware:
-            seen = radiance * (run_receptance(s, [frame], EnvMapBatch(radiance))[0] > 0)
         lighting = metrics.lighting_reference(seen, lobes=LIGHTING_LOBES)
         errors = [
             metrics.lighting_error(ls, seen, lobes=LIGHTING_LOBES, reference=lighting, light_model=s.light_model)
@@ -284,6 +297,9 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         row["render_s"] = f"{render_s:.4f}"
         if s.scene_aware:  # share of the map's power in directions the scene cannot receive
             row["power_dropped"] = format(dropped_fraction(lights[method][0], radiance), ".6g")
+        if s.target_error is not None:  # the error the N chosen reached (the search's measure, delta lights)
+            reached = metrics.lighting_error(lights[method][0], seen, lobes=(s.target_lobe,))[s.target_lobe]
+            row["target_reached"] = format(reached, ".6g")
         if s.temporal:
             row["flicker"] = ""  # the runner fills it in: it needs the previous frame's renders
         row.update({key: str(value) for key, value in frame.columns.items()})
