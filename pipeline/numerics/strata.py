@@ -382,38 +382,70 @@ def split_to_count(
     frozen: np.ndarray | None = None,
 ) -> np.ndarray:
     """Split the free region of largest Γ (ties: larger Δω, then lower label) in two until ≥ n regions."""
-    labels = compact(labels)
-    reg = Regions(labels, pix)
-    flat = labels.reshape(-1).copy()
-    still = list(frozen_regions(flat, frozen, reg.count))
-    fixed = int(sum(still))
-    free_pixels = int(reg.size.sum() - reg.size[np.asarray(still, bool)].sum())
-    if n > fixed + free_pixels:
-        raise EnvstrataError(
-            f"cannot make {n} strata from a map of {int(reg.size.sum())} pixels"
-            + (f" with {fixed} frozen strata" if fixed else "")
-        )
-    lum, omega, size = list(reg.lum), list(reg.omega), list(reg.size)
-    members = None
-    while len(size) < n:
-        if members is None:
-            order, starts = _pixels_by_label(flat)
-            members = [order[starts[k] : starts[k + 1]] for k in range(len(size))]
-        gamma = importance(np.asarray(lum), np.asarray(omega), a, b)
-        splittable = (np.asarray(size) >= 2) & ~np.asarray(still, bool)
-        k = int(np.lexsort((np.arange(len(size)), -np.asarray(omega), -gamma, ~splittable))[0])
-        pixels = members[k]
-        local = _split_region(pixels, 2, pix)
-        for piece in range(int(local.max()) + 1):
-            sel = pixels[local == piece]
-            target = k if piece == 0 else len(size)
-            if piece > 0:
-                lum.append(0.0), omega.append(0.0), size.append(0), members.append(sel), still.append(False)
-            else:
-                members[k] = sel
-            flat[sel] = target
-            lum[target], omega[target], size[target] = pix.lum[sel].sum(), pix.omega[sel].sum(), len(sel)
-    return compact(flat.reshape(labels.shape))
+    return SplitLadder(labels, pix, a, b, frozen).labels(n)
+
+
+class SplitLadder:
+    """:func:`split_to_count` for every n from one run: its splits do not depend on n (it only
+    stops at the first count ≥ n), so they are recorded as they are made, further on demand,
+    and :meth:`labels` replays the ones n needs."""
+
+    def __init__(
+        self, labels: np.ndarray, pix: PixelData, a: float = DEFAULT_A, b: float = DEFAULT_B, frozen=None
+    ) -> None:
+        labels = compact(labels)
+        reg = Regions(labels, pix)
+        self.shape, self.pix, self.a, self.b = labels.shape, pix, a, b
+        self.start = labels.reshape(-1).copy()
+        self.flat = self.start.copy()
+        self.still = list(frozen_regions(self.flat, frozen, reg.count))
+        self.fixed = int(sum(self.still))
+        self.free_pixels = int(reg.size.sum() - reg.size[np.asarray(self.still, bool)].sum())
+        self.lum, self.omega, self.size = list(reg.lum), list(reg.omega), list(reg.size)
+        self.members = None
+        self.counts = [reg.count]  # regions after each split
+        self.splits: list[list[tuple[np.ndarray, int]]] = []  # per split: (pixels, label) it assigns
+
+    def labels(self, n: int) -> np.ndarray:
+        """The (H, W) labels :func:`split_to_count` gives for n."""
+        self._grow(n)
+        done = int(np.searchsorted(np.asarray(self.counts), n))  # the first split count reaching n
+        flat = self.start.copy()
+        for split in self.splits[:done]:
+            for sel, target in split:
+                flat[sel] = target
+        return compact(flat.reshape(self.shape))
+
+    def _grow(self, n: int) -> None:
+        if n > self.fixed + self.free_pixels:
+            raise EnvstrataError(
+                f"cannot make {n} strata from a map of {len(self.start)} pixels"
+                + (f" with {self.fixed} frozen strata" if self.fixed else "")
+            )
+        lum, omega, size, still, flat, pix = self.lum, self.omega, self.size, self.still, self.flat, self.pix
+        while len(size) < n:
+            if self.members is None:
+                order, starts = _pixels_by_label(flat)
+                self.members = [order[starts[k] : starts[k + 1]] for k in range(len(size))]
+            members = self.members
+            gamma = importance(np.asarray(lum), np.asarray(omega), self.a, self.b)
+            splittable = (np.asarray(size) >= 2) & ~np.asarray(still, bool)
+            k = int(np.lexsort((np.arange(len(size)), -np.asarray(omega), -gamma, ~splittable))[0])
+            pixels = members[k]
+            local = _split_region(pixels, 2, pix)
+            split = []
+            for piece in range(int(local.max()) + 1):
+                sel = pixels[local == piece]
+                target = k if piece == 0 else len(size)
+                if piece > 0:
+                    lum.append(0.0), omega.append(0.0), size.append(0), members.append(sel), still.append(False)
+                else:
+                    members[k] = sel
+                flat[sel] = target
+                split.append((sel, target))
+                lum[target], omega[target], size[target] = pix.lum[sel].sum(), pix.omega[sel].sum(), len(sel)
+            self.splits.append(split)
+            self.counts.append(len(size))
 
 
 @wp.func
@@ -667,10 +699,17 @@ def adaptive_merge(
     local = np.full(reg.count, -1, np.int64)
     local[free] = np.arange(len(free))
     link = (local[u] >= 0) & (local[v] >= 0)
-    parent = np.arange(reg.count)
     order = merge_order(reg.lum[free], reg.omega[free], (local[u[link]], local[v[link]]), max(target, 1), a, b)
-    for keep, absorbed in order:
-        parent[free[absorbed]] = free[keep]
+    return apply_merges(labels, [(free[keep], free[absorbed]) for keep, absorbed in order], reg.count)
+
+
+def apply_merges(labels: np.ndarray, merges: list[tuple[int, int]], count: int) -> np.ndarray:
+    """The (H, W) label map of ``count`` regions after the (kept, absorbed) merges of
+    :func:`merge_order`, compacted. Algorithm 2 is greedy, so the merges that leave n regions
+    are the first count − n of those that leave fewer: one order gives every n below count."""
+    parent = np.arange(count)
+    for keep, absorbed in merges:
+        parent[absorbed] = keep
     # resolve chains absorbed → keep → … to the surviving root
     while True:
         nxt = parent[parent]

@@ -10,6 +10,7 @@ as ``{"h_r": 0.2}``) into the method's dataclass, so samplers may trust their in
 from __future__ import annotations
 
 import time
+from typing import Callable
 
 import torch
 
@@ -20,7 +21,7 @@ from pipeline.core.scene_cut import check_receptance, cut, place_received
 
 from .base import NoParams, Sampler, SamplerInfo, TemporalSampler, get, methods, register
 
-__all__ = ["NoParams", "Sampler", "SamplerInfo", "TemporalSampler", "get", "methods", "register", "sample"]
+__all__ = ["NoParams", "Sampler", "SamplerInfo", "TemporalSampler", "get", "methods", "register", "sample", "ladder"]
 
 
 def _check_radiance(batch: EnvMapBatch) -> None:
@@ -80,11 +81,7 @@ def sample(
     """
     info = get(method)
     batch = EnvMapBatch.of(envmap_batch)
-    if isinstance(n, bool) or not isinstance(n, int):
-        raise EnvstrataError(f"the light count n must be an integer, got {n!r}")
-    pixels = batch.height * batch.width
-    if n < 1 or n > pixels:
-        raise EnvstrataError(f"n = {n} lights requested, but a {batch.width}x{batch.height} map allows 1..{pixels}")
+    _check_n(n, batch)
     _check_radiance(batch)
     if info.temporal:
         before = _check_previous(previous, batch, method)
@@ -104,10 +101,53 @@ def sample(
         results = info.fn(batch, n, seed=seed, params=chosen)
     elapsed = time.perf_counter() - start
     for k, lights in enumerate(results):
-        if dropped is not None:
-            lights.power_dropped = dropped[k]
-            place_received(lights, mask[k])
-        lights.method = lights.method or method
-        lights.width, lights.height = batch.width, batch.height
-        lights.timing_s.setdefault("total", elapsed / len(results))
+        _finish(lights, method, batch, elapsed / len(results), None if dropped is None else (dropped[k], mask[k]))
     return results
+
+
+def _finish(lights: LightSet, method: str, batch: EnvMapBatch, seconds: float, cut_out) -> None:
+    """What every method's LightSet gets: the receptance's ``(power dropped, mask)`` where it has
+    one, its method, map size and time."""
+    if cut_out is not None:
+        lights.power_dropped = cut_out[0]
+        place_received(lights, cut_out[1])
+    lights.method = lights.method or method
+    lights.width, lights.height = batch.width, batch.height
+    lights.timing_s.setdefault("total", seconds)
+
+
+def _check_n(n, batch: EnvMapBatch) -> None:
+    if isinstance(n, bool) or not isinstance(n, int):
+        raise EnvstrataError(f"the light count n must be an integer, got {n!r}")
+    pixels = batch.height * batch.width
+    if n < 1 or n > pixels:
+        raise EnvstrataError(f"n = {n} lights requested, but a {batch.width}x{batch.height} map allows 1..{pixels}")
+
+
+def ladder(envmap, method: str = "tmms", seed: int = 0, receptance=None, **params) -> Callable[[int], LightSet]:
+    """``n → sample(envmap, n, method, seed, receptance=receptance, **params)[0]`` for one frame
+    (a (3, H, W) tensor or one-frame batch), bit-identical, for many n at less cost: tmms does
+    its N-independent work once (:class:`pipeline.samplers.tmms.MergeLadder`); any other method
+    (or ``previous=``) is sampled afresh for each n."""
+    batch = EnvMapBatch.of(envmap)
+    if method != "tmms" or len(batch) != 1 or "previous" in params:
+        return lambda n: sample(batch, n, method=method, seed=seed, receptance=receptance, **params)[0]
+    from .tmms import MergeLadder
+
+    _check_radiance(batch)
+    chosen = get(method).make_params(params)
+    cut_out = None
+    if receptance is not None:
+        mask = check_receptance(receptance, batch)
+        batch, dropped = cut(batch, mask)
+        cut_out = (dropped[0], mask[0])
+    steps = MergeLadder(batch.radiance[0], chosen)
+
+    def at(n: int) -> LightSet:
+        _check_n(n, batch)
+        start = time.perf_counter()
+        lights = steps.lights(n)
+        _finish(lights, method, batch, time.perf_counter() - start, cut_out)
+        return lights
+
+    return at

@@ -297,6 +297,55 @@ def sample_tmms(batch: EnvMapBatch, n: int, *, seed: int = 0, params: TmmsParams
     return results
 
 
+class MergeLadder:
+    """tmms's lights of one frame for any N, its N-independent work done once.
+
+    Steps 1–2, pruning and Algorithm 1 do not depend on N; they give R strata. Algorithm 2 is
+    greedy, so the merges that leave N < R strata are the first R − N of one merge order run
+    down to a single stratum (:func:`strata.apply_merges`); split-to-count's splits for N > R
+    do not depend on N either, so they are made once, as far as the largest N asked
+    (:class:`strata.SplitLadder`). :meth:`lights` then costs a relabelling, the few merges of
+    a split that overshot N, and step 4; each result is bit-identical to :func:`sample_tmms`
+    at that N. ``frame``: (3, H, W), as tmms gets it.
+    """
+
+    def __init__(self, frame: torch.Tensor, params: TmmsParams = TmmsParams()):
+        self.params = params
+        self.shift = canonical_shift(frame) if params.canonical_seam else 0
+        self.canon = torch.roll(frame, -self.shift, dims=-1)
+        segments, timings = segment(self.canon[None], params)
+        self.timing = dict(timings[0])
+        self.pix = strata.PixelData.from_radiance(self.canon)
+        p = params
+        labels = strata.prune(
+            strata.split_disconnected(segments[0]), self.pix, p.zeta, colour=prune_features(self.canon, p)
+        )
+        self.base = strata.adaptive_split(labels, self.pix, p.a, p.b, p.alpha, p.epsilon)
+        self.count = int(self.base.max()) + 1
+        reg = strata.Regions(self.base, self.pix)
+        u, v, _ = strata.region_adjacency(self.base)
+        self.order = strata.merge_order(reg.lum, reg.omega, (u, v), 1, p.a, p.b)
+        self.splits: strata.SplitLadder | None = None  # split-to-count's splits, made as larger N ask
+
+    def lights(self, n: int) -> LightSet:
+        """Exactly ``n`` lights, as :func:`sample_tmms` gives them for this frame."""
+        p, clock = self.params, time.perf_counter
+        timing = dict(self.timing)
+        t0 = clock()
+        if self.count - len(self.order) <= n <= self.count:
+            labels = strata.apply_merges(self.base, self.order[: self.count - n], self.count)
+        else:  # more strata than Algorithm 1 made (or a merge order cut short: let Algorithm 2 say why)
+            if self.splits is None:
+                self.splits = strata.SplitLadder(self.base, self.pix, p.a, p.b)
+            labels = strata.adaptive_merge(self.splits.labels(n), self.pix, n, p.a, p.b)
+        t1 = clock()
+        lights = lights_at_seam(self.canon, labels, self.shift, "tmms", p.placement)
+        timing.update(merge=t1 - t0, lights=clock() - t1)
+        lights.params = p.record()
+        lights.timing_s = timing
+        return lights
+
+
 def lights_at_seam(
     canon: torch.Tensor, labels: np.ndarray, shift: int, method: str, placement: str = "centre"
 ) -> LightSet:
