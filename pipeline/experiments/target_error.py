@@ -3,9 +3,15 @@
 :func:`sample_to_target` searches N for one frame: the error of N lights is
 :func:`pipeline.metrics.lighting_error` of that lobe (1: diffuse, 20, 100: glossy) against
 every pixel of the map — of the map as sampled, so with a receptance the directions the
-scene cannot receive are left out of both sums. The search doubles N from 1 until the error
-is ≤ E (or ``max_n`` is passed), then bisects between the last N above E and the first at
-or below it, each N's error computed once. It assumes the error falls with N; where it does
+scene cannot receive are left out of both sums. The search tries N = 64 (:data:`FIRST_N`),
+doubles it until the error is ≤ E (or ``max_n`` is passed), and narrows the bracket between
+the last N above E and the first at or below it: each round tries the N where the error's
+log-log line between the bracket's ends meets E, and that N's neighbour; where a round
+does not halve the bracket, and below the first N tried, it bisects. Each N's error is
+computed once. Each N's lights are those of
+:func:`pipeline.samplers.sample`, bit for bit, from :func:`pipeline.samplers.ladder`: for tmms
+its N-independent work (mean-shift, pruning, Algorithm 1, one merge order, the splits) is
+done once for the whole search, and each N costs only its relabelling and lights. It assumes the error falls with N; where it does
 not, the N returned still meets E and N − 1 does not.
 """
 
@@ -21,12 +27,15 @@ from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
 from pipeline.metrics import lighting_error, lighting_reference
-from pipeline.samplers import sample
+from pipeline.samplers import ladder
 
 from .spec import REFERENCE_METHOD
 
 #: The lobes a target may be set for (:data:`pipeline.metrics.DEFAULT_LOBES`).
 LOBES = (1, 20, 100)
+
+#: The first N tried.
+FIRST_N = 64
 
 #: Largest N searched unless the caller says otherwise.
 DEFAULT_MAX_N = 2000
@@ -40,6 +49,16 @@ class TargetResult:
     n: int
     error: float
     tries: int
+
+
+def _interpolate(lo: int, hi: int, error_lo: float, error_hi: float, target: float) -> int | None:
+    """The N in (lo, hi) where log error, linear in log N between the bracket's ends, meets the
+    target (rounded up); None where that line does not exist (lo = 0, a zero error)."""
+    if lo < 1 or not error_lo > error_hi > 0 or hi - lo < 2:
+        return None
+    t = (math.log(error_lo) - math.log(target)) / (math.log(error_lo) - math.log(error_hi))
+    guess = math.ceil(math.exp(math.log(lo) + t * (math.log(hi) - math.log(lo))) - 1e-9)
+    return min(max(guess, lo + 1), hi - 1)
 
 
 def check_target(target_error, lobe: int, max_n: int | None) -> None:
@@ -94,21 +113,23 @@ def sample_to_target(
         raise EnvstrataError(f"a target error is met one frame at a time, got a batch of {len(batch)}")
     limit = min(max_n or DEFAULT_MAX_N, batch.height * batch.width)
     tried: dict[int, tuple[float, LightSet]] = {}
+    at = ladder(batch, method, receptance=receptance, **kwargs)  # n → sample(batch, n, ...)[0]
     reference = None
+
+    sampled = batch.radiance[0] if receptance is None else batch.radiance[0] * (receptance > 0)
 
     def error(n: int) -> float:
         nonlocal reference
         if n not in tried:
-            lights = sample(batch, n, method=method, receptance=receptance, **kwargs)[0]
+            lights = at(n)
             if len(lights) != n:
                 raise EnvstrataError(f"{method} cannot honour a target error: it gives {len(lights)} lights, not N")
-            sampled = batch.radiance[0] if receptance is None else batch.radiance[0] * (receptance > 0)
             if reference is None:
                 reference = lighting_reference(sampled, lobes=(lobe,))
             tried[n] = (lighting_error(lights, sampled, lobes=(lobe,), reference=reference)[lobe], lights)
         return tried[n][0]
 
-    lo, hi = 0, 1  # error(lo) > E (lo = 0: no lights), error(hi) to be tested
+    lo, hi = 0, min(FIRST_N, limit)  # error(lo) > E (lo = 0: no lights), error(hi) to be tested
     while error(hi) > target_error:
         if hi >= limit:
             best = min(tried, key=lambda k: tried[k][0])
@@ -117,12 +138,24 @@ def sample_to_target(
                 f"best error {tried[best][0]:.6g} at N = {best}"
             )
         lo, hi = hi, min(2 * hi, limit)
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if error(mid) <= target_error:
-            hi = mid
+
+    def probe(n: int) -> None:
+        nonlocal lo, hi
+        if error(n) <= target_error:
+            hi = n
         else:
-            lo = mid
+            lo = n
+
+    while hi - lo > 1:
+        span, guess = hi - lo, _interpolate(lo, hi, tried[lo][0] if lo else 0.0, tried[hi][0], target_error)
+        if guess is None:
+            probe((lo + hi) // 2)
+            continue
+        probe(guess)  # the N where the error's log-log line between lo and hi meets E,
+        if lo < (guess - 1 if hi == guess else guess + 1) < hi:  # and its neighbour, which may end it
+            probe(guess - 1 if hi == guess else guess + 1)
+        if hi - lo > 1 and hi - lo > span / 2:  # the bracket did not halve: bisect once
+            probe((lo + hi) // 2)
     return TargetResult(tried[hi][1], hi, tried[hi][0], len(tried))
 
 
