@@ -19,8 +19,8 @@ ARGS += ["--width", "16", "--height", "16", "--gt-resolution", "32x16", "--no-jo
 
 
 def test_each_frame_and_method_gets_the_fewest_lights_that_meet_the_target(tmp_path, capsys):
-    out = tmp_path / "run"
-    assert main([*ARGS, "--target-error", str(E), "--out", str(out)]) == 0
+    out, cache = tmp_path / "run", ["--cache-dir", str(tmp_path / "gt")]
+    assert main([*ARGS, *cache, "--target-error", str(E), "--out", str(out)]) == 0
     with open(out / "metrics.csv", newline="") as fh:
         rows = {(r["frame"], r["method"]): r for r in csv.DictReader(fh)}
     frames = [(f.name, f.load()) for f in frame_sources("synthetic:flame:16")[:2]]
@@ -39,10 +39,10 @@ def test_each_frame_and_method_gets_the_fewest_lights_that_meet_the_target(tmp_p
             assert reached <= E and reached == pytest.approx(lighting_error(lights, x, lobes=(1,))[1], rel=1e-5)
     assert len({rows[(name, "tmms_temporal")]["n"] for name, _ in frames}) == 2  # N changed between the frames
     capsys.readouterr()
-    assert main([*ARGS, "--target-error", str(E), "--out", str(out)]) == 0  # the same target resumes
-    assert main([*ARGS, "--target-error", "0.04", "--out", str(out)]) == 2  # another is another run
+    assert main([*ARGS, *cache, "--target-error", str(E), "--out", str(out)]) == 0  # the same target resumes
+    assert main([*ARGS, *cache, "--target-error", "0.04", "--out", str(out)]) == 2  # another is another run
     assert "target_error" in capsys.readouterr().err
-    assert main([*ARGS, "-n", "12", "--out", str(out)]) == 2
+    assert main([*ARGS, *cache, "-n", "12", "--out", str(out)]) == 2
 
 
 @pytest.mark.parametrize(
