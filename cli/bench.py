@@ -21,7 +21,7 @@ import torch
 
 from pipeline.core import data
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments import gt_adequacy
+from pipeline.experiments import gt_adequacy, metric_table
 from pipeline.experiments.bench import bench_frames, timed_sampler_params, warm_up
 from pipeline.experiments.report import write_report
 from pipeline.experiments.result_folder import ResultFolder
@@ -59,28 +59,28 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+#: The summary's metrics (of the metric table) and the width of each one's column.
+SUMMARY_COLUMNS = (("sample_s", 11), ("rel_rmse", 11), ("ssim", 9), ("lighting_diffuse", 12), ("lighting_cos20", 12))
+
+
 def summary(folder: ResultFolder) -> str:
     """Mean sampling time, relative RMSE, SSIM and the exact lighting errors per (method, N), as a table."""
     rows = folder.read_metrics()
-    columns = ("sample_s", "rel_rmse", "ssim", "lighting_diffuse", "lighting_cos20")
-    cells = defaultdict(lambda: {key: [] for key in columns})
+    shown = [(metric_table.get(key), width) for key, width in SUMMARY_COLUMNS]
+    cells = defaultdict(lambda: {m.name: [] for m, _ in shown})
     for r in rows:
         bucket = cells[r["method"], int(r["n"])]
-        for key in columns:
-            if r.get(key):
-                bucket[key].append(float(r[key]))
+        for m, _ in shown:
+            if r.get(m.name):
+                bucket[m.name].append(float(r[m.name]))
     lines = [
         f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, "
         f"torch {torch.__version__}, {'CUDA ' + torch.cuda.get_device_name() if torch.cuda.is_available() else 'CPU'}",
-        f"{'method':<13}{'N':>5}{'sample s':>11}{'rel RMSE':>11}{'SSIM':>9}{'light diff':>12}{'light cos20':>12}",
+        f"{'method':<13}{'N':>5}" + "".join(f"{m.short:>{width}}" for m, width in shown),
     ]
     for (method, n), c in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1])):
-        digits = {"sample_s": 4, "rel_rmse": 4, "ssim": 5, "lighting_diffuse": 5, "lighting_cos20": 5}
-        mean = {key: f"{np.mean(c[key]):.{digits[key]}f}" if c[key] else "-" for key in columns}
-        lines.append(
-            f"{method:<13}{n:>5}{mean['sample_s']:>11}{mean['rel_rmse']:>11}{mean['ssim']:>9}"
-            f"{mean['lighting_diffuse']:>12}{mean['lighting_cos20']:>12}"
-        )
+        mean = [f"{np.mean(c[m.name]):.{m.decimals}f}" if c[m.name] else "-" for m, _ in shown]
+        lines.append(f"{method:<13}{n:>5}" + "".join(f"{text:>{width}}" for text, (_, width) in zip(mean, shown)))
     return "\n".join(lines)
 
 

@@ -25,7 +25,7 @@ from pipeline.metrics import lighting_error, lighting_reference
 from pipeline.samplers import sample
 
 from .bench import warm_up
-from .units import LIGHTING_COLUMNS, LIGHTING_LOBES
+from .metric_table import LIGHTING_COLUMNS, LIGHTING_LOBES
 
 #: Timed samplings per (method, map) after the untimed warm-up; the median is kept.
 TIMING_REPEATS = 3

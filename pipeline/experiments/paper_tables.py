@@ -13,28 +13,26 @@ from collections import defaultdict
 
 import numpy as np
 
+from . import metric_table
+from .metric_table import value as _value
 from .paper import PAPER_METHODS, PAPER_TABLE3, PAPER_TABLE4_AVERAGE_RANK, PAPER_TABLE5_S
-from .report import METRICS
 
-LARGER_IS_BETTER = {key: larger for key, _, larger in METRICS}
-#: The metrics of the tables: the paper's three (JOD stands in for HDR-VDP2's MOS), the exact lighting error
-#: and, in a time sequence, the flicker.
-TABLE_METRICS = ("ssim", "ssim_paper", "rmse", "rel_rmse", "jod", "lighting_diffuse", "lighting_cos20", "flicker")
 #: The metrics a verdict is taken on: the paper's image metrics, then the renderer-free one.
-IMAGE_METRICS = ("ssim", "rmse", "jod")
-LIGHTING_METRICS = ("lighting_diffuse", "lighting_cos20")
+IMAGE_METRICS = metric_table.names(paper=True)
+LIGHTING_METRICS = metric_table.names("lighting")
 #: A method's average rank within this of the best one counts as comparable.
 COMPARABLE_RANKS = 0.5
 
 
-def _value(row: dict, key: str) -> float | None:
-    text = row.get(key, "")
-    return float(text) if text not in ("", None) else None
+def table_metrics() -> tuple[str, ...]:
+    """The metrics of the tables: every entry of the metric table but the times (the paper's three,
+    with JOD standing in for HDR-VDP2's MOS, the exact lighting error and, in a time sequence, the flicker)."""
+    return tuple(m.name for m in metric_table.table() if m.kind != "time")
 
 
-def present(rows: list[dict], keys=TABLE_METRICS) -> list[str]:
-    """The metrics of ``keys`` that some row has."""
-    return [k for k in keys if any(_value(r, k) is not None for r in rows)]
+def present(rows: list[dict], keys=None) -> list[str]:
+    """The metrics of ``keys`` (default: :func:`table_metrics`) that some row has."""
+    return [k for k in (table_metrics() if keys is None else keys) if any(_value(r, k) is not None for r in rows)]
 
 
 def methods_of(rows: list[dict]) -> list[str]:
@@ -63,7 +61,7 @@ def aggregate(rows: list[dict], group: str, spread: bool = True) -> list[dict]:
     out = []
     for g in dict.fromkeys(r.get(group, "") for r in rows):
         means = {key: {m: float(np.mean(cells[g, m][key])) for m in methods if cells[g, m][key]} for key in keys}
-        order = {key: ranks(means[key], LARGER_IS_BETTER[key]) for key in keys}
+        order = {key: ranks(means[key], metric_table.get(key).larger_is_better) for key in keys}
         for m in methods:
             row = {group: g, "method": m, "in_paper": "yes" if m in PAPER_METHODS else "no"}
             for key in keys:
@@ -212,7 +210,7 @@ def noise(rows: list[dict], cell_keys: tuple[str, ...], source: str) -> list[dic
         if len(per) < 2:
             continue
         means = {m: float(np.mean(list(c.values()))) for m, c in per.items()}
-        larger = LARGER_IS_BETTER[key]
+        larger = metric_table.get(key).larger_is_better
         best, worst = (max if larger else min)(means, key=means.get), (min if larger else max)(means, key=means.get)
         spread = abs(means[best] - means[worst])
         sd = float(np.median([np.std(list(c.values()), ddof=1) for c in per.values() if len(c) > 1] or [0.0]))

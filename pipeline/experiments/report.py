@@ -22,29 +22,19 @@ import torch
 from pipeline import metrics
 from pipeline.core.atomic import write_text_atomic
 
-from . import gt_adequacy
+from . import gt_adequacy, metric_table
+from .metric_table import value as _value
 from .result_folder import ResultFolder
 
-#: Metric columns, their labels, and whether larger is better.
-METRICS = (
-    ("ssim", "SSIM", True),
-    ("ssim_paper", "SSIM (Wang 2004 on the 8-bit frame)", True),
-    ("rmse", "RMSE", False),
-    ("rel_rmse", "relative RMSE", False),
-    ("jod", "JOD (ColorVideoVDP)", True),
-    ("flicker", "flicker (relative)", False),
-    ("lighting_diffuse", "lighting error, diffuse (exact)", False),
-    ("lighting_cos20", "lighting error, cos^20 (exact)", False),
-    ("sample_s", "sampling time (s)", False),
-)
+#: The summary's order of the metric kinds: the renders' scores, the flicker, the renderer-free
+#: lighting error, then the time.
+SUMMARY_KINDS = ("image", "temporal", "lighting", "time")
 
 
-def _value(row: dict, key: str) -> float | None:
-    text = row.get(key, "")
-    try:
-        return float(text) if text not in ("", None) else None
-    except ValueError:
-        return None
+def summary_metrics() -> list[metric_table.Metric]:
+    """The metric table's entries of the summary, in its order."""
+    shown = [m for m in metric_table.table() if m.summary]
+    return sorted(shown, key=lambda m: SUMMARY_KINDS.index(m.kind))
 
 
 def _png(fig) -> str:
@@ -63,18 +53,16 @@ def _img(data: str, alt: str) -> str:
 def summary_table(rows: list[dict], methods: list[str]) -> str:
     """Mean ± sample standard deviation of each metric per method; best in bold, second best in italics.
     Metrics no row has (e.g. the lighting error outside ``bench``) get no column."""
-    shown = [
-        m for m in METRICS if m[0] in ("ssim", "rmse", "rel_rmse") or any(_value(r, m[0]) is not None for r in rows)
-    ]
-    head = "".join(f"<th>{label}</th>" for key, label, _ in shown)
+    shown = [m for m in summary_metrics() if m.always or any(_value(r, m.name) is not None for r in rows)]
+    head = "".join(f"<th>{m.label}</th>" for m in shown)
     stats = {}
-    for key, _, _ in shown:
+    for key in (m.name for m in shown):
         for method in methods:
             values = [v for r in rows if r["method"] == method and (v := _value(r, key)) is not None]
             spread = float(np.std(values, ddof=1)) if len(values) > 1 else None
             stats[key, method] = (float(np.mean(values)), spread) if values else None
     ranks = {}
-    for key, _, larger in shown:
+    for key, larger in ((m.name, m.larger_is_better) for m in shown):
         present = [m for m in methods if stats[key, m] is not None]
         ordered = sorted(present, key=lambda m: stats[key, m][0], reverse=larger)
         for place, method in enumerate(ordered[:2]):
@@ -82,7 +70,7 @@ def summary_table(rows: list[dict], methods: list[str]) -> str:
     body = []
     for method in methods:
         cells = []
-        for key, _, _ in shown:
+        for key in (m.name for m in shown):
             stat = stats[key, method]
             if stat is None:
                 cells.append("<td>–</td>")
@@ -119,7 +107,7 @@ def metric_plots(rows: list[dict], methods: list[str], frames: list[str], x_colu
 
     xs_all, labels = _x_values(rows, x_column, frames)
     figures = []
-    for key, label, _ in METRICS[:5]:
+    for key, label in ((m.name, m.label) for m in metric_table.table() if m.kind == "image"):
         fig, ax = plt.subplots(figsize=(6.4, 3.2))
         drawn = False
         for method in methods:
@@ -155,7 +143,7 @@ def metric_plots(rows: list[dict], methods: list[str], frames: list[str], x_colu
 def rankings_table(rows: list[dict], methods: list[str]) -> str:
     """Per map (Table 3/4 style): the rank of each method on mean SSIM / RMSE / JOD, 1 = best."""
     maps = list(dict.fromkeys(r.get("map") or "all" for r in rows))
-    keys = [(k, larger) for k, _, larger in METRICS if k in ("ssim", "rmse", "jod")]
+    keys = [(m.name, m.larger_is_better) for m in metric_table.table() if m.paper]
     head = "".join(f"<th>{html.escape(m)}</th>" for m in methods)
     body = []
     for map_name in maps:
@@ -226,7 +214,7 @@ def pareto_plot(rows: list[dict], methods: list[str], error: str = "rel_rmse") -
         return None
     ax.set_xscale("log")
     ax.set_xlabel("sampling time per frame (s)")
-    ax.set_ylabel(dict((k, label) for k, label, _ in METRICS)[error])
+    ax.set_ylabel(metric_table.get(error).label)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, ncol=3)
     return _img(_png(fig), "error against sampling time")

@@ -35,8 +35,16 @@ from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.hdr_io import natural_key
 
-#: The standard columns of ``metrics.csv``, in order; sweep columns follow in first-seen order.
-COLUMNS = ("frame", "method", "n", "ssim", "ssim_paper", "rmse", "rel_rmse", "jod", "sample_s", "render_s")
+from . import metric_table
+
+
+def standard_columns() -> tuple[str, ...]:
+    """The fixed columns of ``metrics.csv``, in order: the frame, method and light count, then the
+    metric table's standard entries; other metrics and sweep columns follow in first-seen order."""
+    return ("frame", "method", "n", *metric_table.names(standard=True))
+
+
+COLUMNS = standard_columns()
 
 
 class ResultFolder:
@@ -223,9 +231,10 @@ def ensure_parent(path: Path) -> Path:
 
 
 def _fieldnames(rows: list[dict]) -> list[str]:
-    """The standard COLUMNS first, then any sweep columns in first-seen order."""
-    extra = [k for k in dict.fromkeys(k for row in rows for k in row) if k not in COLUMNS]
-    return [*COLUMNS, *extra]
+    """The standard columns first, then any other columns in first-seen order."""
+    columns = standard_columns()
+    extra = [k for k in dict.fromkeys(k for row in rows for k in row) if k not in columns]
+    return [*columns, *extra]
 
 
 def _csv_text(rows: list[dict], fieldnames: list[str]) -> str:

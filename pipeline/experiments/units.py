@@ -18,19 +18,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import torch
 
-from pipeline import metrics
 from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
 from pipeline.samplers import get as get_sampler
 from pipeline.samplers import sample
 
+from . import metric_table
 from .executor import prepare_worker
 from .spec import Frame, RunSettings, unit_label
-
-#: Lobes of the lighting-error columns (diffuse, a Phong-like cos^20) and their names.
-LIGHTING_LOBES = (1, 20)
-LIGHTING_COLUMNS = ("lighting_diffuse", "lighting_cos20")
 
 
 @dataclass(frozen=True)
@@ -232,42 +228,29 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         envmap=radiance,
     )
     render_s = (time.perf_counter() - start) / len(flat)
-    ours = images.permute(0, 3, 1, 2)  # (S, 3, H, W)
-    reference = gt.permute(2, 0, 1)
-    scores = {
-        "ssim": metrics.ssim(ours, reference, mask).score,
-        "rmse": metrics.rmse(ours, reference, mask),
-        "rel_rmse": metrics.relative_rmse(ours, reference, mask),
-    }
-    if min(s.width, s.height) >= metrics.SSIM_WINDOW:  # Wang's protocol has no value for smaller images
-        # SSIM as Wang et al.'s code applies it to saved 8-bit renderings, whole frame: the paper's protocol
-        scores["ssim_paper"] = metrics.ssim_paper(ours, reference).score
-    if s.jod:
-        scores["jod"] = metrics.jod(ours, reference, mask)
-    if s.lighting_error:  # the exact reference: every pixel of the frame at its full resolution
-        lighting = metrics.lighting_reference(radiance, lobes=LIGHTING_LOBES)
-        errors = [
-            metrics.lighting_error(lights[m][r], radiance, lobes=LIGHTING_LOBES, reference=lighting) for m, r in flat
-        ]
-        scores.update(
-            {key: torch.tensor([e[lobe] for e in errors]) for key, lobe in zip(LIGHTING_COLUMNS, LIGHTING_LOBES)}
-        )
+    scoring = metric_table.Scoring(
+        ours=images.permute(0, 3, 1, 2),  # (S, 3, H, W)
+        reference=gt.permute(2, 0, 1),
+        mask=mask,
+        radiance=radiance,
+        lights=[lights[m][r] for m, r in flat],
+        settings=s,
+    )
+    table = metric_table.table()
+    scores = {m.name: v for m in table if m.compute is not None and (v := m.compute(scoring)) is not None}
     rows = []
     firsts = [flat.index((m, 0)) for m in s.methods]  # the seed-`seed` run of each method
     for method in s.methods:
         picks = [k for k, (m, _) in enumerate(flat) if m == method]
         row = {"frame": frame.name, "method": method, "n": len(lights[method][0])}
-        for key, fmt in (
-            ("ssim", ".6f"),
-            ("ssim_paper", ".6f"),
-            ("rmse", ".6g"),
-            ("rel_rmse", ".6g"),
-            ("jod", ".4f"),
-            *((key, ".6g") for key in LIGHTING_COLUMNS if key in scores),
-        ):
-            row[key] = format(float(scores[key][picks].mean()), fmt) if key in scores else ""
-        row["sample_s"] = f"{sum(ls.timing_s.get('total', 0.0) for ls in lights[method]) / len(picks):.4f}"
-        row["render_s"] = f"{render_s:.4f}"
+        for metric in table:
+            if metric.name in scores:
+                row[metric.name] = format(float(scores[metric.name][picks].mean()), metric.fmt)
+            elif metric.standard:
+                row[metric.name] = ""  # filled in below (times) or none for this run
+        sample_s = sum(ls.timing_s.get("total", 0.0) for ls in lights[method]) / len(picks)
+        row["sample_s"] = format(sample_s, metric_table.get("sample_s").fmt)
+        row["render_s"] = format(render_s, metric_table.get("render_s").fmt)
         if s.temporal:
             row["flicker"] = ""  # the runner fills it in: it needs the previous frame's renders
         row.update({key: str(value) for key, value in frame.columns.items()})
