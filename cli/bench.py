@@ -41,7 +41,7 @@ from .common import (
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("bench", help="sampling time against rendering error for every method and N")
+    p = subparsers.add_parser("bench")
     p.add_argument("maps", metavar="MAP", nargs="*", help="maps (default: the 1024x512 maps of data_manifest.yaml)")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
     p.add_argument(

@@ -12,9 +12,7 @@ from .common import add_input_arguments, load_input
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser(
-        "info", help="print size, dynamic range, power, peak direction and tone-mapping parameters"
-    )
+    p = subparsers.add_parser("info")
     add_input_arguments(p, many=True)
     p.add_argument("--preview", metavar="PNG", help="write the tone-mapped map (Eq. 4) as an image")
     p.add_argument("--rho", type=float, default=-2.0, help="tone-mapping rho (default -2)")

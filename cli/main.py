@@ -1,6 +1,8 @@
 """``envstrata``: one entry point, one subcommand module each.
 
-Each subcommand module exposes ``add_parser(subparsers)`` and ``run(args) -> int``.
+Each subcommand module exposes ``add_parser(subparsers)`` and ``run(args) -> int``; it is
+imported only when its subcommand runs (or its help is asked for), so ``--version`` and ``--help``
+load no torch or warp. Its one-line help and its example are here, in :data:`SUBCOMMANDS`.
 Problems with the user's input surface as :class:`pipeline.core.errors.EnvstrataError`:
 printed as one line ``envstrata: error: ...`` with exit code 2.
 """
@@ -12,10 +14,18 @@ import importlib
 import logging
 import sys
 
-from pipeline.core.errors import EnvstrataError
-
-#: Subcommand modules under ``cli/``, in the order ``--help`` lists them.
-SUBCOMMANDS = ("info", "methods", "sample", "render", "sequence", "sweep", "bench", "paper", "report")
+#: Subcommand modules under ``cli/`` and their one-line help, in the order ``--help`` lists them.
+SUBCOMMANDS = {
+    "info": "print size, dynamic range, power, peak direction and tone-mapping parameters",
+    "methods": "list the sampling methods with a description and their paper reference",
+    "sample": "turn an environment map into N directional lights",
+    "render": "ray-cast a scene lit by a lights file, or its ground truth",
+    "sequence": "sample, render and score every frame of a sequence with every method",
+    "sweep": "rotation, viewpoint, sample-count or material sweeps (paper Sec. 4)",
+    "bench": "sampling time against rendering error for every method and N",
+    "paper": "the paper's Section 4: every table and figure, and the claims' verdicts",
+    "report": "write DIR/report.html (plots, tables, renderings) from DIR/metrics.csv",
+}
 #: Subcommands that run warp kernels: warp is initialised quietly before they start.
 WARP_COMMANDS = ("sample", "render", "sequence", "sweep", "bench", "paper")
 
@@ -49,7 +59,20 @@ EXAMPLES = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+class _Listed:
+    """The subparsers action as a subcommand module sees it: each command gets its help from SUBCOMMANDS."""
+
+    def __init__(self, action):
+        self.action = action
+
+    def add_parser(self, name: str, **kwargs) -> argparse.ArgumentParser:
+        kwargs.setdefault("help", SUBCOMMANDS[name])
+        return self.action.add_parser(name, **kwargs)
+
+
+def build_parser(full=None) -> argparse.ArgumentParser:
+    """The parser; the subcommands in ``full`` (default: all) with their options, their modules
+    imported; the others listed by name and help only."""
     parser = argparse.ArgumentParser(
         prog="envstrata",
         description="Environment maps to directional lights (tone-mapped mean-shift sampling and its baselines).",
@@ -58,16 +81,27 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"envstrata {version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in SUBCOMMANDS:
-        importlib.import_module(f"cli.{name}").add_parser(subparsers)
+        if full is None or name in full:
+            importlib.import_module(f"cli.{name}").add_parser(_Listed(subparsers))
+        else:
+            subparsers.add_parser(name, help=SUBCOMMANDS[name])
         sub = subparsers.choices[name]
         sub.epilog = f"example:\n  {EXAMPLES[name]}"
         sub.formatter_class = argparse.RawDescriptionHelpFormatter  # keeps the example's line as it is
     return parser
 
 
+def _command(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv``: its first word that is not an option (the top-level
+    options take no value)."""
+    return next((word for word in argv if not word.startswith("-")), None)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(full=[_command(argv)]).parse_args(argv)
+    from pipeline.core.errors import EnvstrataError  # after parsing: --version and --help load no torch
+
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="envstrata: %(message)s", stream=sys.stderr
     )

@@ -21,7 +21,7 @@ def describe_methods() -> str:
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("methods", help="list the sampling methods with a description and their paper reference")
+    p = subparsers.add_parser("methods")
     p.set_defaults(func=run)
 
 

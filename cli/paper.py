@@ -48,7 +48,7 @@ QUICK_MAPS = ["synthetic:sky:32", "synthetic:studio:32"]
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("paper", help="the paper's Section 4: every table and figure, and the claims' verdicts")
+    p = subparsers.add_parser("paper")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
     p.add_argument(
         "--quick",

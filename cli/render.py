@@ -34,7 +34,7 @@ log = logging.getLogger("envstrata")
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("render", help="ray-cast a scene lit by a lights file, or its ground truth")
+    p = subparsers.add_parser("render")
     p.add_argument("--scene", required=True, help="ball, girl, tableset, tree, or a mesh file (.obj, .ply)")
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--lights", metavar="FILE", help="a lights file written by `envstrata sample` (.json or .npz)")

@@ -6,7 +6,7 @@ from pipeline.experiments.report import write_report
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("report", help="write DIR/report.html (plots, tables, renderings) from DIR/metrics.csv")
+    p = subparsers.add_parser("report")
     p.add_argument("dir", metavar="DIR", help="a folder written by `envstrata sequence` or a sweep")
     p.set_defaults(func=run)
 

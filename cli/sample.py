@@ -17,7 +17,7 @@ from .common import add_input_arguments, input_sizes, load_input
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("sample", help="turn an environment map into N directional lights")
+    p = subparsers.add_parser("sample")
     add_input_arguments(p)
     p.add_argument("-n", type=int, required=True, help="lights per frame")
     p.add_argument(

@@ -31,7 +31,7 @@ DEFAULT_FRAMES = "synthetic:flame:32"
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("sequence", help="sample, render and score every frame of a sequence with every method")
+    p = subparsers.add_parser("sequence")
     p.add_argument(
         "frames",
         metavar="FRAMES",

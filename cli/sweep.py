@@ -44,7 +44,7 @@ from .common import (
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("sweep", help="rotation, viewpoint, sample-count or material sweeps (paper Sec. 4)")
+    p = subparsers.add_parser("sweep")
     p.add_argument("kind", choices=SWEEPS, help="what to sweep")
     p.add_argument("maps", metavar="MAP", nargs="+", help=INPUT_HELP + " (the first frame of each is used)")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
