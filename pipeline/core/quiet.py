@@ -2,9 +2,11 @@
 
 On a machine without a GPU, warp's native code prints "Warp CUDA warning: Could not find or
 load the NVIDIA CUDA driver" when it initialises, and torch's C++-extension helper logs "No
-CUDA runtime is found": neither says anything a CPU-only user can act on. :func:`quiet_libraries`
-initialises warp with that one native line filtered out (anything else it prints still
-reaches stderr) and raises the torch helper's log level. A machine with CUDA prints neither.
+CUDA runtime is found": neither says anything a CPU-only user can act on. Warp is started with
+that one native line filtered out (anything else it prints still reaches stderr) when
+:mod:`pipeline.core.warp_runtime` is imported, which every module of the project that calls warp
+does; :func:`quiet_libraries` (the CLI, Dask workers) also raises the torch helper's log level.
+A machine with CUDA prints neither.
 """
 
 from __future__ import annotations
@@ -26,12 +28,10 @@ def quiet_libraries() -> None:
 
 
 def init_warp() -> None:
-    """Warp's one set-up (:mod:`pipeline.core.warp_runtime`: no banner) and its start,
-    without the known CUDA-driver line on stderr."""
+    """Warp's one set-up and its start (:mod:`pipeline.core.warp_runtime`: no banner, no CUDA-driver line)."""
     from . import warp_runtime
 
-    with filtered_native_stderr(KNOWN_NOISE):
-        warp_runtime.init()
+    warp_runtime.init()
 
 
 @contextlib.contextmanager

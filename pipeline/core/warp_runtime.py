@@ -2,7 +2,9 @@
 
 Every module that defines or launches warp kernels imports this one, so warp's global
 settings are made in one place (no start-up banner, warnings only); :func:`init` starts
-warp; :func:`cpu_workers` is the one rule for how many threads a CPU launch may use; and
+warp, once, when this module is imported: before any warp call of the project, so that warp's
+native "could not load the CUDA driver" line of a CPU machine is filtered out of stderr
+(:mod:`pipeline.core.quiet`) for library users as for the CLI; :func:`cpu_workers` is the one rule for how many threads a CPU launch may use; and
 :func:`launch_parts` runs a kernel's launches: warp runs a CPU launch on one thread, so on
 the CPU the parts run concurrently from one thread pool (warp's CPU call releases the GIL),
 and on a GPU one after another on the device's stream. :func:`launch_tiled` cuts one index
@@ -23,6 +25,8 @@ from concurrent.futures import ThreadPoolExecutor
 import torch
 import warp as wp
 
+from .quiet import KNOWN_NOISE, filtered_native_stderr
+
 # Keep warp's start-up banner and per-module load lines off the CLI's stdout.
 wp.config.quiet = True
 if hasattr(wp, "LOG_WARNING"):  # warp >= 1.19 prints a start-up banner otherwise
@@ -34,11 +38,16 @@ TILES_PER_CORE = 16
 MIN_TILE = 64
 
 _POOL: ThreadPoolExecutor | None = None
+_STARTED = False
 
 
 def init() -> None:
-    """Start warp (once; later calls return at once)."""
-    wp.init()
+    """Start warp without its known CUDA-driver line on stderr (once; later calls return at once)."""
+    global _STARTED
+    if not _STARTED:
+        with filtered_native_stderr(KNOWN_NOISE):
+            wp.init()
+        _STARTED = True
 
 
 def cpu_workers(device=None) -> int:
@@ -133,3 +142,7 @@ def _pool() -> ThreadPoolExecutor:
     if pool is None or pool._max_workers != workers:  # an old pool's idle threads end with it
         pool = _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="envstrata-warp")
     return pool
+
+
+# At import, before any module of the project calls warp: its first call would start warp unfiltered.
+init()
