@@ -37,9 +37,8 @@ def version() -> str:
     try:
         return metadata.version("envstrata")
     except metadata.PackageNotFoundError:
-        from pathlib import Path
-
         import tomllib
+        from pathlib import Path
 
         with open(Path(__file__).resolve().parent.parent / "pyproject.toml", "rb") as fh:
             return tomllib.load(fh)["project"]["version"]
