@@ -103,9 +103,6 @@ def visibility_key(
     }
 
 
-#: Views whose shadow rays were traced (tests check that kept visibility traces none).
-TRACES = 0
-
 #: Largest whole Phong shininess whose lobe open blocks sum as a polynomial (moments of
 #: degree ns + 1: (ns + 2)(ns + 3)/2 of them per block, and as many coefficients per point).
 MOMENT_SHININESS = 20
@@ -162,7 +159,6 @@ def exact_render(
 
 def _shade(scene, light_map, material, device, wdev, key, folder, block, group, lit, pos, ns, ng, own, view):
     """(P, 3) float64 radiance of the shaded points without the ambient term, and the stats."""
-    global TRACES
     n_pix = pos.shape[0]
     _, map_h, map_w = light_map.shape
     blocks = map_blocks(map_h, map_w, device, block, group)
@@ -236,7 +232,6 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
     vis, source = visibility_store.recall(key, folder, device, wdev)
     stats = ExactStats(0, 0, source)
     if vis is None:
-        TRACES += 1
         no_rows = torch.zeros(n_pix, dtype=torch.int64, device=device)
         launch(ek.COUNT, no_rows, wp.zeros(2, dtype=wp.uint32, device=wdev))
         rows = counts[0].clone()

@@ -34,7 +34,7 @@ from pipeline.core.lights import LightSet, pixel_lights
 
 from .api import render
 from .camera import Camera, view_camera
-from .exact import exact_render
+from .exact import ExactStats, exact_render
 from .materials import ambient_of_map
 from .materials import material as make_material
 from .scenes import Scene, get_scene
@@ -45,6 +45,15 @@ RENDERER_VERSION = 1
 EXACT_VERSION = 2  # 2: the Phong lobe of open blocks summed as a polynomial
 #: The GT resolutions of the convergence report, (width, height).
 CONVERGENCE_LEVELS = ((64, 32), (128, 64), (256, 128), (512, 256))
+
+
+@dataclass(frozen=True)
+class GroundTruthStats:
+    """How one ground truth was made: read from the disk cache (``cached``) or computed, and for
+    a full one computed, what the exact renderer did (rays cast, where its visibility came from)."""
+
+    cached: bool
+    exact: ExactStats | None = None
 
 
 def default_cache_dir() -> Path:
@@ -99,8 +108,8 @@ def ground_truth_entry(
     device=None,
     cache: bool = True,
     cache_dir: str | os.PathLike | None = None,
-) -> tuple[torch.Tensor, torch.Tensor, bool]:
-    """:func:`ground_truth` plus whether the result came from the disk cache."""
+) -> tuple[torch.Tensor, torch.Tensor, GroundTruthStats]:
+    """:func:`ground_truth` plus how it was made (:class:`GroundTruthStats`)."""
     if not isinstance(envmap, torch.Tensor) or envmap.dim() != 3:
         raise EnvstrataError("ground truth needs one (3, H, W) environment map tensor")
     check_map_shape(envmap.shape, "environment map")
@@ -128,12 +137,13 @@ def ground_truth_entry(
         path = folder / f"{scene.name}-{digest}.npz"
         hit = _read_cache(path, key)
         if hit is not None:
-            return hit[0].to(device), hit[1].to(device), True
+            return hit[0].to(device), hit[1].to(device), GroundTruthStats(cached=True)
     radiance = envmap.to(device)
     if rotation:
         radiance = rotate(radiance, float(rotation))
+    exact = None
     if full:  # shadow rays kept in memory and, with the cache, on disk
-        image, mask, _ = exact_render(
+        image, mask, exact = exact_render(
             scene,
             radiance,
             camera,
@@ -168,7 +178,7 @@ def ground_truth_entry(
             buffer, image=image.cpu().numpy(), mask=mask.cpu().numpy(), key=json.dumps(key, sort_keys=True)
         )
         write_bytes_atomic(path, buffer.getvalue())
-    return image, mask, False
+    return image, mask, GroundTruthStats(cached=False, exact=exact)
 
 
 def is_full(resolution) -> bool:
@@ -227,7 +237,7 @@ def convergence_report(
     report, previous = [], None
     for level in usable:
         t0 = time.perf_counter()
-        image, mask, cached = ground_truth_entry(scene, envmap, resolution=level, **kwargs)
+        image, mask, made = ground_truth_entry(scene, envmap, resolution=level, **kwargs)
         seconds = time.perf_counter() - t0
         rmse = rel = None
         if previous is not None and mask.any():
@@ -235,7 +245,7 @@ def convergence_report(
             rmse = float(diff.double().pow(2).mean().sqrt())
             rms = float(image[mask].double().pow(2).mean().sqrt())
             rel = rmse / rms if rms > 0 else math.inf
-        report.append(ConvergenceLevel(level if level == "full" else tuple(level), seconds, cached, rmse, rel))
+        report.append(ConvergenceLevel(level if level == "full" else tuple(level), seconds, made.cached, rmse, rel))
         previous = image
     return report
 

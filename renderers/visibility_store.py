@@ -46,8 +46,6 @@ class Visibility:
 
 _KEPT: "OrderedDict[str, Visibility]" = OrderedDict()
 _LOCK = threading.Lock()
-#: Visibility entries read from disk (tests check that a fresh process reuses them).
-DISK_READS = 0
 
 
 def digest(key: dict) -> str:
@@ -63,7 +61,6 @@ def forget() -> None:
 def recall(key: dict, folder: Path | None, device: torch.device, warp_device: str) -> tuple[Visibility | None, str]:
     """The kept visibility of ``key`` and where it came from (``"memory"``, ``"disk"``);
     (None, "") when there is none. One read from ``folder`` is kept in memory too."""
-    global DISK_READS
     name = digest(key)
     with _LOCK:
         if name in _KEPT:
@@ -84,7 +81,6 @@ def recall(key: dict, folder: Path | None, device: torch.device, warp_device: st
     if bits.shape[0] != max(2, 2 * int(rows.astype(np.int64).sum())):
         return None, ""
     vis = Visibility(torch.from_numpy(rows).to(device), wp.array(bits, dtype=wp.uint32, device=warp_device))
-    DISK_READS += 1
     _remember(name, vis)
     return vis, "disk"
 

@@ -32,23 +32,23 @@ def test_ground_truth_lights_conserve_power_at_every_resolution(sky):
 
 def test_cache_hit_is_identical_and_keys_separate_settings(sky, tmp_path):
     kw = dict(resolution=(32, 16), width=24, height=24, cache_dir=tmp_path)
-    a, ma, cached = ground_truth_entry("ball", sky, **kw)
-    assert not cached and len(list(tmp_path.glob("ball-*.npz"))) == 1
-    b, mb, cached = ground_truth_entry("ball", sky, **kw)
-    assert cached and torch.equal(a, b) and torch.equal(ma, mb)
+    a, ma, made = ground_truth_entry("ball", sky, **kw)
+    assert not made.cached and made.exact is None and len(list(tmp_path.glob("ball-*.npz"))) == 1
+    b, mb, made = ground_truth_entry("ball", sky, **kw)
+    assert made.cached and torch.equal(a, b) and torch.equal(ma, mb)
     for change in (dict(rotation=90.0), dict(material="phong"), dict(view=1), dict(resolution=(16, 8))):
-        c, _, cached = ground_truth_entry("ball", sky, **{**kw, **change})
-        assert not cached and not torch.equal(a, c), change
-    _, _, cached = ground_truth_entry("ball", sky * 2, **kw)
-    assert not cached
+        c, _, made = ground_truth_entry("ball", sky, **{**kw, **change})
+        assert not made.cached and not torch.equal(a, c), change
+    _, _, made = ground_truth_entry("ball", sky * 2, **kw)
+    assert not made.cached
     # A damaged entry is recomputed, not trusted.
     entry = sorted(tmp_path.glob("ball-*.npz"))[0]
     entry.write_bytes(b"garbage")
     for path in tmp_path.glob("ball-*.npz"):
         if path != entry:
             path.unlink()
-    d, _, cached = ground_truth_entry("ball", sky, **kw)
-    assert not cached and torch.equal(a, d)
+    d, _, made = ground_truth_entry("ball", sky, **kw)
+    assert not made.cached and torch.equal(a, d)
 
 
 def test_rotating_map_and_camera_together_leaves_the_ball_unchanged(sky):

@@ -148,15 +148,13 @@ def test_full_ground_truth_rotation_and_disk_visibility(tmp_path):
     env = sky_with_sun(32, sun_elevation=40.0)
     kw = dict(resolution="full", width=20, height=20, cache_dir=tmp_path)
     visibility_store.forget()
-    traces = exact.TRACES
-    first, mask, cached = ground_truth_entry("girl", env, **kw)
-    assert not cached and exact.TRACES == traces + 1
+    first, mask, made = ground_truth_entry("girl", env, **kw)
+    assert not made.cached and made.exact.visibility == "traced" and made.exact.rays > 0
     assert len(list((tmp_path / "visibility").glob("*.npz"))) == 1
     visibility_store.forget()  # as a new process would start
-    reads = visibility_store.DISK_READS
-    turned, _, cached = ground_truth_entry("girl", env, rotation=90.0, material="phong", **kw)
-    assert not cached and exact.TRACES == traces + 1 and visibility_store.DISK_READS == reads + 1
-    scratch, _, _ = ground_truth_entry(
+    turned, _, made = ground_truth_entry("girl", env, rotation=90.0, material="phong", **kw)
+    assert not made.cached and made.exact.visibility == "disk" and made.exact.rays == 0
+    scratch, _, made = ground_truth_entry(
         "girl",
         env,
         rotation=90.0,
@@ -167,10 +165,12 @@ def test_full_ground_truth_rotation_and_disk_visibility(tmp_path):
         cache=False,
         cache_dir=tmp_path / "other",
     )
+    assert made.exact.visibility == "memory"
     visibility_store.forget()
-    scratch2, _, _ = ground_truth_entry(
+    scratch2, _, made = ground_truth_entry(
         "girl", env, rotation=90.0, material="phong", resolution="full", width=20, height=20, cache=False
     )
+    assert made.exact.visibility == "traced"
     assert torch.equal(turned, scratch) and torch.equal(turned, scratch2)
     ref, _, _ = brute_force(get_scene("girl"), rotate(env, 90.0), get_scene("girl").camera, 20, 20, material("phong"))
     assert ((turned.double() - ref).abs() <= 1e-6 * ref.abs() + 1e-12).all()
@@ -178,6 +178,6 @@ def test_full_ground_truth_rotation_and_disk_visibility(tmp_path):
     entry = next((tmp_path / "visibility").glob("*.npz"))
     entry.write_bytes(b"garbage")
     visibility_store.forget()
-    again, _, _ = ground_truth_entry("girl", env * 2.0, **kw)
-    assert exact.TRACES == traces + 3
+    again, _, made = ground_truth_entry("girl", env * 2.0, **kw)
+    assert made.exact.visibility == "traced"
     assert torch.equal(mask, ground_truth_entry("girl", env, **kw)[1]) and not torch.equal(again, first)
