@@ -14,11 +14,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import torch
 
 from pipeline import metrics
+
+if TYPE_CHECKING:
+    from pipeline.core.lights import LightSet
+
+    from .spec import RunSettings
 
 #: Lobes of the lighting-error columns (diffuse, a Phong-like cos^20) and their names.
 LIGHTING_LOBES = (1, 20)
@@ -42,8 +47,8 @@ class Scoring:
     reference: torch.Tensor
     mask: torch.Tensor
     radiance: torch.Tensor
-    lights: list
-    settings: object
+    lights: list[LightSet]
+    settings: RunSettings
 
     @cached_property
     def lighting_errors(self) -> list[dict]:
