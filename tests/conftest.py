@@ -55,6 +55,14 @@ def run_cli(*args: str, cwd=None, env=None, timeout=600) -> subprocess.Completed
     )
 
 
+def run_python(code: str, *args: str, timeout=300) -> subprocess.CompletedProcess:
+    """Run ``python -c CODE ARGS`` in a fresh interpreter, this checkout first on the path."""
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run(
+        [sys.executable, "-c", code, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout
+    )
+
+
 def repeating_flame(folder: Path) -> Path:
     """Three 32×16 flame frames in ``folder`` (created), the second an exact repeat of the first."""
     from pipeline.core import hdr_io

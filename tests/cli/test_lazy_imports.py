@@ -1,12 +1,9 @@
 """``envstrata --version`` and ``--help`` load no torch or warp; a subcommand loads only its own module."""
 
 import json
-import os
-import subprocess
-import sys
 
 from cli.main import SUBCOMMANDS
-from tests.conftest import REPO, run_cli
+from tests.conftest import run_cli, run_python
 
 HEAVY = ("torch", "warp", "numpy", "pipeline", "renderers")
 
@@ -23,15 +20,7 @@ print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in {heavy} or 
 
 def loaded(*args: str) -> list[str]:
     """The heavy and cli modules a fresh interpreter holds after ``envstrata ARGS``."""
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.run(
-        [sys.executable, "-c", PROBE.format(heavy=set(HEAVY)), *args],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    proc = run_python(PROBE.format(heavy=set(HEAVY)), *args)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout.splitlines()[-1])
 

@@ -2,10 +2,8 @@
 is filtered for library users as for the CLI (pipeline.core.warp_runtime starts warp at import)."""
 
 import os
-import subprocess
-import sys
 
-from tests.conftest import REPO
+from tests.conftest import run_python
 
 SCRIPT = """
 import pipeline
@@ -20,10 +18,7 @@ print(tuple(image.shape), int(mask.sum()) > 0)
 
 
 def test_import_sample_and_render_print_nothing_on_stderr():
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT], cwd=REPO, env=env, capture_output=True, text=True, timeout=300
-    )
+    proc = run_python(SCRIPT)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "(1, 16, 16, 3) True"
     assert proc.stderr == ""
