@@ -79,11 +79,12 @@ def build_parser(full=None) -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="print debug messages")
     parser.add_argument("--version", action="version", version=f"envstrata {version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    listed = _Listed(subparsers)
     for name in SUBCOMMANDS:
         if full is None or name in full:
-            importlib.import_module(f"cli.{name}").add_parser(_Listed(subparsers))
+            importlib.import_module(f"cli.{name}").add_parser(listed)
         else:
-            subparsers.add_parser(name, help=SUBCOMMANDS[name])
+            listed.add_parser(name)
         sub = subparsers.choices[name]
         sub.epilog = f"example:\n  {EXAMPLES[name]}"
         sub.formatter_class = argparse.RawDescriptionHelpFormatter  # keeps the example's line as it is
