@@ -19,7 +19,7 @@ from .common import add_input_arguments, add_render_size_arguments, check_image_
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("sample", help="turn an environment map into N directional lights")
+    p = subparsers.add_parser("sample")
     add_input_arguments(p)
     p.add_argument("-n", type=int, help="lights per frame (or --target-error)")
     p.add_argument(
