@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from pipeline.core import data, hdr_io  # noqa: E402
 from pipeline.core.envmap import downsample  # noqa: E402
 from pipeline.core.tonemap import tone_map  # noqa: E402
-from pipeline.experiments.spec import ALL_METHODS  # noqa: E402
+from pipeline.experiments.spec import compared_methods  # noqa: E402
 from pipeline.metrics import lighting_error, lighting_reference  # noqa: E402
 from pipeline.numerics.meanshift import mean_shift_segments  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
@@ -158,7 +158,7 @@ def main() -> None:
     counts = [int(v) for v in args.n.split(",")]
     print(machine())
     maps = load_maps(args.downsample)
-    variants = {m: (m, {}) for m in ALL_METHODS}
+    variants = {m: (m, {}) for m in compared_methods()}
     if not args.no_ablations:
         variants.update({label: ("tmms", params) for label, params in ABLATIONS.items() if label != "tmms"})
     rows: dict = {}
@@ -166,7 +166,7 @@ def main() -> None:
     score(rows, maps, counts, variants)
     print(f"scored in {time.perf_counter() - start:.0f} s; {machine()}\n")
     for n in counts:
-        print("\n".join(table(rows, list(ALL_METHODS), n, "methods")) + "\n")
+        print("\n".join(table(rows, list(compared_methods()), n, "methods")) + "\n")
         if not args.no_ablations:
             print("\n".join(table(rows, ["tmms", *[k for k in ABLATIONS if k != "tmms"]], n, "tmms ablations")) + "\n")
     if len(counts) > 1:

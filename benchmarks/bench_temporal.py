@@ -36,7 +36,7 @@ from benchmarks.make_rotating_sequence import turning  # noqa: E402
 from cli.common import frame_sources  # noqa: E402
 from pipeline.core import hdr_io  # noqa: E402
 from pipeline.experiments.result_folder import ResultFolder  # noqa: E402
-from pipeline.experiments.spec import SEQUENCE_METHODS  # noqa: E402
+from pipeline.experiments.spec import compared_methods  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 
 
@@ -81,7 +81,7 @@ def quality(args) -> None:
         probe.mkdir()
         for k, frame in enumerate(turning(frame_sources(args.probe)[0].load(), args.frames, 0.5)):
             hdr_io.save(probe / f"frame_{k:04d}.exr", frame)
-    methods = ",".join(SEQUENCE_METHODS)
+    methods = ",".join(compared_methods(temporal=True))
     print(machine())
     for label, frames, gt in (
         ("flame (synthetic:flame:64)", "synthetic:flame:64", "128x64"),

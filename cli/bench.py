@@ -26,8 +26,7 @@ from pipeline.experiments.bench import bench_frames, timed_sampler_params, warm_
 from pipeline.experiments.report import write_report
 from pipeline.experiments.result_folder import ResultFolder
 from pipeline.experiments.runner import Runner
-from pipeline.experiments.spec import ALL_METHODS, RunSettings
-from pipeline.samplers import get as get_sampler
+from pipeline.experiments.spec import RunSettings, compared_methods
 
 from .common import (
     add_gt_resolution_argument,
@@ -36,6 +35,7 @@ from .common import (
     executor_from_args,
     load_maps,
     parse_gt_resolution,
+    parse_methods,
     resolve_device,
 )
 
@@ -49,8 +49,8 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument(
         "--methods",
-        default=",".join(ALL_METHODS),
-        help=f"comma-separated sampler names (default: all of {', '.join(ALL_METHODS)})",
+        help="comma-separated sampler names (default: every registered method but the ground truth and the "
+        "temporal ones; see `envstrata methods`)",
     )
     p.add_argument("--scene", default="girl", help="scene (default girl)")
     add_render_size_arguments(p)
@@ -91,9 +91,7 @@ def run(args) -> int:
         raise EnvstrataError(f"--n must be comma-separated integers, got {args.n!r}") from None
     if not counts or min(counts) < 1:
         raise EnvstrataError(f"--n needs positive light counts, got {args.n!r}")
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    for method in methods:
-        get_sampler(method)  # an unknown name fails before any map is loaded
+    methods = parse_methods(args.methods, compared_methods())  # an unknown name fails before any map is loaded
     executor = executor_from_args(args)
     specs = args.maps or data.names((1024, 512))
     maps = load_maps(specs, sanitize=False)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, Sequence
 
 import torch
 
@@ -188,10 +188,13 @@ def add_input_arguments(parser, many: bool = False) -> None:
     )
 
 
-def parse_methods(text: str) -> list[str]:
-    """``--methods a,b``: the sampler names, every one known (checked before any input is read)."""
+def parse_methods(text: str | None, default: Sequence[str]) -> list[str]:
+    """``--methods a,b``: the sampler names, every one known (checked before any input is read);
+    ``default`` when the option is not given."""
     from pipeline.samplers import get as get_sampler
 
+    if text is None:
+        return list(default)
     methods = [m.strip() for m in text.split(",") if m.strip()]
     if not methods:
         raise EnvstrataError("--methods names no method")

@@ -10,6 +10,12 @@ def describe_methods() -> str:
     lines = []
     for info in samplers.methods().values():
         flags = []
+        if info.in_paper:
+            flags.append("in the paper")
+        if info.is_reference:
+            flags.append("the reference, not compared")
+        if info.temporal:
+            flags.append("temporal: sequences only")
         if not info.conserves_power:
             flags.append("total power in expectation only")
         if info.randomised:

@@ -16,7 +16,7 @@ from pathlib import Path
 from pipeline.core import data
 from pipeline.core.errors import EnvstrataError
 from pipeline.experiments import gt_adequacy
-from pipeline.experiments.paper import ABLATIONS, SWEEP_METHODS, PaperConfig, default_maps, experiments
+from pipeline.experiments.paper import ABLATIONS, PaperConfig, default_maps, experiments, sweep_methods
 from pipeline.experiments.paper_direct import (
     ablation_settings,
     check,
@@ -135,7 +135,7 @@ def run(args) -> int:
         if e.name.split("_")[0] in only
     ]  # settings checked first
     if "timing" in only:
-        check(out / "timing", timing_settings(SWEEP_METHODS, config.n, device))
+        check(out / "timing", timing_settings(sweep_methods(), config.n, device))
     if "ablation" in only:
         check(out / "ablation", ablation_settings(ABLATIONS, config.n, config.seed, device))
     with executor:
@@ -155,7 +155,7 @@ def run(args) -> int:
                 )
     if "timing" in only:
         log.info("timing (Table 5): %d map(s)", len(maps["timing"]))
-        run_timing(out / "timing", maps["timing"], SWEEP_METHODS, config.n, device)
+        run_timing(out / "timing", maps["timing"], sweep_methods(), config.n, device)
     if "ablation" in only:
         log.info("ablation: %d tmms variant(s) x %d map(s)", len(ABLATIONS), len(maps["all"]))
         run_ablation(out / "ablation", maps["all"], ABLATIONS, config.n, config.seed, device)

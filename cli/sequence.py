@@ -8,7 +8,7 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.experiments import gt_adequacy
 from pipeline.experiments.report import write_report
 from pipeline.experiments.runner import Runner
-from pipeline.experiments.spec import SEQUENCE_METHODS, RunSettings
+from pipeline.experiments.spec import RunSettings, compared_methods
 
 from .common import (
     INPUT_HELP,
@@ -41,7 +41,11 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--scene", default="girl", help="ball, girl, tableset, tree or a mesh file (default girl)")
     p.add_argument("-n", type=int, default=300, help="lights per frame (default 300)")
-    p.add_argument("--methods", default=",".join(SEQUENCE_METHODS), help="comma-separated sampler names")
+    p.add_argument(
+        "--methods",
+        help="comma-separated sampler names (default: every registered method but the ground truth, "
+        "tmms_temporal included; see `envstrata methods`)",
+    )
     p.add_argument("--out", required=True, help="output folder (created; a rerun resumes it)")
     add_render_size_arguments(p)
     p.add_argument("--frames", dest="max_frames", type=int, metavar="K", help="only the first K frames")
@@ -72,7 +76,7 @@ def run(args) -> int:
     if args.n < 1:
         raise EnvstrataError(f"-n must be at least 1, got {args.n}")
     executor = executor_from_args(args)
-    methods = parse_methods(args.methods)
+    methods = parse_methods(args.methods, compared_methods(temporal=True))
     settings = RunSettings(
         scene=args.scene,
         n=args.n,

@@ -25,7 +25,7 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.experiments import gt_adequacy
 from pipeline.experiments.report import write_report
 from pipeline.experiments.runner import Runner
-from pipeline.experiments.spec import ALL_METHODS, RunSettings
+from pipeline.experiments.spec import RunSettings, compared_methods
 from pipeline.experiments.sweeps import SWEEPS, n_values, sweep_frames
 
 from .common import (
@@ -50,7 +50,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
     p.add_argument("--scene", help="scene (default: girl; ball for the materials sweep)")
     p.add_argument("-n", type=int, default=300, help="lights per map (default 300; the samples sweep varies it)")
-    p.add_argument("--methods", default=",".join(ALL_METHODS), help="comma-separated sampler names")
+    p.add_argument(
+        "--methods",
+        help="comma-separated sampler names (default: every registered method but the ground truth and the "
+        "temporal ones; see `envstrata methods`)",
+    )
     p.add_argument("--angles", type=int, default=36, help="rotation: angle count over [0, 360) (default 36)")
     p.add_argument("--views", type=int, default=20, help="viewpoint: number of random views (default 20)")
     p.add_argument("--n-range", default="80:400:20", help="samples: START:STOP:STEP, inclusive (default 80:400:20)")
@@ -67,7 +71,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    methods = parse_methods(args.methods)
+    methods = parse_methods(args.methods, compared_methods())
     if args.runs < 1:
         raise EnvstrataError("--runs must be at least 1")
     executor = executor_from_args(args)

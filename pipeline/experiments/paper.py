@@ -23,16 +23,26 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .spec import ALL_METHODS, SEQUENCE_METHODS, Frame, RunSettings
+from pipeline.samplers import methods as registered_methods
+
+from .spec import Frame, RunSettings, compared_methods
 from .sweeps import n_values, sweep_frames
 
-#: The paper's six methods, in its tables' column order, and the rows it does not have.
-PAPER_METHODS = ("structured", "hsw", "q2tree", "lightcuts", "fhis", "tmms")
-EXTRA_METHODS = ("median_cut", "mcis", "tmms_temporal")
-#: Every sweep's methods: the paper's, then median cut and MCIS (tmms_temporal runs in the sequence only:
-#: without a previous frame it is tmms).
-SWEEP_METHODS = (*PAPER_METHODS, "median_cut", "mcis")
-assert set(SWEEP_METHODS) == set(ALL_METHODS)
+
+def paper_methods() -> tuple[str, ...]:
+    """The paper's methods (``SamplerInfo.paper_column`` set), in its tables' column order."""
+    paper = [info for info in registered_methods().values() if info.in_paper]
+    return tuple(info.name for info in sorted(paper, key=lambda info: info.paper_column))
+
+
+def sweep_methods() -> tuple[str, ...]:
+    """Every sweep's methods: the paper's, then the other compared ones in listing order (median cut,
+    MCIS). Temporal methods (tmms_temporal) run in the sequence only: without a previous frame they
+    repeat their base method."""
+    paper = paper_methods()
+    return paper + tuple(m for m in compared_methods() if m not in paper)
+
+
 SCENES3 = ("girl", "tableset", "tree")
 
 #: Table 3: the paper's ranks (SSIM, RMSE, MOS) per map and method, 1 = best.
@@ -231,17 +241,17 @@ def experiments(
         if config.materials is None or f.columns["material"] in config.materials
     ]
     out = [
-        Experiment("materials", "Table 2, Fig. 6", _settings(config, "ball", SWEEP_METHODS, "material"), materials),
+        Experiment("materials", "Table 2, Fig. 6", _settings(config, "ball", sweep_methods(), "material"), materials),
         Experiment(
             "rotation",
             "Table 3, Fig. 7, Fig. 8",
-            _settings(config, "girl", SWEEP_METHODS, "angle"),
+            _settings(config, "girl", sweep_methods(), "angle"),
             sweep_frames("rotation", maps["seven"], angles=config.angles)[0],
         ),
         Experiment(
             "maps",
             "Table 4",
-            _settings(config, "tableset", SWEEP_METHODS, ""),
+            _settings(config, "tableset", sweep_methods(), ""),
             [Frame(name, lambda x=x: x, columns={"map": name}) for name, x in maps["all"]],
         ),
     ]
@@ -252,7 +262,7 @@ def experiments(
             Experiment(
                 f"viewpoint_{scene}",
                 "Fig. 10",
-                _settings(config, scene, SWEEP_METHODS, "view"),
+                _settings(config, scene, sweep_methods(), "view"),
                 sweep_frames("viewpoint", chosen, views=config.views)[0],
                 columns={"scene": scene},
             )
@@ -263,12 +273,12 @@ def experiments(
             Experiment(
                 f"samples_{scene}",
                 "Fig. 11",
-                _settings(config, scene, SWEEP_METHODS, "n", runs=config.runs),
+                _settings(config, scene, sweep_methods(), "n", runs=config.runs),
                 sweep_frames("samples", chosen, counts=n_values(config.n_range))[0],
                 columns={"scene": scene},
             )
         )
-    seq = _settings(config, "girl", SEQUENCE_METHODS, "")
+    seq = _settings(config, "girl", compared_methods(temporal=True), "")
     seq.temporal = True
     out.append(Experiment("sequence", "Fig. 12, Fig. 13", seq, sequence))
     return out

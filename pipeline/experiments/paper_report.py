@@ -18,10 +18,11 @@ from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
 
 from . import gt_adequacy
 from . import paper_tables as T
-from .paper import FIG6_MATERIAL, PAPER_MACHINE, SCENES3
+from .paper import FIG6_MATERIAL, PAPER_MACHINE, SCENES3, paper_methods
 from .paper_direct import gather
 from .report import image_grid, load_renders, metric_plots
 from .result_folder import ResultFolder
+from .spec import compared_methods
 
 #: Every table's CSV (under DIR/tables/) and what of the paper it is.
 TABLES = {
@@ -302,7 +303,8 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         + banner
         + f"<p>{html.escape(settings_note)}</p><p>Machine: {html.escape(machine)}.</p>"
         + '<p class="note">Ranks are among the paper\'s six methods (1 = best; bold: best, italics: second). '
-        "Median cut, MCIS and tmms_temporal are extra rows, not in the paper, unranked. JOD (ColorVideoVDP) "
+        + html.escape(", ".join(m for m in compared_methods(temporal=True) if m not in paper_methods()))
+        + " are extra rows, not in the paper, unranked. JOD (ColorVideoVDP) "
         "stands in for HDR-VDP2's MOS. lighting_diffuse / lighting_cos20: the exact, renderer-free lighting "
         "error (pipeline.metrics.lighting_error).</p>" + claims_html + "".join(sections) + "</body></html>"
     )

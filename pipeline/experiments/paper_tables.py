@@ -2,8 +2,8 @@
 
 Everything here is computed from the experiments' ``metrics.csv`` rows (and the rows of
 :mod:`pipeline.experiments.paper_direct`), so a table can be rebuilt from a result folder at any time.
-Ranks are among the paper's six methods (``PAPER_METHODS``), 1 = best, ties sharing the better
-rank; the extra rows (median cut, MCIS, tmms_temporal) carry their values, no rank.
+Ranks are among the paper's six methods (:func:`pipeline.experiments.paper.paper_methods`), 1 = best,
+ties sharing the better rank; the extra rows (median cut, MCIS, tmms_temporal) carry their values, no rank.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from .paper import PAPER_METHODS, PAPER_TABLE3, PAPER_TABLE4_AVERAGE_RANK, PAPER_TABLE5_S
+from .paper import PAPER_TABLE3, PAPER_TABLE4_AVERAGE_RANK, PAPER_TABLE5_S, paper_methods
 from .report import METRICS
 
 LARGER_IS_BETTER = {key: larger for key, _, larger in METRICS}
@@ -40,12 +40,12 @@ def present(rows: list[dict], keys=TABLE_METRICS) -> list[str]:
 def methods_of(rows: list[dict]) -> list[str]:
     """The methods of ``rows``: the paper's first, in its order, then the others."""
     seen = list(dict.fromkeys(r["method"] for r in rows))
-    return [m for m in PAPER_METHODS if m in seen] + [m for m in seen if m not in PAPER_METHODS]
+    return [m for m in paper_methods() if m in seen] + [m for m in seen if m not in paper_methods()]
 
 
 def ranks(means: dict[str, float], larger: bool) -> dict[str, int]:
     """1 + how many of the paper's methods are strictly better; only the paper's methods are ranked."""
-    ranked = {m: v for m, v in means.items() if m in PAPER_METHODS}
+    ranked = {m: v for m, v in means.items() if m in paper_methods()}
     sign = -1.0 if larger else 1.0
     return {m: 1 + sum(sign * w < sign * v for w in ranked.values()) for m, v in ranked.items()}
 
@@ -65,7 +65,7 @@ def aggregate(rows: list[dict], group: str, spread: bool = True) -> list[dict]:
         means = {key: {m: float(np.mean(cells[g, m][key])) for m in methods if cells[g, m][key]} for key in keys}
         order = {key: ranks(means[key], LARGER_IS_BETTER[key]) for key in keys}
         for m in methods:
-            row = {group: g, "method": m, "in_paper": "yes" if m in PAPER_METHODS else "no"}
+            row = {group: g, "method": m, "in_paper": "yes" if m in paper_methods() else "no"}
             for key in keys:
                 values = cells[g, m][key]
                 row[key] = f"{means[key][m]:.6g}" if values else ""
@@ -80,7 +80,7 @@ def average_rank_row(table: list[dict], group: str) -> list[dict]:
     """Table 4's last row: each paper method's rank averaged over the groups, per metric."""
     keys = [k[: -len("_rank")] for k in table[0] if k.endswith("_rank")] if table else []
     out = []
-    for m in PAPER_METHODS:
+    for m in paper_methods():
         mine = [r for r in table if r["method"] == m]
         if not mine:
             continue
@@ -98,7 +98,7 @@ def average_ranks(table: list[dict]) -> dict[str, dict[str, float]]:
     return {
         key: {
             m: float(np.mean(v))
-            for m in PAPER_METHODS
+            for m in paper_methods()
             if (v := [int(r[f"{key}_rank"]) for r in table if r["method"] == m and r.get(f"{key}_rank")])
         }
         for key in keys
@@ -117,13 +117,13 @@ def paper_average_ranks_table3() -> dict[str, dict[str, float]]:
     """Table 3's ranks averaged over its seven maps, per metric (MOS under ``jod``)."""
     out = {}
     for slot, key in enumerate(("ssim", "rmse", "jod")):
-        out[key] = {m: float(np.mean([PAPER_TABLE3[g][m][slot] for g in PAPER_TABLE3])) for m in PAPER_METHODS}
+        out[key] = {m: float(np.mean([PAPER_TABLE3[g][m][slot] for g in PAPER_TABLE3])) for m in paper_methods()}
     return out
 
 
 def paper_average_ranks_table4() -> dict[str, dict[str, float]]:
     return {
-        key: {m: PAPER_TABLE4_AVERAGE_RANK[m][slot] for m in PAPER_METHODS}
+        key: {m: PAPER_TABLE4_AVERAGE_RANK[m][slot] for m in paper_methods()}
         for slot, key in enumerate(("ssim", "rmse", "jod"))
     }
 
@@ -134,7 +134,7 @@ def side_by_side(ours: dict, paper: dict) -> list[dict]:
         k for k in LIGHTING_METRICS if k in ours
     ]
     out = []
-    for m in PAPER_METHODS:
+    for m in paper_methods():
         row = {"method": m}
         for key in keys:
             if key in ours:
@@ -153,7 +153,7 @@ def curves(rows: list[dict], columns: tuple[str, ...], extra: dict | None = None
             **(extra or {}),
             **{c: r.get(c, "") for c in columns},
             "method": r["method"],
-            "in_paper": "yes" if r["method"] in PAPER_METHODS else "no",
+            "in_paper": "yes" if r["method"] in paper_methods() else "no",
             **{k: r.get(k, "") for k in keys},
         }
         for r in rows
@@ -169,7 +169,7 @@ def timing_table(rows: list[dict], machine: str) -> list[dict]:
     return [
         {
             "method": m,
-            "in_paper": "yes" if m in PAPER_METHODS else "no",
+            "in_paper": "yes" if m in paper_methods() else "no",
             "maps": str(len(per[m])),
             "median_s": f"{statistics.median(per[m]):.4f}",
             "max_s": f"{max(per[m]):.4f}",
@@ -207,7 +207,7 @@ def noise(rows: list[dict], cell_keys: tuple[str, ...], source: str) -> list[dic
     for key in present(rows):
         per = defaultdict(dict)
         for r in rows:
-            if r["method"] in PAPER_METHODS and (v := _value(r, key)) is not None:
+            if r["method"] in paper_methods() and (v := _value(r, key)) is not None:
                 per[r["method"]]["|".join(r.get(k, "") for k in cell_keys)] = v
         if len(per) < 2:
             continue

@@ -14,25 +14,18 @@ import torch
 
 from pipeline.samplers import methods as registered_methods
 
-#: The reference, not a method of the comparison: every other registered sampler is compared.
-REFERENCE_METHOD = "ground_truth"
 
+def compared_methods(temporal: bool = False) -> tuple[str, ...]:
+    """The methods a run compares by default: the registry's samplers in its listing order (the row
+    order of ``metrics.csv``), the reference (``SamplerInfo.is_reference``, the ground truth) left out.
 
-def _compared_methods(temporal: bool) -> tuple[str, ...]:
-    """The registry's samplers in its listing order (the row order of ``metrics.csv``), the
-    reference left out; temporal samplers only with ``temporal``."""
+    Args:
+        temporal: also the temporally coherent variants (a time sequence's default; in a sweep or
+            bench the frames are no sequence, and tmms_temporal would only repeat tmms).
+    """
     return tuple(
-        name
-        for name, info in registered_methods().items()
-        if name != REFERENCE_METHOD and (temporal or not info.temporal)
+        name for name, info in registered_methods().items() if not info.is_reference and (temporal or not info.temporal)
     )
-
-
-#: Every method a sweep or bench compares.
-ALL_METHODS = _compared_methods(temporal=False)
-#: A time sequence's default: also the temporally coherent variants (in a sweep its frames are no
-#: sequence, and tmms_temporal would only repeat tmms).
-SEQUENCE_METHODS = _compared_methods(temporal=True)
 
 
 @dataclass
@@ -41,7 +34,7 @@ class RunSettings:
 
     scene: str = "girl"
     n: int = 300
-    methods: list[str] = field(default_factory=lambda: list(ALL_METHODS))
+    methods: list[str] = field(default_factory=lambda: list(compared_methods()))
     width: int = 128
     height: int = 128
     gt_resolution: "tuple[int, int] | str" = (128, 64)  # or "full": every pixel of the map a light

@@ -3,9 +3,17 @@
 A sampler turns a batch of environment maps into one :class:`LightSet` per frame
 (:class:`Sampler`, or :class:`TemporalSampler` for one that carries state from frame to
 frame). Its parameters are a frozen dataclass whose fields are documented as a table at
-the top of its module; one :func:`register` call at the end of the module adds it here.
-:func:`methods` imports every public module of this package (pkgutil), so a new sampler
-module needs no list to be added to; samplers are listed by their ``rank``.
+the top of its module; one :func:`register` call at the end of the module adds it here,
+with what the experiments' method lists are made of (``paper_column``, ``randomised``,
+``temporal``, ``is_reference``).
+
+Discovery: :func:`methods` imports every public module of this package (every folder of
+``pipeline.samplers.__path__``, pkgutil) and every module named by an ``envstrata.samplers``
+entry point of an installed distribution (``[project.entry-points."envstrata.samplers"]``
+``mine = "my_package.my_sampler"`` in its pyproject.toml). A new sampler module, in the
+package or in a plug-in, needs no list to be added to: ``envstrata methods``, the default
+``--methods`` of ``sequence``/``sweep``/``bench``, the paper's sweeps and the reports take it
+from here. Samplers are listed by ``rank``, then name.
 """
 
 from __future__ import annotations
@@ -13,8 +21,9 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import pkgutil
+import sys
 from dataclasses import dataclass
-from pathlib import Path
+from importlib.metadata import entry_points
 from typing import Any, Mapping, Protocol
 
 import torch
@@ -22,6 +31,11 @@ import torch
 from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
+
+#: The entry-point group of sampler plug-ins: each entry names a module that calls :func:`register`.
+ENTRY_POINT_GROUP = "envstrata.samplers"
+#: The rank of a sampler registered without one: after the built-in ones, by name.
+DEFAULT_RANK = 1000
 
 
 class Sampler(Protocol):
@@ -56,16 +70,19 @@ class NoParams:
 
 @dataclass(frozen=True)
 class SamplerInfo:
-    """A registered sampler: its function, parameter type and what ``envstrata methods`` says."""
+    """A registered sampler: its function, parameter type, what ``envstrata methods`` says, and the
+    flags the experiments' method lists are derived from."""
 
     name: str
     fn: Sampler | TemporalSampler
     #: A frozen dataclass: its fields are the method's parameters, with their defaults.
     params: type
     description: str
+    #: The citation (paper, book) the method follows.
     reference: str
-    #: Listing position (lowest first) of ``methods()`` and ``envstrata methods``.
-    rank: int
+    #: Listing position (lowest first) of ``methods()`` and ``envstrata methods``: the row order of
+    #: every ``metrics.csv``.
+    rank: int = DEFAULT_RANK
     #: True when the lights' powers sum to the map's power exactly (float64), False for
     #: unbiased estimators whose total is right only in expectation.
     conserves_power: bool = True
@@ -73,6 +90,17 @@ class SamplerInfo:
     randomised: bool = False
     #: True when the method carries state across the frames of a sequence (a :class:`TemporalSampler`).
     temporal: bool = False
+    #: The method's column in the paper's tables (Feng et al., Tables 2–5; 0 first), or None for a
+    #: method the paper does not compare (an extra row of the tables, unranked).
+    paper_column: int | None = None
+    #: True for the reference the others are scored against (the ground truth): listed and
+    #: sampled like any method, never one of the compared methods.
+    is_reference: bool = False
+
+    @property
+    def in_paper(self) -> bool:
+        """True for one of the paper's methods (ranked in its tables)."""
+        return self.paper_column is not None
 
     def make_params(self, overrides: Mapping[str, Any]) -> Any:
         """The method's parameters: its defaults with ``overrides`` (e.g. ``{"h_r": 0.2}``).
@@ -90,6 +118,10 @@ class SamplerInfo:
 
 
 _REGISTRY: dict[str, SamplerInfo] = {}
+#: The package folders last scanned, and whether the entry points were imported (once per process:
+#: reading them costs milliseconds, and ``methods()`` is called per sampling).
+_SCANNED: tuple[str, ...] | None = None
+_PLUGINS_LOADED = False
 
 
 def register(
@@ -97,28 +129,56 @@ def register(
     fn: Sampler | TemporalSampler,
     params: type,
     *,
-    rank: int,
     description: str,
     reference: str,
+    rank: int = DEFAULT_RANK,
     conserves_power: bool = True,
     randomised: bool = False,
     temporal: bool = False,
+    paper_column: int | None = None,
+    is_reference: bool = False,
 ) -> None:
-    """Add a sampler to the registry under ``name`` (one call at the end of its module)."""
+    """Add a sampler to the registry under ``name`` (one call at the end of its module; the fields
+    are :class:`SamplerInfo`'s)."""
     if name in _REGISTRY:
         raise RuntimeError(f"sampler {name!r} registered twice")
-    _REGISTRY[name] = SamplerInfo(name, fn, params, description, reference, rank, conserves_power, randomised, temporal)
+    _REGISTRY[name] = SamplerInfo(
+        name,
+        fn,
+        params,
+        description,
+        reference,
+        rank=rank,
+        conserves_power=conserves_power,
+        randomised=randomised,
+        temporal=temporal,
+        paper_column=paper_column,
+        is_reference=is_reference,
+    )
 
 
 def _load_all() -> None:
-    """Import every sampler module of the package (helpers start with ``_``)."""
-    for module in pkgutil.iter_modules([str(Path(__file__).parent)]):
-        if not module.name.startswith("_") and module.name != "base":
-            importlib.import_module(f"{__package__}.{module.name}")
+    """Import every sampler module of the package (helpers start with ``_``) and of the plug-ins."""
+    global _SCANNED, _PLUGINS_LOADED
+    folders = tuple(sys.modules[__package__].__path__)
+    if folders != _SCANNED:
+        for module in pkgutil.iter_modules(folders):
+            if not module.name.startswith("_") and module.name != "base":
+                importlib.import_module(f"{__package__}.{module.name}")
+        _SCANNED = folders
+    if not _PLUGINS_LOADED:
+        _PLUGINS_LOADED = True
+        for entry in entry_points(group=ENTRY_POINT_GROUP):
+            try:
+                entry.load()
+            except ImportError as exc:
+                raise EnvstrataError(
+                    f"sampler plug-in {entry.name} ({entry.value}): cannot import it ({exc})"
+                ) from None
 
 
 def methods() -> dict[str, SamplerInfo]:
-    """All registered samplers by name, in listing order (``rank``)."""
+    """All registered samplers by name, in listing order (``rank``, then name)."""
     _load_all()
     return {info.name: info for info in sorted(_REGISTRY.values(), key=lambda info: (info.rank, info.name))}
 

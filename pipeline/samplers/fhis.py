@@ -246,6 +246,7 @@ register(
     sample_fhis,
     NoParams,
     rank=8,
+    paper_column=4,
     description="fast hierarchical importance sampling: Penrose (Robinson triangle) tiles thresholded by importance",
     reference="Ostromoukhov, Donohue & Jodoin 2004, Fast hierarchical importance sampling with blue noise "
     "properties (paper ref. [11])",

@@ -58,6 +58,7 @@ register(
     sample_ground_truth,
     GroundTruthParams,
     rank=10,
+    is_reference=True,
     description="ground truth: every pixel a directional light (optionally of a downsampled map)",
     reference="Feng et al., Tone-mapped mean-shift based environment map sampling, sec. 4 (reference renderings)",
 )

@@ -105,6 +105,7 @@ register(
     sample_hsw,
     NoParams,
     rank=6,
+    paper_column=1,
     conserves_power=False,
     randomised=True,
     description="hierarchical sample warping of a (0,2)-sequence by the luminance mip-map, power L/(N pdf)",

@@ -428,6 +428,7 @@ register(
     sample_lightcuts,
     LightcutsParams,
     rank=7,
+    paper_column=3,
     randomised=True,
     description="lightcuts: agglomerative light tree over 3000 structured lights, horizontal cut of N clusters",
     reference="Walter et al. 2005, Lightcuts: a scalable approach to illumination (paper ref. [12])",

@@ -151,6 +151,7 @@ register(
     sample_q2tree,
     NoParams,
     rank=5,
+    paper_column=2,
     description="spherical Q2-tree: equal-area HEALPix quadtree split at the most energetic node, a light per leaf",
     reference="Wan, Wong & Leung 2005, Spherical Q2-tree for sampling dynamic environment sequences (paper ref. [3])",
 )

@@ -281,6 +281,7 @@ register(
     sample_structured,
     StructuredParams,
     rank=4,
+    paper_column=0,
     description="structured importance sampling: intensity levels, components by L*dw^(1/4), k-centre strata",
     reference="Agarwal, Ramamoorthi, Belongie & Jensen 2003, Structured importance sampling of environment maps "
     "(paper ref. [2])",

@@ -335,6 +335,7 @@ register(
     sample_tmms,
     TmmsParams,
     rank=1,
+    paper_column=5,
     description="tone-mapped mean-shift segmentation + adaptive split and merge (the paper's method)",
     reference="Feng et al., Tone-Mapped Mean-shift Based Environment Map Sampling, IEEE TVCG 2016",
 )

@@ -9,7 +9,7 @@ import pytest
 
 from cli.main import main
 from pipeline.experiments import paper_tables as T
-from pipeline.experiments.paper import PAPER_METHODS
+from pipeline.experiments.paper import paper_methods
 from pipeline.experiments.paper_report import TABLES
 from tests.experiments.test_report import CHROMIUM_FLAGS
 
@@ -31,7 +31,7 @@ def quick(tmp_path_factory):
 
 def test_every_table_is_written_with_the_rows_of_the_quick_protocol(quick):
     tables = {name: _csv(quick / "tables" / f"{name}.csv") for name in TABLES}
-    maps, paper = 2, len(PAPER_METHODS)
+    maps, paper = 2, len(paper_methods())
     assert len(tables["table2_materials"]) == maps * SWEEP_METHODS + paper
     assert len(tables["table3_rotation"]) == maps * SWEEP_METHODS + paper
     assert len(tables["table4_maps"]) == maps * SWEEP_METHODS + paper
@@ -76,9 +76,9 @@ def test_table4_ranks_and_average_rank_row_follow_the_per_map_values(quick):
     rows = _csv(quick / "maps" / "metrics.csv")
     table = _csv(quick / "tables" / "table4_maps.csv")
     for map_name in {r["map"] for r in rows}:
-        ssim = {r["method"]: float(r["ssim"]) for r in rows if r["map"] == map_name and r["method"] in PAPER_METHODS}
+        ssim = {r["method"]: float(r["ssim"]) for r in rows if r["map"] == map_name and r["method"] in paper_methods()}
         for r in table:
-            if r["map"] == map_name and r["method"] in PAPER_METHODS:
+            if r["map"] == map_name and r["method"] in paper_methods():
                 better = sum(v > ssim[r["method"]] for v in ssim.values())
                 assert int(r["ssim_rank"]) == 1 + better
                 assert float(r["ssim"]) == pytest.approx(ssim[r["method"]], rel=1e-5)

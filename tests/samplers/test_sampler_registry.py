@@ -42,22 +42,16 @@ def test_unknown_method_lists_the_known_ones():
         sample(torch.ones(3, 4, 8), 2, method="nope")
 
 
-def test_methods_are_listed_in_the_paper_order_from_the_discovered_modules():
-    assert list(methods()) == [
-        "tmms",
-        "tmms_temporal",
-        "median_cut",
-        "structured",
-        "q2tree",
-        "hsw",
-        "lightcuts",
-        "fhis",
-        "mcis",
-        "ground_truth",
-    ]
-    modules = {info.fn.__module__.rsplit(".", 1)[1] for info in methods().values()}
+def test_methods_are_listed_by_rank_then_name_from_the_discovered_modules():
+    registry = methods()
+    assert list(registry) == sorted(registry, key=lambda m: (registry[m].rank, m))
+    # The built-in samplers' order is the row order of every metrics.csv (a plug-in may come in between).
+    built_in = ["tmms", "tmms_temporal", "median_cut", "structured", "q2tree", "hsw", "lightcuts", "fhis", "mcis"]
+    assert [m for m in registry if m in built_in + ["ground_truth"]] == built_in + ["ground_truth"]
+    modules = {info.fn.__module__ for info in registry.values()}
     package = Path(samplers.__file__).parent
-    assert modules == {m.name for m in pkgutil.iter_modules([str(package)])} - {"base", "_healpix", "_points"}
+    found = {m.name for m in pkgutil.iter_modules([str(package)])} - {"base", "_healpix", "_points"}
+    assert {f"pipeline.samplers.{m}" for m in found} <= modules
 
 
 def _parameter_table(doc: str) -> dict[str, tuple[str, str]]:

@@ -16,7 +16,7 @@ import pytest
 from pipeline.core import data, hdr_io
 from pipeline.core.envmap import downsample
 from pipeline.core.tonemap import tone_map
-from pipeline.experiments.spec import ALL_METHODS
+from pipeline.experiments.spec import compared_methods
 from pipeline.metrics import lighting_error, lighting_reference
 from pipeline.numerics.meanshift import mean_shift_segments
 from pipeline.samplers import get, sample
@@ -43,7 +43,7 @@ def _score(maps, counts) -> dict:
     out = {}
     for _, x in maps:
         reference = lighting_reference(x, lobes=LOBES)
-        for method in ALL_METHODS:
+        for method in compared_methods():
             seeds = range(SEEDS if get(method).randomised else 1)
             for n in counts:
                 errors = [
@@ -68,18 +68,18 @@ def probe_scores(shared_maps):
 
 def test_tmms_has_the_lowest_mean_error_of_all_methods_at_300(scores):
     ours = scores["tmms", 300].mean(0)
-    for method in ALL_METHODS[1:]:
+    for method in compared_methods()[1:]:
         theirs = scores[method, 300].mean(0)
         assert (ours <= theirs).all(), (method, ours, theirs)
 
 
 def test_tmms_mean_rank_is_at_most_two(scores):
-    stacked = np.stack([scores[m, 300] for m in ALL_METHODS])  # (methods, maps, lobes)
+    stacked = np.stack([scores[m, 300] for m in compared_methods()])  # (methods, maps, lobes)
     ranks = stacked.argsort(0).argsort(0) + 1
     assert (ranks[0].mean(0) <= 2.0).all(), ranks[0].mean(0)
 
 
-@pytest.mark.parametrize("method", ALL_METHODS)
+@pytest.mark.parametrize("method", compared_methods())
 def test_every_methods_error_falls_as_n_grows(probe_scores, method):
     means = [probe_scores[method, n].mean(0) for n in COUNTS]
     for fewer, more in zip(means, means[1:]):
