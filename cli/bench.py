@@ -26,16 +26,18 @@ from pipeline.experiments.bench import bench_frames, timed_sampler_params, warm_
 from pipeline.experiments.report import write_report
 from pipeline.experiments.result_folder import ResultFolder
 from pipeline.experiments.runner import Runner
-from pipeline.experiments.spec import RunSettings, compared_methods
+from pipeline.experiments.spec import RunSettings, compared_methods, merge_sampler_params
 
 from .common import (
     add_gt_resolution_argument,
+    add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
     executor_from_args,
     load_maps,
     parse_gt_resolution,
     parse_methods,
+    parse_params,
     resolve_device,
 )
 
@@ -53,6 +55,7 @@ def add_parser(subparsers) -> None:
         "temporal ones; see `envstrata methods`)",
     )
     p.add_argument("--scene", default="girl", help="scene (default girl)")
+    add_param_argument(p)
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)
     add_run_arguments(p)
@@ -92,6 +95,7 @@ def run(args) -> int:
     if not counts or min(counts) < 1:
         raise EnvstrataError(f"--n needs positive light counts, got {args.n!r}")
     methods = parse_methods(args.methods, compared_methods())  # an unknown name fails before any map is loaded
+    sampler_params = merge_sampler_params(timed_sampler_params(), parse_params(args.param, methods))
     executor = executor_from_args(args)
     specs = args.maps or data.names((1024, 512))
     maps = load_maps(specs, sanitize=False)
@@ -109,7 +113,7 @@ def run(args) -> int:
         x_column="n",
         temporal=False,
         lighting_error=True,
-        sampler_params=timed_sampler_params(),
+        sampler_params=sampler_params,
     )
     job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
     with executor:

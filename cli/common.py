@@ -283,3 +283,56 @@ def executor_from_args(args):
     from pipeline.experiments.executor import make_executor
 
     return make_executor(args.scheduler, args.workers)
+
+
+PARAM_HELP = (
+    "a sampler parameter (repeatable): METHOD.KEY=VALUE sets it for that method (e.g. tmms.h_r=0.2), "
+    "KEY=VALUE for every method run that has KEY (e.g. h_r=0.2: tmms and tmms_temporal); METHOD.KEY "
+    "wins over KEY, a later one over an earlier one. The parameters: the table at the top of "
+    "pipeline/samplers/METHOD.py"
+)
+
+
+def add_param_argument(parser) -> None:
+    """--param [METHOD.]KEY=VALUE, repeatable (see :func:`parse_params`)."""
+    parser.add_argument("--param", action="append", default=[], metavar="[METHOD.]KEY=VALUE", help=PARAM_HELP)
+
+
+def parse_params(assignments: Sequence[str], methods: Sequence[str]) -> dict[str, dict]:
+    """The sampler parameters of ``--param`` assignments, per method run, validated.
+
+    Args:
+        assignments: ``METHOD.KEY=VALUE`` (that method, which must be one of ``methods``) or
+            ``KEY=VALUE`` (every one of ``methods`` that has KEY; at least one must).
+        methods: the methods the command runs.
+
+    Returns:
+        ``{method: {key: value}}`` for the methods that get a parameter, in ``methods`` order, each
+        value of its field's type and checked by the method's dataclass (``SamplerInfo.make_params``).
+    """
+    from pipeline.samplers import get as get_sampler
+
+    generic: dict[str, dict] = {}
+    specific: dict[str, dict] = {}
+    for text in assignments:
+        name, sep, value = text.partition("=")
+        method, dot, key = name.strip().rpartition(".")
+        if not sep or not key:
+            raise EnvstrataError(f"--param {text!r}: use METHOD.KEY=VALUE or KEY=VALUE (e.g. tmms.h_r=0.2)")
+        if dot:
+            if method not in methods:
+                get_sampler(method)  # an unknown name lists the known ones
+                raise EnvstrataError(f"--param {text}: {method} is not among the methods run ({', '.join(methods)})")
+            specific.setdefault(method, {})[key] = get_sampler(method).parse_value(key, value)
+            continue
+        targets = [m for m in methods if key in get_sampler(m).parameter_names]
+        if not targets:
+            raise EnvstrataError(
+                f"--param {text}: none of the methods run ({', '.join(methods)}) has a parameter {key}"
+            )
+        for m in targets:
+            generic.setdefault(m, {})[key] = get_sampler(m).parse_value(key, value)
+    params = {m: {**generic.get(m, {}), **specific.get(m, {})} for m in methods if m in generic or m in specific}
+    for method, overrides in params.items():
+        get_sampler(method).make_params(overrides)
+    return params

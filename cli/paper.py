@@ -27,15 +27,18 @@ from pipeline.experiments.paper_direct import (
 )
 from pipeline.experiments.paper_report import build
 from pipeline.experiments.runner import Runner
+from pipeline.experiments.spec import compared_methods
 
 from .common import (
     INPUT_HELP,
+    add_param_argument,
     add_run_arguments,
     check_image_size,
     executor_from_args,
     frame_sources,
     load_maps,
     parse_gt_resolution,
+    parse_params,
     resolve_device,
 )
 
@@ -66,6 +69,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--width", type=int, help="render width (default 256; --quick 32)")
     p.add_argument("--height", type=int, help="render height (default 256; --quick 32)")
     p.add_argument("--gt-resolution", help="full (every map pixel a light, the default) or WxH (--quick: 32x16)")
+    add_param_argument(p)
     add_run_arguments(
         p,
         jod_help="skip ColorVideoVDP (--quick always does)",
@@ -90,6 +94,7 @@ def _config(args) -> PaperConfig:
     config.light_model = args.light_model
     if args.sequence:
         config.sequence, config.sequence_frames = args.sequence, None
+    config.sampler_params = parse_params(args.param, compared_methods(temporal=True))
     return config
 
 
@@ -117,6 +122,7 @@ def run(args) -> int:
     config = _config(args)
     executor = executor_from_args(args)
     device = resolve_device(args.device)
+    tmms_params = config.sampler_params.get("tmms", {})
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise EnvstrataError(f"{out}: exists and is not a folder")
@@ -135,9 +141,9 @@ def run(args) -> int:
         if e.name.split("_")[0] in only
     ]  # settings checked first
     if "timing" in only:
-        check(out / "timing", timing_settings(sweep_methods(), config.n, device))
+        check(out / "timing", timing_settings(sweep_methods(), config.n, device, config.sampler_params))
     if "ablation" in only:
-        check(out / "ablation", ablation_settings(ABLATIONS, config.n, config.seed, device))
+        check(out / "ablation", ablation_settings(ABLATIONS, config.n, config.seed, device, tmms_params))
     with executor:
         for experiment, job in runs:
             log.info("%s (%s): %d unit(s)", experiment.name, experiment.paper, len(experiment.frames))
@@ -155,10 +161,10 @@ def run(args) -> int:
                 )
     if "timing" in only:
         log.info("timing (Table 5): %d map(s)", len(maps["timing"]))
-        run_timing(out / "timing", maps["timing"], sweep_methods(), config.n, device)
+        run_timing(out / "timing", maps["timing"], sweep_methods(), config.n, device, config.sampler_params)
     if "ablation" in only:
         log.info("ablation: %d tmms variant(s) x %d map(s)", len(ABLATIONS), len(maps["all"]))
-        run_ablation(out / "ablation", maps["all"], ABLATIONS, config.n, config.seed, device)
+        run_ablation(out / "ablation", maps["all"], ABLATIONS, config.n, config.seed, device, tmms_params)
     note = (
         f"{'--quick' if config.quick else 'the full protocol'}: renders {config.width}x{config.height}, GT "
         f"{config.gt_resolution if isinstance(config.gt_resolution, str) else '%dx%d' % config.gt_resolution}, "

@@ -15,7 +15,15 @@ from pipeline.experiments import target_error
 from pipeline.experiments.scene_aware import scene_receptance
 from pipeline.samplers import methods, sample
 
-from .common import add_input_arguments, add_render_size_arguments, check_image_size, input_sizes, load_input
+from .common import (
+    add_input_arguments,
+    add_param_argument,
+    add_render_size_arguments,
+    check_image_size,
+    input_sizes,
+    load_input,
+    parse_params,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -35,8 +43,9 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--strata", metavar="PNG", help="write the strata over the tone-mapped map (paper Fig. 5)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
-    p.add_argument("--h-s", type=float, help="tmms spatial bandwidth sigma (pixels)")
-    p.add_argument("--h-r", type=float, help="tmms range bandwidth sigma (tone-mapped units)")
+    add_param_argument(p)
+    p.add_argument("--h-s", type=float, help="tmms spatial bandwidth sigma (pixels): --param h_s=VALUE")
+    p.add_argument("--h-r", type=float, help="tmms range bandwidth sigma (tone-mapped units): --param h_r=VALUE")
     p.add_argument("--seed", type=int, default=0, help="seed of randomised methods")
     p.add_argument(
         "--for-scene",
@@ -138,11 +147,8 @@ def run(args) -> int:
         raise EnvstrataError(f"unknown method {args.method!r}; known methods: {', '.join(methods())}")
     if args.device == "cuda" and not torch.cuda.is_available():
         raise EnvstrataError("--device cuda: no CUDA device is available")
-    params = {}
-    if args.h_s is not None or args.h_r is not None:
-        if args.method != "tmms":
-            raise EnvstrataError("--h-s / --h-r apply to --method tmms only")
-        params.update({k: v for k, v in (("h_s", args.h_s), ("h_r", args.h_r)) if v is not None})
+    aliases = [f"{key}={value!r}" for key, value in (("h_s", args.h_s), ("h_r", args.h_r)) if value is not None]
+    params = parse_params(aliases + args.param, [args.method]).get(args.method, {})
     scene = _check_scene(args)
     if (args.n is None) == (args.target_error is None):
         raise EnvstrataError("give either -n N or --target-error E")

@@ -14,6 +14,7 @@ from .common import (
     INPUT_HELP,
     add_gt_resolution_argument,
     add_material_arguments,
+    add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
     add_sanitize_argument,
@@ -21,6 +22,7 @@ from .common import (
     frame_sources,
     parse_gt_resolution,
     parse_methods,
+    parse_params,
     resolve_device,
 )
 
@@ -47,6 +49,7 @@ def add_parser(subparsers) -> None:
         "tmms_temporal included; see `envstrata methods`)",
     )
     p.add_argument("--out", required=True, help="output folder (created; a rerun resumes it)")
+    add_param_argument(p)
     add_render_size_arguments(p)
     p.add_argument("--frames", dest="max_frames", type=int, metavar="K", help="only the first K frames")
     add_gt_resolution_argument(p)
@@ -77,6 +80,7 @@ def run(args) -> int:
         raise EnvstrataError(f"-n must be at least 1, got {args.n}")
     executor = executor_from_args(args)
     methods = parse_methods(args.methods, compared_methods(temporal=True))
+    sampler_params = parse_params(args.param, methods)
     settings = RunSettings(
         scene=args.scene,
         n=args.n,
@@ -92,6 +96,7 @@ def run(args) -> int:
         jod=not args.no_jod,
         light_model=args.light_model,
         scene_aware=args.scene_aware,
+        sampler_params=sampler_params,
         save_images=args.save_images,
         unchanged_tolerance=args.unchanged_tolerance,
     )

@@ -32,6 +32,7 @@ from .common import (
     INPUT_HELP,
     add_gt_resolution_argument,
     add_material_arguments,
+    add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
     add_sanitize_argument,
@@ -39,6 +40,7 @@ from .common import (
     load_maps,
     parse_gt_resolution,
     parse_methods,
+    parse_params,
     resolve_device,
 )
 
@@ -59,6 +61,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--views", type=int, default=20, help="viewpoint: number of random views (default 20)")
     p.add_argument("--n-range", default="80:400:20", help="samples: START:STOP:STEP, inclusive (default 80:400:20)")
     p.add_argument("--runs", type=int, default=10, help="samples: seeds averaged for randomised methods (default 10)")
+    add_param_argument(p)
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)
     add_material_arguments(p, "material of the non-material sweeps (default diffuse)")
@@ -72,6 +75,7 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     methods = parse_methods(args.methods, compared_methods())
+    sampler_params = parse_params(args.param, methods)
     if args.runs < 1:
         raise EnvstrataError("--runs must be at least 1")
     executor = executor_from_args(args)
@@ -94,6 +98,7 @@ def run(args) -> int:
         jod=not args.no_jod,
         light_model=args.light_model,
         scene_aware=args.scene_aware,
+        sampler_params=sampler_params,
         runs=args.runs if args.kind == "samples" else 1,
         x_column=x_column,
         temporal=False,

@@ -162,6 +162,8 @@ class PaperConfig:
     #: Sample for each experiment's scene and view (``--scene-aware``; the timing and
     #: ablation experiments, which render nothing, stay scene-blind).
     scene_aware: bool = False
+    #: Sampler parameters per method (``--param``), for every experiment that runs the method.
+    sampler_params: dict = field(default_factory=dict)
 
     @classmethod
     def for_mode(cls, quick: bool) -> "PaperConfig":
@@ -210,10 +212,11 @@ def default_maps(available: list[str]) -> dict[str, list[str]]:
 
 
 def _settings(config: PaperConfig, scene: str, methods, x_column: str, **extra) -> RunSettings:
+    methods = list(methods)
     return RunSettings(
         scene=scene,
         n=config.n,
-        methods=list(methods),
+        methods=methods,
         width=config.width,
         height=config.height,
         gt_resolution=config.gt_resolution,
@@ -225,6 +228,7 @@ def _settings(config: PaperConfig, scene: str, methods, x_column: str, **extra) 
         temporal=False,
         lighting_error=True,
         scene_aware=config.scene_aware,
+        sampler_params={m: dict(p) for m, p in config.sampler_params.items() if m in methods},
         **extra,
     )
 

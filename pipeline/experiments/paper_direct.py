@@ -25,6 +25,7 @@ from pipeline.metrics import lighting_error, lighting_reference
 from pipeline.samplers import sample
 
 from .bench import warm_up
+from .spec import merge_sampler_params
 from .units import LIGHTING_COLUMNS, LIGHTING_LOBES
 
 #: Timed samplings per (method, map) after the untimed warm-up; the median is kept.
@@ -40,12 +41,19 @@ def machine() -> str:
     )
 
 
-def timing_settings(methods: list[str], n: int, device: torch.device) -> dict:
-    return {"methods": list(methods), "n": n, "device": str(device), "repeats": TIMING_REPEATS}
+def timing_settings(methods: list[str], n: int, device: torch.device, sampler_params: dict | None = None) -> dict:
+    """The ``run.json`` of Table 5's timings (``sampler_params``: ``--param``'s, recorded only when given)."""
+    settings = {"methods": list(methods), "n": n, "device": str(device), "repeats": TIMING_REPEATS}
+    return {**settings, "sampler_params": sampler_params} if sampler_params else settings
 
 
-def ablation_settings(variants: dict[str, dict], n: int, seed: int, device: torch.device) -> dict:
-    return {"variants": variants, "n": n, "seed": seed, "device": str(device)}
+def ablation_settings(
+    variants: dict[str, dict], n: int, seed: int, device: torch.device, tmms_params: dict | None = None
+) -> dict:
+    """The ``run.json`` of the tmms ablations (``tmms_params``: ``--param``'s, under every variant's change,
+    recorded only when given)."""
+    settings = {"variants": variants, "n": n, "seed": seed, "device": str(device)}
+    return {**settings, "tmms_params": tmms_params} if tmms_params else settings
 
 
 def check(folder: Path, settings: dict) -> None:
@@ -104,12 +112,19 @@ def gather(folder: Path, names: list[str]) -> list[dict]:
 
 
 def run_timing(
-    folder: Path, maps: list[tuple[str, torch.Tensor]], methods: list[str], n: int, device: torch.device
+    folder: Path,
+    maps: list[tuple[str, torch.Tensor]],
+    methods: list[str],
+    n: int,
+    device: torch.device,
+    sampler_params: dict | None = None,
 ) -> list[dict]:
     """Table 5: seconds per method to sample ``n`` lights from each map, after one untimed warm-up
-    (the median of :data:`TIMING_REPEATS`; tmms without its segmentation cache)."""
-    params = {"tmms": {"cache": False}, "tmms_temporal": {"cache": False}}
-    folder = _open(folder, timing_settings(methods, n, device))
+    (the median of :data:`TIMING_REPEATS`; tmms without its segmentation cache, unless
+    ``sampler_params``, ``{method: {key: value}}``, says otherwise)."""
+    timed = {"tmms": {"cache": False}, "tmms_temporal": {"cache": False}}
+    params = merge_sampler_params(timed, sampler_params or {})
+    folder = _open(folder, timing_settings(methods, n, device, sampler_params))
     for name, radiance in maps:
         if _done(folder, name, radiance):
             continue
@@ -143,9 +158,11 @@ def run_ablation(
     n: int,
     seed: int,
     device: torch.device,
+    tmms_params: dict | None = None,
 ) -> list[dict]:
-    """tmms variants × maps, scored with the exact lighting error only (no renders)."""
-    folder = _open(folder, ablation_settings(variants, n, seed, device))
+    """tmms variants × maps, scored with the exact lighting error only (no renders); each variant's change
+    is made to tmms with ``tmms_params`` (``--param``'s; default: tmms's defaults)."""
+    folder = _open(folder, ablation_settings(variants, n, seed, device, tmms_params))
     for name, radiance in maps:
         if _done(folder, name, radiance):
             continue
@@ -153,7 +170,7 @@ def run_ablation(
         reference = lighting_reference(x, lobes=LIGHTING_LOBES)
         rows = []
         for label, params in variants.items():
-            lights = sample(x, n, method="tmms", seed=seed, **params)[0]
+            lights = sample(x, n, method="tmms", seed=seed, **{**(tmms_params or {}), **params})[0]
             error = lighting_error(lights, x, lobes=LIGHTING_LOBES, reference=reference)
             rows.append(
                 {

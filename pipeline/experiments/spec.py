@@ -7,6 +7,7 @@ scored against its ground truth (:mod:`pipeline.experiments.runner`).
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, field
 from typing import Callable
 
@@ -51,7 +52,7 @@ class RunSettings:
     runs: int = 1
     #: Column the report plots metrics against ("" = frame order).
     x_column: str = ""
-    #: Extra parameters per method, e.g. {"tmms": {"cache": False}} to time every stage.
+    #: Extra parameters per method, e.g. {"tmms": {"cache": False}} to time every stage (``--param``).
     sampler_params: dict = field(default_factory=dict)
     #: Frames are a time sequence: record the ``flicker`` of each frame against the previous
     #: one, and reuse the results of a frame that repeats the previous one (sweeps: False).
@@ -71,7 +72,14 @@ class RunSettings:
         if not self.scene_aware:  # run.json of scene-blind runs as before, so they still resume
             del data["scene_aware"]
         data["gt_resolution"] = self.gt_resolution if isinstance(self.gt_resolution, str) else list(self.gt_resolution)
+        # As run.json reads back (a tuple-valued parameter as a list), so a resume compares equal.
+        data["sampler_params"] = json.loads(json.dumps(self.sampler_params))
         return data
+
+
+def merge_sampler_params(base: dict, extra: dict) -> dict:
+    """Per method, the parameters of ``extra`` over those of ``base`` (both ``{method: {key: value}}``)."""
+    return {m: {**base.get(m, {}), **extra.get(m, {})} for m in {**base, **extra}}
 
 
 @dataclass

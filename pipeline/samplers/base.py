@@ -21,7 +21,10 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import pkgutil
+import re
 import sys
+import types
+import typing
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any, Mapping, Protocol
@@ -111,10 +114,68 @@ class SamplerInfo:
         Returns:
             An instance of :attr:`params`, checked by its own ``__post_init__``.
         """
-        unknown = set(overrides) - {f.name for f in dataclasses.fields(self.params)}
+        unknown = set(overrides) - set(self.parameter_names)
         if unknown:
             raise EnvstrataError(f"{self.name}: unknown parameter(s) {', '.join(sorted(unknown))}")
         return self.params(**overrides)
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """The names of the method's parameters (the fields of :attr:`params`), in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(self.params))
+
+    def parse_value(self, key: str, text: str) -> Any:
+        """Parameter ``key`` from its text, as its field's type says (the CLI's ``--param``).
+
+        ``bool``: true/false, yes/no, on/off, 1/0; ``int``, ``float``, ``str``; ``tuple[int, int]``: ``AxB``
+        or ``A,B``; a ``... | None`` field also takes ``none``. The value's range is checked by
+        :meth:`make_params` (the dataclass's ``__post_init__``), not here.
+        """
+        if key not in self.parameter_names:
+            raise EnvstrataError(f"{self.name}: unknown parameter {key!r} (its parameters: {self._listing()})")
+        kind = typing.get_type_hints(self.params)[key]
+        try:
+            return _from_text(kind, text.strip())
+        except ValueError:
+            raise EnvstrataError(f"{self.name} parameter {key} must be {_type_name(kind)}, got {text!r}") from None
+
+    def _listing(self) -> str:
+        return ", ".join(self.parameter_names) or "none"
+
+
+_TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
+
+
+def _from_text(kind: Any, text: str) -> Any:
+    """``text`` as a value of the type hint ``kind``; ValueError when it is not one."""
+    args = typing.get_args(kind)
+    if typing.get_origin(kind) in (typing.Union, types.UnionType):
+        if type(None) in args and text.lower() in ("none", "null"):
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _from_text(inner, text)
+    if kind is bool:
+        if text.lower() not in _TRUE + _FALSE:
+            raise ValueError(text)
+        return text.lower() in _TRUE
+    if kind in (int, float, str):
+        return kind(text)
+    if typing.get_origin(kind) is tuple:
+        parts = re.split(r"\s*[x,]\s*", text)
+        if len(parts) != len(args):
+            raise ValueError(text)
+        return tuple(_from_text(a, part) for a, part in zip(args, parts))
+    raise ValueError(f"no text form for {kind}")
+
+
+def _type_name(kind: Any) -> str:
+    """How :func:`_from_text` wants a value of ``kind`` written, for an error message."""
+    if typing.get_origin(kind) in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(kind))
+    if typing.get_origin(kind) is tuple:
+        return "AxB (" + ", ".join(_type_name(a) for a in typing.get_args(kind)) + ")"
+    names = {bool: "true or false", int: "an integer", float: "a number", str: "text", type(None): "none"}
+    return names.get(kind, str(kind))
 
 
 _REGISTRY: dict[str, SamplerInfo] = {}

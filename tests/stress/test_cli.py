@@ -741,3 +741,23 @@ def test_an_unknown_method_is_refused_before_the_input_is_read(capsys, tmp_path,
         match="unknown",
     )
     assert "truncated_exr" not in line and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["sample", "-n", "4"], ["sequence"], ["sweep", "rotation"], ["bench"], ["paper", "--quick", "--maps"]],
+)
+def test_a_bad_param_is_refused_before_the_input_is_read(capsys, tmp_path, bad, command):
+    out = tmp_path / ("l.json" if command[0] == "sample" else "o")
+    argv = [*command, str(bad["truncated_exr"]), "--out", str(out)]
+    line = expect_error(capsys, [*argv, "--param", "tmms.placement=middle"], "placement", match="'centre' or 'energy'")
+    assert "truncated_exr" not in line and not out.exists()
+    line = expect_error(capsys, [*argv, "--param", "nope=1"], "nope", match="has a parameter")
+    assert not out.exists()
+
+
+def test_sample_h_r_alias_is_refused_for_a_method_without_it(capsys, tmp_path, good_map):
+    out = tmp_path / "l.json"
+    argv = ["sample", str(good_map), "-n", "4", "--method", "median_cut", "--h-r", "0.1", "--out", str(out)]
+    expect_error(capsys, argv, "median_cut", match="has a parameter h_r")
+    assert not out.exists()
