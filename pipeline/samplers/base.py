@@ -7,9 +7,9 @@ the top of its module; one :func:`register` call at the end of the module adds i
 with what the experiments' method lists are made of (``paper_column``, ``randomised``,
 ``temporal``, ``is_reference``).
 
-Discovery: :func:`methods` imports every public module of this package (every folder of
-``pipeline.samplers.__path__``, pkgutil) and every module named by an ``envstrata.samplers``
-entry point of an installed distribution (``[project.entry-points."envstrata.samplers"]``
+Discovery (:func:`pipeline.core.plugins.load_modules`): :func:`methods` imports every public module
+of this package (every folder of ``pipeline.samplers.__path__``) and every module named by an
+``envstrata.samplers`` entry point of an installed distribution (``[project.entry-points."envstrata.samplers"]``
 ``mine = "my_package.my_sampler"`` in its pyproject.toml). A new sampler module, in the
 package or in a plug-in, needs no list to be added to: ``envstrata methods``, the default
 ``--methods`` of ``sequence``/``sweep``/``bench``, the paper's sweeps and the reports take it
@@ -19,14 +19,10 @@ from here. Samplers are listed by ``rank``, then name.
 from __future__ import annotations
 
 import dataclasses
-import importlib
-import pkgutil
 import re
-import sys
 import types
 import typing
 from dataclasses import dataclass
-from importlib.metadata import entry_points
 from typing import Any, Mapping, Protocol
 
 import torch
@@ -34,6 +30,7 @@ import torch
 from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
+from pipeline.core.plugins import load_modules
 
 #: The entry-point group of sampler plug-ins: each entry names a module that calls :func:`register`.
 ENTRY_POINT_GROUP = "envstrata.samplers"
@@ -179,10 +176,6 @@ def _type_name(kind: Any) -> str:
 
 
 _REGISTRY: dict[str, SamplerInfo] = {}
-#: The package folders last scanned, and whether the entry points were imported (once per process:
-#: reading them costs milliseconds, and ``methods()`` is called per sampling).
-_SCANNED: tuple[str, ...] | None = None
-_PLUGINS_LOADED = False
 
 
 def register(
@@ -218,29 +211,9 @@ def register(
     )
 
 
-def _load_all() -> None:
-    """Import every sampler module of the package (helpers start with ``_``) and of the plug-ins."""
-    global _SCANNED, _PLUGINS_LOADED
-    folders = tuple(sys.modules[__package__].__path__)
-    if folders != _SCANNED:
-        for module in pkgutil.iter_modules(folders):
-            if not module.name.startswith("_") and module.name != "base":
-                importlib.import_module(f"{__package__}.{module.name}")
-        _SCANNED = folders
-    if not _PLUGINS_LOADED:
-        _PLUGINS_LOADED = True
-        for entry in entry_points(group=ENTRY_POINT_GROUP):
-            try:
-                entry.load()
-            except ImportError as exc:
-                raise EnvstrataError(
-                    f"sampler plug-in {entry.name} ({entry.value}): cannot import it ({exc})"
-                ) from None
-
-
 def methods() -> dict[str, SamplerInfo]:
     """All registered samplers by name, in listing order (``rank``, then name)."""
-    _load_all()
+    load_modules(__package__, ENTRY_POINT_GROUP)
     return {info.name: info for info in sorted(_REGISTRY.values(), key=lambda info: (info.rank, info.name))}
 
 

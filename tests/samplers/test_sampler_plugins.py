@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from pipeline import samplers
+from pipeline.core import plugins
 from pipeline.core.envmap import total_power
 from pipeline.core.synthetic import sky_with_sun
 from pipeline.experiments.paper import paper_methods, sweep_methods
@@ -52,7 +53,7 @@ def isolated_registry(monkeypatch):
     """The registry as it is, restored (and the plug-in module forgotten) after the test."""
     base.methods()
     monkeypatch.setattr(base, "_REGISTRY", dict(base._REGISTRY))
-    monkeypatch.setattr(base, "_PLUGINS_LOADED", False)
+    monkeypatch.setattr(plugins, "_GROUPS_LOADED", set())  # the entry points read again, then forgotten
     yield
     for module in [m for m in sys.modules if m.endswith("brightest_plugin")]:
         del sys.modules[module]
