@@ -33,6 +33,7 @@ from .common import (
     add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
+    add_scene_argument,
     executor_from_args,
     load_maps,
     parse_gt_resolution,
@@ -54,7 +55,7 @@ def add_parser(subparsers) -> None:
         help="comma-separated sampler names (default: every registered method but the ground truth and the "
         "temporal ones; see `envstrata methods`)",
     )
-    p.add_argument("--scene", default="girl", help="scene (default girl)")
+    add_scene_argument(p, "girl", " (default girl)")
     add_param_argument(p)
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)

@@ -226,6 +226,14 @@ def add_sanitize_argument(parser) -> None:
     parser.add_argument("--sanitize", action="store_true", help=SANITIZE_HELP)
 
 
+def add_scene_argument(parser, default: str | None = None, default_help: str = "", required: bool = False) -> None:
+    """--scene: a registered scene (listed from the scene registry) or a mesh file; ``default_help`` says
+    what is used without it, e.g. `` (default girl)``."""
+    from renderers.scenes import scene_help
+
+    parser.add_argument("--scene", default=default, required=required, help=scene_help() + default_help)
+
+
 def add_material_arguments(parser, help: str) -> None:
     """--material (``help`` says what it applies to), --ks and --ns."""
     parser.add_argument("--material", default="diffuse", help=help)

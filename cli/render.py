@@ -25,6 +25,7 @@ from .common import (
     add_gt_resolution_argument,
     add_light_model_argument,
     add_render_size_arguments,
+    add_scene_argument,
     check_image_size,
     load_input,
     parse_gt_resolution,
@@ -36,7 +37,7 @@ log = logging.getLogger("envstrata")
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("render", help="ray-cast a scene lit by a lights file, or its ground truth")
-    p.add_argument("--scene", required=True, help="ball, girl, tableset, tree, or a mesh file (.obj, .ply)")
+    add_scene_argument(p, required=True)
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--lights", metavar="FILE", help="a lights file written by `envstrata sample` (.json or .npz)")
     source.add_argument("--ground-truth", metavar="MAP", help="render lit by every pixel of MAP: " + INPUT_HELP)

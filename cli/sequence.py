@@ -18,6 +18,7 @@ from .common import (
     add_render_size_arguments,
     add_run_arguments,
     add_sanitize_argument,
+    add_scene_argument,
     executor_from_args,
     frame_sources,
     parse_gt_resolution,
@@ -41,7 +42,7 @@ def add_parser(subparsers) -> None:
         default=DEFAULT_FRAMES,
         help=f"{INPUT_HELP}; default: the built-in flame sequence ({DEFAULT_FRAMES})",
     )
-    p.add_argument("--scene", default="girl", help="ball, girl, tableset, tree or a mesh file (default girl)")
+    add_scene_argument(p, "girl", " (default girl)")
     p.add_argument("-n", type=int, default=300, help="lights per frame (default 300)")
     p.add_argument(
         "--methods",

@@ -36,6 +36,7 @@ from .common import (
     add_render_size_arguments,
     add_run_arguments,
     add_sanitize_argument,
+    add_scene_argument,
     executor_from_args,
     load_maps,
     parse_gt_resolution,
@@ -50,7 +51,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("kind", choices=SWEEPS, help="what to sweep")
     p.add_argument("maps", metavar="MAP", nargs="+", help=INPUT_HELP + " (the first frame of each is used)")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
-    p.add_argument("--scene", help="scene (default: girl; ball for the materials sweep)")
+    add_scene_argument(p, default_help=" (default: girl; ball for the materials sweep)")
     p.add_argument("-n", type=int, default=300, help="lights per map (default 300; the samples sweep varies it)")
     p.add_argument(
         "--methods",

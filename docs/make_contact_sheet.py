@@ -18,7 +18,7 @@ import torch
 from pipeline.core import data, hdr_io, tonemap
 from pipeline.core.errors import EnvstrataError
 from renderers.ground_truth import ground_truth
-from renderers.scenes import SCENES
+from renderers.scenes import scene_names
 
 
 def load_map(spec: str) -> torch.Tensor:
@@ -31,7 +31,7 @@ def load_map(spec: str) -> torch.Tensor:
 def contact_sheet(radiance: torch.Tensor, size: int = 192, resolution=(64, 32), device=None) -> torch.Tensor:
     """The four scenes' ground truths side by side, tone-mapped: (3, size, 4·size) in [0, 1]."""
     tiles = []
-    for name in SCENES:
+    for name in scene_names():
         image, _ = ground_truth(name, radiance, resolution=resolution, width=size, height=size, device=device)
         tiles.append(image.permute(2, 0, 1).cpu())
     return tonemap.tone_map(torch.cat(tiles, dim=2))
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     except (EnvstrataError, ValueError) as exc:
         print(f"contact_sheet: error: {exc}", file=sys.stderr)
         return 2
-    print(f"{args.out}: {', '.join(SCENES)} under {args.map} ({time.perf_counter() - t0:.1f} s)")
+    print(f"{args.out}: {', '.join(scene_names())} under {args.map} ({time.perf_counter() - t0:.1f} s)")
     return 0
 
 

@@ -12,7 +12,7 @@ from .camera import Camera, orbit_views
 from .ground_truth import convergence_report, ground_truth, ground_truth_lights
 from .materials import Material, ambient_of_map, material, table1
 from .raycaster import Skips
-from .scenes import SCENES, Scene, get_scene, load_mesh
+from .scenes import Scene, get_scene, load_mesh, scene_help, scene_names
 
 __all__ = [
     "render",
@@ -23,7 +23,8 @@ __all__ = [
     "get_scene",
     "load_mesh",
     "Scene",
-    "SCENES",
+    "scene_names",
+    "scene_help",
     "Camera",
     "Material",
     "material",

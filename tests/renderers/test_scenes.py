@@ -11,10 +11,12 @@ import trimesh
 from pipeline.core.errors import EnvstrataError
 from renderers import orbit_views
 from renderers.camera import view_camera
-from renderers.scenes import SCENES, build_girl, build_tree, get_scene, load_mesh
+from renderers.scenes import get_scene, load_mesh, scene_names
+from renderers.scenes.girl import build_girl
+from renderers.scenes.tree import build_tree
 
 
-@pytest.mark.parametrize("name", SCENES)
+@pytest.mark.parametrize("name", scene_names())
 def test_scene_is_a_clean_mesh_with_unit_outward_normals(name):
     scene = get_scene(name)
     v, f, n = scene.vertices, scene.faces, scene.corner_normals
