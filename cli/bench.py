@@ -21,11 +21,9 @@ import torch
 
 from pipeline.core import data
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments import gt_adequacy
 from pipeline.experiments.bench import bench_frames, timed_sampler_params, warm_up
-from pipeline.experiments.report import write_report
+from pipeline.experiments.experiment import Experiment
 from pipeline.experiments.result_folder import ResultFolder
-from pipeline.experiments.runner import Runner
 from pipeline.experiments.spec import RunSettings, compared_methods, merge_sampler_params
 
 from .common import (
@@ -116,12 +114,14 @@ def run(args) -> int:
         lighting_error=True,
         sampler_params=sampler_params,
     )
-    job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
+    title = f"run time against error — {args.scene}"
+    job = Experiment("", settings, frames, title=title).open(
+        args.out, device=resolve_device(args.device), cache_dir=args.cache_dir
+    )
     with executor:
-        executor.run_everywhere(warm_up, maps[0][1], min(counts), methods, settings.sampler_params, str(job.device))
-        csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
-    gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
-    report = write_report(args.out, title=f"run time against error — {args.scene}")
-    print(summary(job.folder))
-    print(f"metrics: {csv_path}\nreport: {report}")
+        device = str(job.runner.device)
+        executor.run_everywhere(warm_up, maps[0][1], min(counts), methods, settings.sampler_params, device)
+        outcome = job.run(executor, progress=not args.no_progress)
+    print(summary(job.runner.folder))
+    print(f"metrics: {outcome.metrics}\nreport: {outcome.report}")
     return 0

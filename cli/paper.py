@@ -15,7 +15,7 @@ from pathlib import Path
 
 from pipeline.core import data
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments import gt_adequacy
+from pipeline.experiments.experiment import Experiment
 from pipeline.experiments.paper import ABLATIONS, PaperConfig, default_maps, experiments, sweep_methods
 from pipeline.experiments.paper_direct import (
     ablation_settings,
@@ -26,7 +26,6 @@ from pipeline.experiments.paper_direct import (
     timing_settings,
 )
 from pipeline.experiments.paper_report import build
-from pipeline.experiments.runner import Runner
 from pipeline.experiments.spec import compared_methods
 
 from .common import (
@@ -116,6 +115,13 @@ def _map_lists(args) -> dict[str, list[str]]:
     return default_maps(data.names())
 
 
+def _job(experiment, out: Path, device, cache_dir: str):
+    """A paper experiment bound to its sub-folder of ``out`` (its run.json checked, nothing written)."""
+    batch = 4 if experiment.settings.temporal else 1
+    run = Experiment(experiment.name, experiment.settings, experiment.frames, batch_size=batch)
+    return run.open(out / experiment.name, device=device, cache_dir=cache_dir)
+
+
 def run(args) -> int:
     started = time.perf_counter()
     only = _only(args.only)
@@ -135,30 +141,20 @@ def run(args) -> int:
     sequence = frame_sources(config.sequence)[: config.sequence_frames]
     cache_dir = args.cache_dir or str(out / "gt_cache")
     out.mkdir(exist_ok=True)
-    runs = [
-        (e, Runner(out / e.name, e.settings, device=device, cache_dir=cache_dir))
+    # Every experiment's run.json is checked before any unit runs.
+    jobs = [
+        (e, _job(e, out, device, cache_dir))
         for e in experiments(config, maps, sequence)
         if e.name.split("_")[0] in only
-    ]  # settings checked first
+    ]
     if "timing" in only:
         check(out / "timing", timing_settings(sweep_methods(), config.n, device, config.sampler_params))
     if "ablation" in only:
         check(out / "ablation", ablation_settings(ABLATIONS, config.n, config.seed, device, tmms_params))
     with executor:
-        for experiment, job in runs:
+        for experiment, job in jobs:
             log.info("%s (%s): %d unit(s)", experiment.name, experiment.paper, len(experiment.frames))
-            job.run(
-                experiment.frames,
-                batch_size=4 if experiment.settings.temporal else 1,
-                progress=not args.no_progress,
-                executor=executor,
-            )
-            gt_adequacy.record(job.out, experiment.settings, experiment.frames, job.device, cache_dir)
-            if job.failed:
-                raise EnvstrataError(
-                    f"{experiment.name}: {len(job.failed)} unit(s) failed (first: {job.failed[0]}); "
-                    f"see {job.folder.errors_log}"
-                )
+            job.run(executor, progress=not args.no_progress).check()
     if "timing" in only:
         log.info("timing (Table 5): %d map(s)", len(maps["timing"]))
         run_timing(out / "timing", maps["timing"], sweep_methods(), config.n, device, config.sampler_params)

@@ -5,9 +5,7 @@ from __future__ import annotations
 import logging
 
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments import gt_adequacy
-from pipeline.experiments.report import write_report
-from pipeline.experiments.runner import Runner
+from pipeline.experiments.experiment import Experiment
 from pipeline.experiments.spec import RunSettings, compared_methods
 
 from .common import (
@@ -108,17 +106,13 @@ def run(args) -> int:
         if args.max_frames < 1:
             raise EnvstrataError(f"--frames must be at least 1, got {args.max_frames}")
         frames = frames[: args.max_frames]
-    job = Runner(
-        args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir, fail_fast=args.fail_fast
+    title = f"{args.frames} — {args.scene}, n = {args.n}"
+    experiment = Experiment("", settings, frames, batch_size=args.batch, title=title, unit="frame")
+    job = experiment.open(
+        args.out, device=resolve_device(args.device), cache_dir=args.cache_dir, fail_fast=args.fail_fast
     )
     with executor:
-        csv_path = job.run(frames, batch_size=args.batch, progress=not args.no_progress, executor=executor)
-    gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
-    report = write_report(args.out, title=f"{args.frames} — {args.scene}, n = {args.n}")
-    print(f"metrics: {csv_path}\nreport: {report}")
-    if job.failed:
-        raise EnvstrataError(
-            f"{len(job.failed)} of {len(frames)} frame(s) could not be processed (first: {job.failed[0]}); "
-            f"see {job.folder.errors_log} — the other frames are in {csv_path}"
-        )
+        outcome = job.run(executor, progress=not args.no_progress)
+    print(f"metrics: {outcome.metrics}\nreport: {outcome.report}")
+    outcome.check()
     return 0

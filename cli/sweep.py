@@ -22,9 +22,7 @@ from __future__ import annotations
 import sys
 
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments import gt_adequacy
-from pipeline.experiments.report import write_report
-from pipeline.experiments.runner import Runner
+from pipeline.experiments.experiment import Experiment
 from pipeline.experiments.spec import RunSettings, compared_methods
 from pipeline.experiments.sweeps import SWEEPS, n_values, sweep_frames
 
@@ -104,16 +102,14 @@ def run(args) -> int:
         x_column=x_column,
         temporal=False,
     )
-    job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
+    title = f"{args.kind} sweep — {', '.join(n for n, _ in maps)} — {scene}"
+    job = Experiment("", settings, frames, title=title, unit="sweep unit").open(
+        args.out, device=resolve_device(args.device), cache_dir=args.cache_dir
+    )
     with executor:
-        csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
-    gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
-    report = write_report(args.out, title=f"{args.kind} sweep — {', '.join(n for n, _ in maps)} — {scene}")
-    print(f"metrics: {csv_path}\nreport: {report}")
-    if job.failed:
-        raise EnvstrataError(
-            f"{len(job.failed)} sweep unit(s) failed (first: {job.failed[0]}); see {job.folder.errors_log}"
-        )
+        outcome = job.run(executor, progress=not args.no_progress)
+    print(f"metrics: {outcome.metrics}\nreport: {outcome.report}")
+    outcome.check()
     return 0
 
 
