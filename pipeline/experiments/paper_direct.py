@@ -25,6 +25,7 @@ from pipeline.metrics import lighting_error, lighting_reference
 from pipeline.samplers import sample
 
 from .bench import warm_up
+from .result_folder import ResultFolder
 from .spec import merge_sampler_params
 from .units import LIGHTING_COLUMNS, LIGHTING_LOBES
 
@@ -57,18 +58,8 @@ def ablation_settings(
 
 
 def check(folder: Path, settings: dict) -> None:
-    """Refuse a ``folder`` that holds a run of other ``settings``; writes nothing."""
-    run_file = folder / "run.json"
-    if run_file.is_file():
-        try:
-            stored = json.loads(run_file.read_text())
-        except ValueError:
-            raise EnvstrataError(f"{run_file}: not valid JSON; use a new --out folder") from None
-        if stored != settings:
-            changed = sorted(k for k in {*stored, *settings} if stored.get(k) != settings.get(k))
-            raise EnvstrataError(
-                f"{folder}: holds a run with other settings ({', '.join(changed)}); use a new --out folder"
-            )
+    """Refuse a ``folder`` that holds a run of other ``settings``; writes nothing (as every result folder)."""
+    ResultFolder(folder).check_settings(settings)
 
 
 def _open(folder: Path, settings: dict) -> Path:

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import torch
 
+from pipeline.core.errors import EnvstrataError
 from pipeline.core.synthetic import sky_with_sun
 from pipeline.experiments.paper import ABLATIONS, PaperConfig, experiments
 from pipeline.experiments.paper_direct import run_ablation
@@ -36,6 +38,8 @@ def test_the_ablation_changes_tmms_with_the_params_given(tmp_path):
         error = lighting_error(sample(x, 12, method="tmms", h_r=0.05, **params)[0], x, lobes=(1, 20))
         assert float(row["lighting_diffuse"]) == float(f"{error[1]:.6g}"), row
     assert json.loads((tmp_path / "ablation" / "run.json").read_text())["tmms_params"] == {"h_r": 0.05}
+    with pytest.raises(EnvstrataError, match="other settings \\(tmms_params\\)"):  # a resume with other params
+        run_ablation(tmp_path / "ablation", [("sky", x)], variants, 12, 0, torch.device("cpu"), {"h_r": 0.1})
     # Without --param the run.json is as before (no key), so an older result folder resumes.
     run_ablation(tmp_path / "plain", [("sky", x)], variants, 12, 0, torch.device("cpu"))
     assert "tmms_params" not in json.loads((tmp_path / "plain" / "run.json").read_text())
