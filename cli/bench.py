@@ -124,4 +124,5 @@ def run(args) -> int:
         outcome = job.run(executor, progress=not args.no_progress)
     print(summary(job.runner.folder))
     print(f"metrics: {outcome.metrics}\nreport: {outcome.report}")
+    outcome.check()
     return 0

@@ -154,3 +154,13 @@ def test_bench_scores_every_row_with_the_exact_lighting_error(tmp_path, capsys):
     ours = lighting_error(stored, sky_with_sun(16), lobes=(1,))[1]
     assert abs(ours - float(row["lighting_diffuse"])) <= 1e-5 * ours
     assert 'alt="error against sampling time"' in (tmp_path / "b" / "report.html").read_text()
+
+
+def test_a_unit_that_fails_is_an_error_after_the_others_are_kept(tmp_path, capsys):
+    # 300 lights from a 16x8 map (128 pixels) cannot be sampled: that unit fails, the N = 4 one is kept.
+    argv = ["bench", "synthetic:sky:8", "--n", "4,300", "--methods", "median_cut", "--scene", "ball"]
+    argv += ["--width", "8", "--height", "8", "--gt-resolution", "full", "--no-jod", "--no-progress"]
+    assert main([*argv, "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert "envstrata: error: 1 of 2 unit(s) could not be processed (first: sky__n0300)" in err, err
+    assert (tmp_path / "b" / "metrics.csv").read_text().count("median_cut") == 1
