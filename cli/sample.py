@@ -14,6 +14,7 @@ from pipeline.core.memory import check_memory_budget, parse_bytes
 from pipeline.experiments import target_error
 from pipeline.experiments.scene_aware import scene_receptance
 from pipeline.samplers import methods, sample
+from renderers.scenes import scene_help
 
 from .common import (
     add_input_arguments,
@@ -50,7 +51,7 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "--for-scene",
         metavar="SCENE",
-        help="sample for what SCENE (ball, girl, tableset, tree or a mesh file) shows: directions none of its "
+        help=f"sample for what SCENE ({scene_help()}) shows: directions none of its "
         "visible points can receive get no light; their power is the lights file's power_dropped",
     )
     p.add_argument(
