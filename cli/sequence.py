@@ -5,22 +5,23 @@ from __future__ import annotations
 import logging
 
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments import gt_adequacy
-from pipeline.experiments.report import write_report
-from pipeline.experiments.runner import Runner
-from pipeline.experiments.spec import SEQUENCE_METHODS, RunSettings
+from pipeline.experiments.experiment import Experiment
+from pipeline.experiments.spec import RunSettings, compared_methods
 
 from .common import (
     INPUT_HELP,
     add_gt_resolution_argument,
     add_material_arguments,
+    add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
     add_sanitize_argument,
+    add_scene_argument,
     executor_from_args,
     frame_sources,
     parse_gt_resolution,
     parse_methods,
+    parse_params,
     resolve_device,
 )
 
@@ -39,10 +40,15 @@ def add_parser(subparsers) -> None:
         default=DEFAULT_FRAMES,
         help=f"{INPUT_HELP}; default: the built-in flame sequence ({DEFAULT_FRAMES})",
     )
-    p.add_argument("--scene", default="girl", help="ball, girl, tableset, tree or a mesh file (default girl)")
+    add_scene_argument(p, "girl", " (default girl)")
     p.add_argument("-n", type=int, default=300, help="lights per frame (default 300)")
-    p.add_argument("--methods", default=",".join(SEQUENCE_METHODS), help="comma-separated sampler names")
+    p.add_argument(
+        "--methods",
+        help="comma-separated sampler names (default: every registered method but the ground truth, "
+        "tmms_temporal included; see `envstrata methods`)",
+    )
     p.add_argument("--out", required=True, help="output folder (created; a rerun resumes it)")
+    add_param_argument(p)
     add_render_size_arguments(p)
     p.add_argument("--frames", dest="max_frames", type=int, metavar="K", help="only the first K frames")
     add_gt_resolution_argument(p)
@@ -72,7 +78,8 @@ def run(args) -> int:
     if args.n < 1:
         raise EnvstrataError(f"-n must be at least 1, got {args.n}")
     executor = executor_from_args(args)
-    methods = parse_methods(args.methods)
+    methods = parse_methods(args.methods, compared_methods(temporal=True))
+    sampler_params = parse_params(args.param, methods)
     settings = RunSettings(
         scene=args.scene,
         n=args.n,
@@ -88,6 +95,7 @@ def run(args) -> int:
         jod=not args.no_jod,
         light_model=args.light_model,
         scene_aware=args.scene_aware,
+        sampler_params=sampler_params,
         save_images=args.save_images,
         unchanged_tolerance=args.unchanged_tolerance,
     )
@@ -98,17 +106,13 @@ def run(args) -> int:
         if args.max_frames < 1:
             raise EnvstrataError(f"--frames must be at least 1, got {args.max_frames}")
         frames = frames[: args.max_frames]
-    job = Runner(
-        args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir, fail_fast=args.fail_fast
+    title = f"{args.frames} — {args.scene}, n = {args.n}"
+    experiment = Experiment("", settings, frames, batch_size=args.batch, title=title, unit="frame")
+    job = experiment.open(
+        args.out, device=resolve_device(args.device), cache_dir=args.cache_dir, fail_fast=args.fail_fast
     )
     with executor:
-        csv_path = job.run(frames, batch_size=args.batch, progress=not args.no_progress, executor=executor)
-    gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
-    report = write_report(args.out, title=f"{args.frames} — {args.scene}, n = {args.n}")
-    print(f"metrics: {csv_path}\nreport: {report}")
-    if job.failed:
-        raise EnvstrataError(
-            f"{len(job.failed)} of {len(frames)} frame(s) could not be processed (first: {job.failed[0]}); "
-            f"see {job.folder.errors_log} — the other frames are in {csv_path}"
-        )
+        outcome = job.run(executor, progress=not args.no_progress)
+    print(f"metrics: {outcome.metrics}\nreport: {outcome.report}")
+    outcome.check()
     return 0

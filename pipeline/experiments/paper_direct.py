@@ -26,6 +26,8 @@ from pipeline.samplers import sample
 
 from .bench import warm_up
 from .metric_table import LIGHTING_COLUMNS, LIGHTING_LOBES
+from .result_folder import ResultFolder
+from .spec import merge_sampler_params
 
 #: Timed samplings per (method, map) after the untimed warm-up; the median is kept.
 TIMING_REPEATS = 3
@@ -40,27 +42,24 @@ def machine() -> str:
     )
 
 
-def timing_settings(methods: list[str], n: int, device: torch.device) -> dict:
-    return {"methods": list(methods), "n": n, "device": str(device), "repeats": TIMING_REPEATS}
+def timing_settings(methods: list[str], n: int, device: torch.device, sampler_params: dict | None = None) -> dict:
+    """The ``run.json`` of Table 5's timings (``sampler_params``: ``--param``'s, recorded only when given)."""
+    settings = {"methods": list(methods), "n": n, "device": str(device), "repeats": TIMING_REPEATS}
+    return {**settings, "sampler_params": sampler_params} if sampler_params else settings
 
 
-def ablation_settings(variants: dict[str, dict], n: int, seed: int, device: torch.device) -> dict:
-    return {"variants": variants, "n": n, "seed": seed, "device": str(device)}
+def ablation_settings(
+    variants: dict[str, dict], n: int, seed: int, device: torch.device, tmms_params: dict | None = None
+) -> dict:
+    """The ``run.json`` of the tmms ablations (``tmms_params``: ``--param``'s, under every variant's change,
+    recorded only when given)."""
+    settings = {"variants": variants, "n": n, "seed": seed, "device": str(device)}
+    return {**settings, "tmms_params": tmms_params} if tmms_params else settings
 
 
 def check(folder: Path, settings: dict) -> None:
-    """Refuse a ``folder`` that holds a run of other ``settings``; writes nothing."""
-    run_file = folder / "run.json"
-    if run_file.is_file():
-        try:
-            stored = json.loads(run_file.read_text())
-        except ValueError:
-            raise EnvstrataError(f"{run_file}: not valid JSON; use a new --out folder") from None
-        if stored != settings:
-            changed = sorted(k for k in {*stored, *settings} if stored.get(k) != settings.get(k))
-            raise EnvstrataError(
-                f"{folder}: holds a run with other settings ({', '.join(changed)}); use a new --out folder"
-            )
+    """Refuse a ``folder`` that holds a run of other ``settings``; writes nothing (as every result folder)."""
+    ResultFolder(folder).check_settings(settings)
 
 
 def _open(folder: Path, settings: dict) -> Path:
@@ -104,12 +103,19 @@ def gather(folder: Path, names: list[str]) -> list[dict]:
 
 
 def run_timing(
-    folder: Path, maps: list[tuple[str, torch.Tensor]], methods: list[str], n: int, device: torch.device
+    folder: Path,
+    maps: list[tuple[str, torch.Tensor]],
+    methods: list[str],
+    n: int,
+    device: torch.device,
+    sampler_params: dict | None = None,
 ) -> list[dict]:
     """Table 5: seconds per method to sample ``n`` lights from each map, after one untimed warm-up
-    (the median of :data:`TIMING_REPEATS`; tmms without its segmentation cache)."""
-    params = {"tmms": {"cache": False}, "tmms_temporal": {"cache": False}}
-    folder = _open(folder, timing_settings(methods, n, device))
+    (the median of :data:`TIMING_REPEATS`; tmms without its segmentation cache, unless
+    ``sampler_params``, ``{method: {key: value}}``, says otherwise)."""
+    timed = {"tmms": {"cache": False}, "tmms_temporal": {"cache": False}}
+    params = merge_sampler_params(timed, sampler_params or {})
+    folder = _open(folder, timing_settings(methods, n, device, sampler_params))
     for name, radiance in maps:
         if _done(folder, name, radiance):
             continue
@@ -143,9 +149,11 @@ def run_ablation(
     n: int,
     seed: int,
     device: torch.device,
+    tmms_params: dict | None = None,
 ) -> list[dict]:
-    """tmms variants × maps, scored with the exact lighting error only (no renders)."""
-    folder = _open(folder, ablation_settings(variants, n, seed, device))
+    """tmms variants × maps, scored with the exact lighting error only (no renders); each variant's change
+    is made to tmms with ``tmms_params`` (``--param``'s; default: tmms's defaults)."""
+    folder = _open(folder, ablation_settings(variants, n, seed, device, tmms_params))
     for name, radiance in maps:
         if _done(folder, name, radiance):
             continue
@@ -153,7 +161,7 @@ def run_ablation(
         reference = lighting_reference(x, lobes=LIGHTING_LOBES)
         rows = []
         for label, params in variants.items():
-            lights = sample(x, n, method="tmms", seed=seed, **params)[0]
+            lights = sample(x, n, method="tmms", seed=seed, **{**(tmms_params or {}), **params})[0]
             error = lighting_error(lights, x, lobes=LIGHTING_LOBES, reference=reference)
             rows.append(
                 {
