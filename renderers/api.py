@@ -12,9 +12,10 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
 
 from .camera import Camera, view_camera
+from .light_upload import upload_lights
 from .materials import Material, ambient_of_map
 from .materials import material as make_material
-from .raycaster import Skips, render_view, upload_lights
+from .raycaster import Skips, render_view
 from .scenes import Scene, get_scene
 
 #: Largest light power the float32 kernels can shade without overflowing.

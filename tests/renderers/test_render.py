@@ -13,7 +13,7 @@ from pipeline.core import warp_runtime
 from pipeline.core.envmap import directions_to_pixels
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
-from renderers import raycaster
+from renderers import light_upload, raycaster
 from renderers.camera import Camera
 from renderers.primitives import Part, merge
 from renderers.scenes import Scene, get_scene
@@ -176,14 +176,14 @@ def test_tiling_does_not_change_pixels(monkeypatch):
 
 def test_shared_light_set_is_uploaded_once():
     lights = random_lights(10, seed=1, zero_every=5)
-    before = raycaster.UPLOAD_COUNT
+    before = light_upload.UPLOAD_COUNT
     renderers.render("ball", lights, 16, 16)
     renderers.render("ball", lights, 16, 16, material="phong", view=1)
     renderers.render("girl", lights, 16, 16)
-    assert raycaster.UPLOAD_COUNT == before + 1
+    assert light_upload.UPLOAD_COUNT == before + 1
     lights.power.mul_(2.0)  # an in-place change must not reuse the stale copy
     renderers.render("ball", lights, 16, 16)
-    assert raycaster.UPLOAD_COUNT == before + 2
+    assert light_upload.UPLOAD_COUNT == before + 2
 
 
 def test_background_shows_the_environment_and_is_masked_out():
