@@ -21,27 +21,29 @@ import torch
 
 from pipeline.core import data
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments import gt_adequacy
+from pipeline.experiments import metric_table
 from pipeline.experiments.bench import bench_frames, timed_sampler_params, warm_up
-from pipeline.experiments.report import write_report
+from pipeline.experiments.experiment import Experiment
 from pipeline.experiments.result_folder import ResultFolder
-from pipeline.experiments.runner import Runner
-from pipeline.experiments.spec import ALL_METHODS, RunSettings
-from pipeline.samplers import get as get_sampler
+from pipeline.experiments.spec import RunSettings, compared_methods, merge_sampler_params
 
 from .common import (
     add_gt_resolution_argument,
+    add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
+    add_scene_argument,
     executor_from_args,
     load_maps,
     parse_gt_resolution,
+    parse_methods,
+    parse_params,
     resolve_device,
 )
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("bench", help="sampling time against rendering error for every method and N")
+    p = subparsers.add_parser("bench")
     p.add_argument("maps", metavar="MAP", nargs="*", help="maps (default: the 1024x512 maps of data_manifest.yaml)")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
     p.add_argument(
@@ -49,38 +51,39 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument(
         "--methods",
-        default=",".join(ALL_METHODS),
-        help=f"comma-separated sampler names (default: all of {', '.join(ALL_METHODS)})",
+        help="comma-separated sampler names (default: every registered method but the ground truth and the "
+        "temporal ones; see `envstrata methods`)",
     )
-    p.add_argument("--scene", default="girl", help="scene (default girl)")
+    add_scene_argument(p, "girl", " (default girl)")
+    add_param_argument(p)
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)
     add_run_arguments(p)
     p.set_defaults(func=run)
 
 
+#: The summary's metrics (of the metric table) and the width of each one's column.
+SUMMARY_COLUMNS = (("sample_s", 11), ("rel_rmse", 11), ("ssim", 9), ("lighting_diffuse", 12), ("lighting_cos20", 12))
+
+
 def summary(folder: ResultFolder) -> str:
     """Mean sampling time, relative RMSE, SSIM and the exact lighting errors per (method, N), as a table."""
     rows = folder.read_metrics()
-    columns = ("sample_s", "rel_rmse", "ssim", "lighting_diffuse", "lighting_cos20")
-    cells = defaultdict(lambda: {key: [] for key in columns})
+    shown = [(metric_table.get(key), width) for key, width in SUMMARY_COLUMNS]
+    cells = defaultdict(lambda: {m.name: [] for m, _ in shown})
     for r in rows:
         bucket = cells[r["method"], int(r["n"])]
-        for key in columns:
-            if r.get(key):
-                bucket[key].append(float(r[key]))
+        for m, _ in shown:
+            if r.get(m.name):
+                bucket[m.name].append(float(r[m.name]))
     lines = [
         f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, "
         f"torch {torch.__version__}, {'CUDA ' + torch.cuda.get_device_name() if torch.cuda.is_available() else 'CPU'}",
-        f"{'method':<13}{'N':>5}{'sample s':>11}{'rel RMSE':>11}{'SSIM':>9}{'light diff':>12}{'light cos20':>12}",
+        f"{'method':<13}{'N':>5}" + "".join(f"{m.short:>{width}}" for m, width in shown),
     ]
     for (method, n), c in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1])):
-        digits = {"sample_s": 4, "rel_rmse": 4, "ssim": 5, "lighting_diffuse": 5, "lighting_cos20": 5}
-        mean = {key: f"{np.mean(c[key]):.{digits[key]}f}" if c[key] else "-" for key in columns}
-        lines.append(
-            f"{method:<13}{n:>5}{mean['sample_s']:>11}{mean['rel_rmse']:>11}{mean['ssim']:>9}"
-            f"{mean['lighting_diffuse']:>12}{mean['lighting_cos20']:>12}"
-        )
+        mean = [f"{np.mean(c[m.name]):.{m.decimals}f}" if c[m.name] else "-" for m, _ in shown]
+        lines.append(f"{method:<13}{n:>5}" + "".join(f"{text:>{width}}" for text, (_, width) in zip(mean, shown)))
     return "\n".join(lines)
 
 
@@ -91,9 +94,8 @@ def run(args) -> int:
         raise EnvstrataError(f"--n must be comma-separated integers, got {args.n!r}") from None
     if not counts or min(counts) < 1:
         raise EnvstrataError(f"--n needs positive light counts, got {args.n!r}")
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    for method in methods:
-        get_sampler(method)  # an unknown name fails before any map is loaded
+    methods = parse_methods(args.methods, compared_methods())  # an unknown name fails before any map is loaded
+    sampler_params = merge_sampler_params(timed_sampler_params(), parse_params(args.param, methods))
     executor = executor_from_args(args)
     specs = args.maps or data.names((1024, 512))
     maps = load_maps(specs, sanitize=False)
@@ -111,14 +113,17 @@ def run(args) -> int:
         x_column="n",
         temporal=False,
         lighting_error=True,
-        sampler_params=timed_sampler_params(),
+        sampler_params=sampler_params,
     )
-    job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
+    title = f"run time against error — {args.scene}"
+    job = Experiment("", settings, frames, title=title).open(
+        args.out, device=resolve_device(args.device), cache_dir=args.cache_dir
+    )
     with executor:
-        executor.run_everywhere(warm_up, maps[0][1], min(counts), methods, settings.sampler_params, str(job.device))
-        csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
-    gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
-    report = write_report(args.out, title=f"run time against error — {args.scene}")
-    print(summary(job.folder))
-    print(f"metrics: {csv_path}\nreport: {report}")
+        device = str(job.runner.device)
+        executor.run_everywhere(warm_up, maps[0][1], min(counts), methods, settings.sampler_params, device)
+        outcome = job.run(executor, progress=not args.no_progress)
+    print(summary(job.runner.folder))
+    print(f"metrics: {outcome.metrics}\nreport: {outcome.report}")
+    outcome.check()
     return 0

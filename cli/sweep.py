@@ -22,39 +22,45 @@ from __future__ import annotations
 import sys
 
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments import gt_adequacy
-from pipeline.experiments.report import write_report
-from pipeline.experiments.runner import Runner
-from pipeline.experiments.spec import ALL_METHODS, RunSettings
+from pipeline.experiments.experiment import Experiment
+from pipeline.experiments.spec import RunSettings, compared_methods
 from pipeline.experiments.sweeps import SWEEPS, n_values, sweep_frames
 
 from .common import (
     INPUT_HELP,
     add_gt_resolution_argument,
     add_material_arguments,
+    add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
     add_sanitize_argument,
+    add_scene_argument,
     executor_from_args,
     load_maps,
     parse_gt_resolution,
     parse_methods,
+    parse_params,
     resolve_device,
 )
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("sweep", help="rotation, viewpoint, sample-count or material sweeps (paper Sec. 4)")
+    p = subparsers.add_parser("sweep")
     p.add_argument("kind", choices=SWEEPS, help="what to sweep")
     p.add_argument("maps", metavar="MAP", nargs="+", help=INPUT_HELP + " (the first frame of each is used)")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
-    p.add_argument("--scene", help="scene (default: girl; ball for the materials sweep)")
+    add_scene_argument(p, default_help=" (default: girl; ball for the materials sweep)")
     p.add_argument("-n", type=int, default=300, help="lights per map (default 300; the samples sweep varies it)")
-    p.add_argument("--methods", default=",".join(ALL_METHODS), help="comma-separated sampler names")
+    p.add_argument(
+        "--methods",
+        help="comma-separated sampler names (default: every registered method but the ground truth and the "
+        "temporal ones; see `envstrata methods`)",
+    )
     p.add_argument("--angles", type=int, default=36, help="rotation: angle count over [0, 360) (default 36)")
     p.add_argument("--views", type=int, default=20, help="viewpoint: number of random views (default 20)")
     p.add_argument("--n-range", default="80:400:20", help="samples: START:STOP:STEP, inclusive (default 80:400:20)")
     p.add_argument("--runs", type=int, default=10, help="samples: seeds averaged for randomised methods (default 10)")
+    add_param_argument(p)
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)
     add_material_arguments(p, "material of the non-material sweeps (default diffuse)")
@@ -67,7 +73,8 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    methods = parse_methods(args.methods)
+    methods = parse_methods(args.methods, compared_methods())
+    sampler_params = parse_params(args.param, methods)
     if args.runs < 1:
         raise EnvstrataError("--runs must be at least 1")
     executor = executor_from_args(args)
@@ -90,20 +97,19 @@ def run(args) -> int:
         jod=not args.no_jod,
         light_model=args.light_model,
         scene_aware=args.scene_aware,
+        sampler_params=sampler_params,
         runs=args.runs if args.kind == "samples" else 1,
         x_column=x_column,
         temporal=False,
     )
-    job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
+    title = f"{args.kind} sweep — {', '.join(n for n, _ in maps)} — {scene}"
+    job = Experiment("", settings, frames, title=title, unit="sweep unit").open(
+        args.out, device=resolve_device(args.device), cache_dir=args.cache_dir
+    )
     with executor:
-        csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
-    gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
-    report = write_report(args.out, title=f"{args.kind} sweep — {', '.join(n for n, _ in maps)} — {scene}")
-    print(f"metrics: {csv_path}\nreport: {report}")
-    if job.failed:
-        raise EnvstrataError(
-            f"{len(job.failed)} sweep unit(s) failed (first: {job.failed[0]}); see {job.folder.errors_log}"
-        )
+        outcome = job.run(executor, progress=not args.no_progress)
+    print(f"metrics: {outcome.metrics}\nreport: {outcome.report}")
+    outcome.check()
     return 0
 
 

@@ -7,6 +7,7 @@ scored against its ground truth (:mod:`pipeline.experiments.runner`).
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, field
 from typing import Callable
 
@@ -14,25 +15,18 @@ import torch
 
 from pipeline.samplers import methods as registered_methods
 
-#: The reference, not a method of the comparison: every other registered sampler is compared.
-REFERENCE_METHOD = "ground_truth"
 
+def compared_methods(temporal: bool = False) -> tuple[str, ...]:
+    """The methods a run compares by default: the registry's samplers in its listing order (the row
+    order of ``metrics.csv``), the reference (``SamplerInfo.is_reference``, the ground truth) left out.
 
-def _compared_methods(temporal: bool) -> tuple[str, ...]:
-    """The registry's samplers in its listing order (the row order of ``metrics.csv``), the
-    reference left out; temporal samplers only with ``temporal``."""
+    Args:
+        temporal: also the temporally coherent variants (a time sequence's default; in a sweep or
+            bench the frames are no sequence, and tmms_temporal would only repeat tmms).
+    """
     return tuple(
-        name
-        for name, info in registered_methods().items()
-        if name != REFERENCE_METHOD and (temporal or not info.temporal)
+        name for name, info in registered_methods().items() if not info.is_reference and (temporal or not info.temporal)
     )
-
-
-#: Every method a sweep or bench compares.
-ALL_METHODS = _compared_methods(temporal=False)
-#: A time sequence's default: also the temporally coherent variants (in a sweep its frames are no
-#: sequence, and tmms_temporal would only repeat tmms).
-SEQUENCE_METHODS = _compared_methods(temporal=True)
 
 
 @dataclass
@@ -41,7 +35,7 @@ class RunSettings:
 
     scene: str = "girl"
     n: int = 300
-    methods: list[str] = field(default_factory=lambda: list(ALL_METHODS))
+    methods: list[str] = field(default_factory=lambda: list(compared_methods()))
     width: int = 128
     height: int = 128
     gt_resolution: "tuple[int, int] | str" = (128, 64)  # or "full": every pixel of the map a light
@@ -58,7 +52,7 @@ class RunSettings:
     runs: int = 1
     #: Column the report plots metrics against ("" = frame order).
     x_column: str = ""
-    #: Extra parameters per method, e.g. {"tmms": {"cache": False}} to time every stage.
+    #: Extra parameters per method, e.g. {"tmms": {"cache": False}} to time every stage (``--param``).
     sampler_params: dict = field(default_factory=dict)
     #: Frames are a time sequence: record the ``flicker`` of each frame against the previous
     #: one, and reuse the results of a frame that repeats the previous one (sweeps: False).
@@ -89,7 +83,14 @@ class RunSettings:
         else:  # N is chosen per frame and method
             del data["n"]
         data["gt_resolution"] = self.gt_resolution if isinstance(self.gt_resolution, str) else list(self.gt_resolution)
+        # As run.json reads back (a tuple-valued parameter as a list), so a resume compares equal.
+        data["sampler_params"] = json.loads(json.dumps(self.sampler_params))
         return data
+
+
+def merge_sampler_params(base: dict, extra: dict) -> dict:
+    """Per method, the parameters of ``extra`` over those of ``base`` (both ``{method: {key: value}}``)."""
+    return {m: {**base.get(m, {}), **extra.get(m, {})} for m in {**base, **extra}}
 
 
 @dataclass

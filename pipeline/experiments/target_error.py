@@ -27,9 +27,8 @@ from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet
 from pipeline.metrics import lighting_error, lighting_reference
+from pipeline.samplers import get as get_sampler
 from pipeline.samplers import ladder
-
-from .spec import REFERENCE_METHOD
 
 #: The lobes a target may be set for (:data:`pipeline.metrics.DEFAULT_LOBES`).
 LOBES = (1, 20, 100)
@@ -80,7 +79,7 @@ def check_target_run(settings) -> None:
     if settings.runs > 1:
         raise EnvstrataError("--target-error picks one N per frame and method: runs must be 1")
     for method in settings.methods:
-        if method == REFERENCE_METHOD:  # every pixel a light, whatever N
+        if get_sampler(method).is_reference:  # every pixel a light, whatever N
             raise EnvstrataError(f"{method} cannot honour a target error: its light count is not N")
 
 
