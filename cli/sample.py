@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import torch
@@ -168,9 +169,11 @@ def run(args) -> int:
         results = sample(batch, args.n, method=args.method, seed=args.seed, receptance=receptance, **params)
     else:  # every frame's N first, so that a target missed on any frame writes nothing
         for name, radiance in zip(names, batch.radiance):
+            start = time.perf_counter()
             found[name] = target_error.sample_to_target(
                 radiance, args.target_error, args.method, args.lobe, args.max_n, receptance, seed=args.seed, **params
             )
+            found[name].lights.timing_s["total"] = time.perf_counter() - start  # the whole search
         results = [found[name].lights for name in names]
     many = len(results) > 1
     for name, radiance, lights in zip(names, batch.radiance, results):
