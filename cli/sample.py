@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import torch
@@ -20,7 +21,9 @@ from .common import (
     add_input_arguments,
     add_param_argument,
     add_render_size_arguments,
+    add_target_arguments,
     check_image_size,
+    check_target_arguments,
     input_sizes,
     load_input,
     parse_params,
@@ -60,17 +63,7 @@ def add_parser(subparsers) -> None:
         help="with --for-scene: 0 the scene's camera (default), K >= 1 the K-th orbit view",
     )
     add_render_size_arguments(p)
-    p.add_argument(
-        "--target-error",
-        type=float,
-        metavar="E",
-        help="instead of -n: the fewest lights whose exact lighting error (relative RMSE of the lobe's "
-        "integrals over all normals; with --for-scene, of the received directions) is <= E",
-    )
-    p.add_argument("--lobe", type=int, default=1, help="with --target-error: lobe cos^1 (diffuse), 20 or 100")
-    p.add_argument(
-        "--max-n", type=int, help=f"with --target-error: the most lights tried (default {target_error.DEFAULT_MAX_N})"
-    )
+    add_target_arguments(p, "each frame gets")
     p.add_argument(
         "--max-memory",
         metavar="SIZE",
@@ -151,12 +144,7 @@ def run(args) -> int:
     aliases = [f"{key}={value!r}" for key, value in (("h_s", args.h_s), ("h_r", args.h_r)) if value is not None]
     params = parse_params(aliases + args.param, [args.method]).get(args.method, {})
     scene = _check_scene(args)
-    if (args.n is None) == (args.target_error is None):
-        raise EnvstrataError("give either -n N or --target-error E")
-    if args.target_error is not None:
-        target_error.check_target(args.target_error, args.lobe, args.max_n)
-    elif args.max_n is not None or args.lobe != 1:
-        raise EnvstrataError("--lobe and --max-n go with --target-error")
+    check_target_arguments(args)
     out = Path(args.out)
     _check_output(out, "output", tuple(WRITERS))
     if args.strata:
@@ -181,9 +169,11 @@ def run(args) -> int:
         results = sample(batch, args.n, method=args.method, seed=args.seed, receptance=receptance, **params)
     else:  # every frame's N first, so that a target missed on any frame writes nothing
         for name, radiance in zip(names, batch.radiance):
+            start = time.perf_counter()
             found[name] = target_error.sample_to_target(
                 radiance, args.target_error, args.method, args.lobe, args.max_n, receptance, seed=args.seed, **params
             )
+            found[name].lights.timing_s["total"] = time.perf_counter() - start  # the whole search
         results = [found[name].lights for name in names]
     many = len(results) > 1
     for name, radiance, lights in zip(names, batch.radiance, results):

@@ -17,6 +17,8 @@ from .common import (
     add_run_arguments,
     add_sanitize_argument,
     add_scene_argument,
+    add_target_arguments,
+    check_target_arguments,
     executor_from_args,
     frame_sources,
     parse_gt_resolution,
@@ -29,6 +31,7 @@ log = logging.getLogger("envstrata")
 
 #: With no FRAMES: the built-in flame sequence at a size that finishes in minutes on a laptop.
 DEFAULT_FRAMES = "synthetic:flame:32"
+DEFAULT_N = 300
 
 
 def add_parser(subparsers) -> None:
@@ -41,7 +44,7 @@ def add_parser(subparsers) -> None:
         help=f"{INPUT_HELP}; default: the built-in flame sequence ({DEFAULT_FRAMES})",
     )
     add_scene_argument(p, "girl", " (default girl)")
-    p.add_argument("-n", type=int, default=300, help="lights per frame (default 300)")
+    p.add_argument("-n", type=int, help=f"lights per frame (default {DEFAULT_N}; or --target-error)")
     p.add_argument(
         "--methods",
         help="comma-separated sampler names (default: every registered method but the ground truth, "
@@ -50,6 +53,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", required=True, help="output folder (created; a rerun resumes it)")
     add_param_argument(p)
     add_render_size_arguments(p)
+    add_target_arguments(p, "each frame and method gets")
     p.add_argument("--frames", dest="max_frames", type=int, metavar="K", help="only the first K frames")
     add_gt_resolution_argument(p)
     add_material_arguments(p, "diffuse or phong (default diffuse)")
@@ -75,14 +79,17 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    if args.n < 1:
+    if args.n is None and args.target_error is None:
+        args.n = DEFAULT_N
+    check_target_arguments(args)
+    if args.n is not None and args.n < 1:
         raise EnvstrataError(f"-n must be at least 1, got {args.n}")
     executor = executor_from_args(args)
     methods = parse_methods(args.methods, compared_methods(temporal=True))
     sampler_params = parse_params(args.param, methods)
     settings = RunSettings(
         scene=args.scene,
-        n=args.n,
+        n=DEFAULT_N if args.n is None else args.n,  # unused with a target
         methods=methods,
         width=args.width,
         height=args.height,
@@ -98,6 +105,9 @@ def run(args) -> int:
         sampler_params=sampler_params,
         save_images=args.save_images,
         unchanged_tolerance=args.unchanged_tolerance,
+        target_error=args.target_error,
+        target_lobe=args.lobe,
+        target_max_n=args.max_n,
     )
     if not args.unchanged_tolerance >= 0:
         raise EnvstrataError(f"--unchanged-tolerance must be >= 0, got {args.unchanged_tolerance}")
@@ -106,7 +116,8 @@ def run(args) -> int:
         if args.max_frames < 1:
             raise EnvstrataError(f"--frames must be at least 1, got {args.max_frames}")
         frames = frames[: args.max_frames]
-    title = f"{args.frames} — {args.scene}, n = {args.n}"
+    count = f"n = {args.n}" if args.target_error is None else f"N for lighting error <= {args.target_error:g}"
+    title = f"{args.frames} — {args.scene}, {count}"
     experiment = Experiment("", settings, frames, batch_size=args.batch, title=title, unit="frame")
     job = experiment.open(
         args.out, device=resolve_device(args.device), cache_dir=args.cache_dir, fail_fast=args.fail_fast

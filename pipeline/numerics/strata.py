@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .strata_merge import adaptive_merge, merge_order
+from .strata_merge import adaptive_merge, apply_merges, merge_order
 from .strata_prune import prune
 from .strata_regions import (
     DEFAULT_A,
@@ -57,7 +57,7 @@ from .strata_regions import (
     region_adjacency,
     split_disconnected,
 )
-from .strata_split import adaptive_split, split_to_count
+from .strata_split import SplitLadder, adaptive_split, split_to_count
 
 __all__ = [
     "DEFAULT_A",
@@ -68,8 +68,10 @@ __all__ = [
     "DEFAULT_ZETA",
     "PixelData",
     "Regions",
+    "SplitLadder",
     "adaptive_merge",
     "adaptive_split",
+    "apply_merges",
     "build_strata",
     "compact",
     "frozen_regions",

@@ -274,10 +274,17 @@ def adaptive_merge(
     local = np.full(reg.count, -1, np.int64)
     local[free] = np.arange(len(free))
     link = (local[u] >= 0) & (local[v] >= 0)
-    parent = np.arange(reg.count)
     order = merge_order(reg.lum[free], reg.omega[free], (local[u[link]], local[v[link]]), max(target, 1), a, b)
-    for keep, absorbed in order:
-        parent[free[absorbed]] = free[keep]
+    return apply_merges(labels, [(free[keep], free[absorbed]) for keep, absorbed in order], reg.count)
+
+
+def apply_merges(labels: np.ndarray, merges: list[tuple[int, int]], count: int) -> np.ndarray:
+    """The (H, W) label map of ``count`` regions after the (kept, absorbed) merges of
+    :func:`merge_order`, compacted. Algorithm 2 is greedy, so the merges that leave n regions
+    are the first count − n of those that leave fewer: one order gives every n below count."""
+    parent = np.arange(count)
+    for keep, absorbed in merges:
+        parent[absorbed] = keep
     # resolve chains absorbed → keep → … to the surviving root
     while True:
         nxt = parent[parent]
