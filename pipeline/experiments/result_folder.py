@@ -2,6 +2,8 @@
 
 Layout of a result folder ``DIR``::
 
+    DIR/.envstrata.lock               held by the run writing the folder (its pid and host
+                                      inside): a second run on it is refused
     DIR/run.json                      the settings (a rerun must use the same ones)
     DIR/metrics.csv                   frame,method,n,ssim,ssim_paper,rmse,rel_rmse,jod,sample_s,render_s
     DIR/frames/<frame>.csv            the rows of one frame: written last, atomically — the
@@ -23,13 +25,18 @@ The runner writes it, the reports read it; nothing else spells these paths.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io as stdio
 import json
+import os
+import socket
+import time
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from filelock import FileLock, Timeout
 
 from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
 from pipeline.core.errors import EnvstrataError
@@ -44,11 +51,16 @@ class ResultFolder:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        self._lock: FileLock | None = None
 
     def __repr__(self) -> str:
         return f"ResultFolder({str(self.root)!r})"
 
     # ------------------------------------------------------------------ paths
+
+    @property
+    def lock_file(self) -> Path:
+        return self.root / ".envstrata.lock"
 
     @property
     def run_json(self) -> Path:
@@ -137,6 +149,35 @@ class ResultFolder:
             raise EnvstrataError(f"{self.run_json}: not valid JSON") from None
         return data if isinstance(data, dict) else {}
 
+    # ------------------------------------------------------------------ lock
+
+    @contextlib.contextmanager
+    def lock(self):
+        """Hold the folder for this process (re-entrant), creating it; a folder another live
+        process holds is refused at once, naming the holder. The lock is an OS file lock, so
+        a holder that died released it: its stale lock file is taken over."""
+        try:
+            self.root.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise EnvstrataError(f"{self.root}: cannot create the output folder ({exc.strerror})") from None
+        if self._lock is None:
+            self._lock = FileLock(self.lock_file)
+        try:
+            self._lock.acquire(timeout=0)
+            if self._lock.lock_counter == 1:
+                _write_holder(self.lock_file)
+        except Timeout:
+            raise EnvstrataError(
+                f"{self.root}: in use by another run ({_read_holder(self.lock_file)}); "
+                "wait for it to end or use another --out folder"
+            ) from None
+        except OSError as exc:
+            raise EnvstrataError(f"{self.lock_file}: cannot lock the output folder ({exc.strerror})") from None
+        try:
+            yield self
+        finally:
+            self._lock.release()
+
     # ------------------------------------------------------------------ frames
 
     def is_complete(self, frame: str, methods: Sequence[str], chained: Sequence[str] = ()) -> bool:
@@ -214,6 +255,24 @@ class ResultFolder:
             )
         with open(self.metrics_csv, newline="", encoding="utf-8") as fh:
             return list(csv.DictReader(fh))
+
+
+def _write_holder(path: Path) -> None:
+    """Record who holds the lock in the locked file itself (what a refused run names)."""
+    text = f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}"
+    fd = os.open(path, os.O_WRONLY)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, text.encode())
+    finally:
+        os.close(fd)
+
+
+def _read_holder(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8", errors="replace").strip() or "holder unknown"
+    except OSError:
+        return "holder unknown"
 
 
 def ensure_parent(path: Path) -> Path:

@@ -8,7 +8,8 @@ frames are committed in input order; sweeps commit as units finish. Temporal met
 (``SamplerInfo.temporal``) get the previous frame's radiance and lights from a chain of
 ``sample_temporal`` units, each depending on the one before.
 
-Resuming: a frame whose rows file exists (and whose lights files and input record all exist)
+The folder is locked for the whole run (:meth:`ResultFolder.lock`): a second run on it is
+refused at once, naming the holder. Resuming: a frame whose rows file exists (and whose lights files and input record all exist)
 is skipped; anything else of a frame is redone. Before any work, every complete frame is
 loaded again and its fingerprint compared with the stored one: another input under the same
 frame name (another file, another synthetic size, ``--sanitize`` changing pixels) is refused,
@@ -172,6 +173,11 @@ class Runner:
                 raise EnvstrataError(f"frame name {name!r} is not a plain file name")
         if len(set(names)) != len(names):
             raise EnvstrataError("frame names repeat in the input; give every frame a unique file name")
+        with self.folder.lock():  # the whole run: a second run on the folder is refused, not mixed in
+            self.folder.check_settings(self.settings.to_json())  # another run may have begun it meanwhile
+            return self._run(frames, names, batch_size, progress, executor)
+
+    def _run(self, frames: Sequence[Frame], names: list[str], batch_size: int, progress: bool, executor) -> Path:
         self.folder.create(self.settings.to_json())
         self._check_inputs(frames)
         listed = set(names)
