@@ -9,19 +9,24 @@ becomes a light of RGB power L(ω) / (N · pdf(ω)) — the one-sample Monte Car
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import numpy as np
 import torch
 
-from pipeline.core.envmap import angles_to_directions, luminance, row_solid_angles
+from pipeline.core.envmap import angles_to_directions, content_hash, luminance, row_solid_angles
 from pipeline.core.lights import LightSet
 
 
-def frame_generator(seed: int, frame: int, device) -> torch.Generator:
-    """A torch.Generator for frame ``frame`` of a batch: independent streams per (seed, frame)."""
-    state = int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(frame)]).generate_state(1, dtype=np.uint64)[0])
-    gen = torch.Generator(device=device)
+def frame_generator(seed: int, radiance: torch.Tensor, method: str) -> torch.Generator:
+    """A torch.Generator on ``radiance``'s device for one (3, H, W) frame: its stream depends on
+    (seed, the frame's content, method) only, never on the frame's place in a batch, so a
+    re-batched or resumed run draws exactly what an unbroken one drew."""
+    digest = hashlib.sha256(f"{content_hash(radiance)}/{method}".encode()).digest()
+    words = [int.from_bytes(digest[k : k + 4], "little") for k in range(0, 16, 4)]
+    state = int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *words]).generate_state(1, dtype=np.uint64)[0])
+    gen = torch.Generator(device=radiance.device)
     gen.manual_seed(state & 0x7FFFFFFFFFFFFFFF)
     return gen
 

@@ -14,8 +14,9 @@ two is padded with zero-energy cells, which no point can enter. The remaining (x
 place the point inside its pixel (y uniform in cos θ, i.e. in solid angle).
 
 Each point becomes a light of RGB power L(ω) / (N · pdf(ω)), pdf(ω) = w_p / (Σw Δω_p):
-the total power is right only in expectation. Randomised: the Sobol scrambling of
-frame b uses a seed drawn from (seed, b), so the same seed gives bit-identical lights.
+the total power is right only in expectation. Randomised: the Sobol scrambling of a
+frame uses a seed drawn from (seed, the frame's content hash, ``hsw``), so the same frame and
+seed give bit-identical lights wherever it sits in a batch.
 
 Parameters: none besides ``n`` and ``seed`` (:class:`~pipeline.samplers.base.NoParams`).
 """
@@ -91,13 +92,13 @@ def hsw_lights(radiance: torch.Tensor, n: int, scramble_seed: int) -> LightSet:
     return estimator_lights(radiance, weights, rows, cols, dirs, "hsw")
 
 
-def _scramble_seed(seed: int, frame: int) -> int:
-    gen = frame_generator(seed, frame, "cpu")
+def _scramble_seed(seed: int, radiance: torch.Tensor) -> int:
+    gen = frame_generator(seed, radiance.cpu(), "hsw")
     return int(torch.randint(0, 2**62, (1,), generator=gen))
 
 
 def sample_hsw(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams = NoParams()) -> list[LightSet]:
-    return [hsw_lights(frame, n, _scramble_seed(seed, b)) for b, frame in enumerate(batch.radiance)]
+    return [hsw_lights(frame, n, _scramble_seed(seed, frame)) for frame in batch.radiance]
 
 
 register(

@@ -21,8 +21,8 @@ registry name ``lightcuts``.
 4. One light per cut cluster at its representative's direction with the cluster's total
    RGB power (Σ radiance × Δω over its base strata, so the total is the map's power).
 
-Randomised (the representatives): ``seed`` and the frame index seed a torch.Generator,
-so the same seed gives bit-identical lights.
+Randomised (the representatives): ``seed`` and the frame's content hash seed a
+torch.Generator, so the same frame and seed give bit-identical lights wherever it sits in a batch.
 
 Parameters (:class:`LightcutsParams`; None: structured's own default, and not recorded):
 
@@ -417,10 +417,7 @@ def lightcuts_lights(
 def sample_lightcuts(
     batch: EnvMapBatch, n: int, *, seed: int = 0, params: LightcutsParams = LightcutsParams()
 ) -> list[LightSet]:
-    return [
-        lightcuts_lights(frame, n, frame_generator(seed, b, batch.device), params)
-        for b, frame in enumerate(batch.radiance)
-    ]
+    return [lightcuts_lights(frame, n, frame_generator(seed, frame, "lightcuts"), params) for frame in batch.radiance]
 
 
 register(

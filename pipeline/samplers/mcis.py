@@ -8,8 +8,9 @@ row's conditional distribution — each uniform in solid angle inside its pixel.
 sample is a light of RGB power L(ω) / (N · pdf(ω)), pdf in solid-angle measure.
 
 The total power equals the map's power only in expectation (an unbiased estimator, not a
-stratification). Randomised: frame b of a batch draws from a ``torch.Generator`` seeded
-with (seed, b), so the same input and seed give bit-identical lights on a device.
+stratification). Randomised: each frame draws from a ``torch.Generator`` seeded with (seed,
+the frame's content hash, ``mcis``), so the same frame and seed give bit-identical lights on a
+device, wherever the frame sits in a batch.
 
 Parameters: none besides ``n`` and ``seed`` (:class:`~pipeline.samplers.base.NoParams`).
 """
@@ -58,7 +59,7 @@ def mcis_lights(radiance: torch.Tensor, n: int, generator: torch.Generator) -> L
 
 
 def sample_mcis(batch: EnvMapBatch, n: int, *, seed: int = 0, params: NoParams = NoParams()) -> list[LightSet]:
-    return [mcis_lights(frame, n, frame_generator(seed, b, batch.device)) for b, frame in enumerate(batch.radiance)]
+    return [mcis_lights(frame, n, frame_generator(seed, frame, "mcis")) for frame in batch.radiance]
 
 
 register(

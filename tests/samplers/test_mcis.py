@@ -16,7 +16,7 @@ from pipeline.samplers.mcis import mcis_lights
 def _draw(method, x, n, seed):
     """Lights from the method's core function (no n ≤ pixels cap, for statistics)."""
     if method == "mcis":
-        return mcis_lights(x, n, frame_generator(seed, 0, "cpu"))
+        return mcis_lights(x, n, frame_generator(seed, x, "mcis"))
     return hsw_lights(x, n, seed)
 
 
@@ -82,7 +82,12 @@ def test_black_map_gives_zero_power_not_nan(method):
     assert float(lights.power.abs().sum()) == 0.0
 
 
-def test_batch_frames_use_independent_streams():
-    x = _coloured_map(16)
-    out = sample(torch.stack([x, x]), 20, method="mcis", seed=0)
-    assert len(out) == 2 and not torch.equal(out[0].directions, out[1].directions)
+@pytest.mark.parametrize("method", ["mcis", "hsw", "lightcuts"])
+def test_a_frame_draws_the_same_lights_wherever_it_sits_in_a_batch(method):
+    """Seeded by (seed, frame content, method), not by the batch position: a resumed or
+    re-batched run draws what an unbroken one drew (issue 24)."""
+    x, y = _coloured_map(16, 0), _coloured_map(16, 1)
+    alone = sample(x, 20, method=method, seed=0)[0]
+    batched = sample(torch.stack([y, x]), 20, method=method, seed=0)
+    assert torch.equal(batched[1].directions, alone.directions) and torch.equal(batched[1].power, alone.power)
+    assert not torch.equal(sample(x, 20, method=method, seed=1)[0].directions, alone.directions)

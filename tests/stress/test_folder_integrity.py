@@ -4,12 +4,17 @@ fingerprinted, frames complete only when all their files are valid."""
 
 from __future__ import annotations
 
+import csv
+import json
 import subprocess
 import sys
 import textwrap
 import time
 
+from cli.common import frame_sources
 from cli.main import main
+from pipeline.experiments.runner import Runner
+from pipeline.experiments.spec import SEQUENCE_METHODS, RunSettings
 from tests.stress import CASES, case_counter
 from tests.stress.test_cli import error_line
 from tests.stress.test_resume import TINY
@@ -70,3 +75,45 @@ def test_a_second_run_on_a_held_folder_is_refused_at_once_naming_the_holder(tmp_
     assert (tmp_path / "o" / ".envstrata.lock").exists()
     assert main(_sequence(tmp_path)) == 0
     assert (tmp_path / "o" / "metrics.csv").exists()
+
+
+#: Columns that measure the machine, not the result.
+_TIMING = ("sample_s", "render_s")
+
+
+def _results(out) -> dict:
+    """metrics.csv without its timing columns, and every lights file without its timings."""
+    with open(out / "metrics.csv", newline="") as fh:
+        rows = [{k: v for k, v in row.items() if k not in _TIMING} for row in csv.DictReader(fh)]
+    lights = {}
+    for path in sorted((out / "lights").rglob("*.json")):
+        data = json.loads(path.read_text())
+        data.pop("timing_s", None)
+        lights[str(path.relative_to(out))] = data
+    return {"rows": rows, "lights": lights}
+
+
+def test_results_do_not_depend_on_the_batch_layout_or_where_a_run_stopped(tmp_path):
+    """Every method of a time sequence, unbroken in batches of 1, unbroken in batches of 3, and
+    stopped after 2 frames (batches of 2) then resumed in batches of 3: the same results."""
+    settings = RunSettings(
+        scene="ball", n=6, methods=list(SEQUENCE_METHODS), width=16, height=16, gt_resolution=(16, 8), jod=False
+    )
+    frames = frame_sources("synthetic:flame:8")[:4]
+    results = {}
+    for name, runs in {"batch1": [(4, 1)], "batch3": [(4, 3)], "resumed": [(2, 2), (4, 3)]}.items():
+        for count, batch in runs:
+            CASES[LABEL] += 1
+            Runner(tmp_path / name, settings, cache_dir=tmp_path / "gt").run(frames[:count], batch, progress=False)
+        results[name] = _results(tmp_path / name)
+    assert len(results["batch1"]["lights"]) == 4 * len(SEQUENCE_METHODS)
+    for name in ("batch3", "resumed"):
+        assert _differences(results[name], results["batch1"]) == [], name
+
+
+def _differences(a: dict, b: dict) -> list[str]:
+    """What differs between two _results: (frame, method) of rows, names of lights files."""
+    rows = [f"{x['frame']} {x['method']}" for x, y in zip(a["rows"], b["rows"]) if x != y]
+    if len(a["rows"]) != len(b["rows"]):
+        rows.append(f"{len(a['rows'])} rows against {len(b['rows'])}")
+    return rows + [k for k in sorted({*a["lights"], *b["lights"]}) if a["lights"].get(k) != b["lights"].get(k)]
