@@ -4,7 +4,8 @@ Layout of a result folder ``DIR``::
 
     DIR/.envstrata.lock               held by the run writing the folder (its pid and host
                                       inside): a second run on it is refused
-    DIR/run.json                      the settings (a rerun must use the same ones)
+    DIR/run.json                      the settings, and under ``inputs`` the scene's content and
+                                      camera (a rerun must use the same ones)
     DIR/metrics.csv                   frame,method,n,ssim,ssim_paper,rmse,rel_rmse,jod,sample_s,render_s
     DIR/frames/<frame>.csv            the rows of one frame: written last, atomically — the
                                       frame's completion marker
@@ -29,6 +30,7 @@ import contextlib
 import csv
 import io as stdio
 import json
+import logging
 import os
 import socket
 import time
@@ -41,6 +43,10 @@ from filelock import FileLock, Timeout
 from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.hdr_io import natural_key
+
+from .fingerprint import changed_inputs
+
+log = logging.getLogger("envstrata")
 
 #: The standard columns of ``metrics.csv``, in order; sweep columns follow in first-seen order.
 COLUMNS = ("frame", "method", "n", "ssim", "ssim_paper", "rmse", "rel_rmse", "jod", "sample_s", "render_s")
@@ -124,6 +130,16 @@ class ResultFolder:
                     f"{self.run_json}: not valid JSON; this is not a result folder of envstrata "
                     "(or it was damaged): use a new --out folder"
                 ) from None
+            if isinstance(stored, dict) and "inputs" in wanted and "inputs" not in stored:
+                # Written before inputs were fingerprinted: its scene cannot be checked, only its settings.
+                log.warning("%s: run.json records no scene fingerprint (an older envstrata); not checked", self.root)
+                wanted = {k: v for k, v in wanted.items() if k != "inputs"}
+            if isinstance(stored, dict) and stored.get("inputs") != wanted.get("inputs"):
+                raise EnvstrataError(
+                    f"{self.root}: holds a run of another scene input "
+                    f"({changed_inputs(stored.get('inputs') or {}, wanted.get('inputs') or {})} changed since); "
+                    "use a new --out folder or the same scene"
+                )
             if stored != wanted:
                 changed = sorted(k for k in {*wanted, *stored} if stored.get(k) != wanted.get(k))
                 raise EnvstrataError(

@@ -39,6 +39,7 @@ from pipeline.core.lights import read_npz, write_npz
 from pipeline.samplers import get as get_sampler
 
 from .executor import Executor, Handle, InProcess, Timings
+from .fingerprint import run_inputs
 from .progress import NoBar, progress_bar
 from .result_folder import ResultFolder, ensure_parent
 from .spec import Frame, RunSettings, unit_label
@@ -111,7 +112,8 @@ class Runner:
         for method in self._chained:
             if get_sampler(method).randomised and settings.runs > 1:
                 raise EnvstrataError(f"{method}: a temporal method is sampled once per frame; runs must be 1")
-        self.folder.check_settings(self.settings.to_json())
+        self._record = {**settings.to_json(), "inputs": run_inputs(settings)}  # what run.json holds
+        self.folder.check_settings(self._record)
 
     # ------------------------------------------------------------------ inputs
 
@@ -174,11 +176,11 @@ class Runner:
         if len(set(names)) != len(names):
             raise EnvstrataError("frame names repeat in the input; give every frame a unique file name")
         with self.folder.lock():  # the whole run: a second run on the folder is refused, not mixed in
-            self.folder.check_settings(self.settings.to_json())  # another run may have begun it meanwhile
+            self.folder.check_settings(self._record)  # another run may have begun it meanwhile
             return self._run(frames, names, batch_size, progress, executor)
 
     def _run(self, frames: Sequence[Frame], names: list[str], batch_size: int, progress: bool, executor) -> Path:
-        self.folder.create(self.settings.to_json())
+        self.folder.create(self._record)
         self._check_inputs(frames)
         listed = set(names)
         self._kept = [name for name in self.folder.frames_with_rows() if name not in listed and self.is_complete(name)]

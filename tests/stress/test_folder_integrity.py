@@ -117,3 +117,27 @@ def _differences(a: dict, b: dict) -> list[str]:
     if len(a["rows"]) != len(b["rows"]):
         rows.append(f"{len(a['rows'])} rows against {len(b['rows'])}")
     return rows + [k for k in sorted({*a["lights"], *b["lights"]}) if a["lights"].get(k) != b["lights"].get(k)]
+
+
+_TETRAHEDRON = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 {z}\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+
+
+def test_a_resume_after_the_mesh_file_was_rewritten_is_refused(tmp_path, capsys):
+    mesh = tmp_path / "thing.obj"
+    mesh.write_text(_TETRAHEDRON.format(z=1))
+    settings = RunSettings(
+        scene=str(mesh), n=4, methods=["median_cut"], width=16, height=16, gt_resolution=(16, 8), jod=False
+    )
+    frames = frame_sources("synthetic:flame:8")[:1]
+    Runner(tmp_path / "o", settings, cache_dir=tmp_path / "gt").run(frames, progress=False)
+    before = (tmp_path / "o" / "metrics.csv").read_text()
+    mesh.write_text(_TETRAHEDRON.format(z=2))  # the same file name, another shape
+    CASES[LABEL] += 1
+    args = ["sequence", "synthetic:flame:8", "--scene", str(mesh), "-n", "4", "--methods", "median_cut"]
+    args += ["--width", "16", "--height", "16", "--gt-resolution", "16x8", "--no-jod", "--no-progress"]
+    capsys.readouterr()
+    code = main([*args, "--frames", "2", "--out", str(tmp_path / "o"), "--cache-dir", str(tmp_path / "gt")])
+    line = error_line(capsys.readouterr().err)
+    assert code == 2, line
+    assert "another scene input" in line and "mesh file's content" in line, line
+    assert (tmp_path / "o" / "metrics.csv").read_text() == before
