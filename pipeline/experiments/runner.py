@@ -22,7 +22,6 @@ frames' rows after each frame.
 from __future__ import annotations
 
 import enum
-import json
 import logging
 from collections import deque
 from dataclasses import dataclass
@@ -32,14 +31,13 @@ from typing import Sequence
 import torch
 
 from pipeline import metrics
-from pipeline.core.envmap import content_hash
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.hdr_io import save
 from pipeline.core.lights import read_npz, write_npz
 from pipeline.samplers import get as get_sampler
 
 from .executor import Executor, Handle, InProcess, Timings
-from .fingerprint import run_inputs
+from .fingerprint import FrameRecords, run_inputs
 from .progress import NoBar, progress_bar
 from .result_folder import ResultFolder, ensure_parent
 from .spec import Frame, RunSettings, unit_label
@@ -100,7 +98,7 @@ class Runner:
         self.timings = Timings()
         self._frame_rows: dict[str, list[dict]] = {}  # the rows of each frame, once read or written
         self._bar = NoBar()
-        self._fingerprints: dict[str, dict] = {}  # frame → input record, of the frames loaded by this run
+        self._fingerprints = FrameRecords([])  # the input record of each frame loaded by this run
         self._kept: list[str] = []  # complete frames in the folder that this run does not list
         self._frames: dict[str, Frame] = {}  # the frames of the current run(), by name
         self._history = FrameHistory([], settings.temporal, settings.unchanged_tolerance)
@@ -116,36 +114,6 @@ class Runner:
         self.folder.check_settings(self._record)
 
     # ------------------------------------------------------------------ inputs
-
-    @staticmethod
-    def _input_record(frame: Frame, radiance: torch.Tensor) -> dict:
-        """What identifies a frame's input: the map as sampled, and a sweep cell's overrides."""
-        return {
-            "sha256": content_hash(radiance),
-            "size": [int(radiance.shape[-1]), int(radiance.shape[-2])],
-            "overrides": frame.overrides,
-            "columns": frame.columns,
-        }
-
-    def _check_inputs(self, frames: Sequence[Frame]) -> None:
-        """Load every complete frame again and refuse one whose input is not the one it was computed from."""
-        for frame in frames:
-            if not self.is_complete(frame.name):
-                continue
-            stored = self.folder.read_input_record(frame.name)
-            now = json.loads(json.dumps(self._input_record(frame, frame.load())))  # as stored
-            if now == stored:
-                continue
-            if now["size"] != stored.get("size"):
-                what = "a {}x{} map then, {}x{} now".format(*stored.get("size", ["?", "?"]), *now["size"])
-            elif now["sha256"] != stored.get("sha256"):
-                what = f"map content sha256 {str(stored.get('sha256'))[:12]}… then, {now['sha256'][:12]}… now"
-            else:
-                what = "other sweep settings of the frame"
-            raise EnvstrataError(
-                f"{self.out}: frame {frame.name} was computed from another input ({what}: another "
-                "file, map size or --sanitize); use a new --out folder or the same input"
-            )
 
     def is_complete(self, frame: str) -> bool:
         return self.folder.is_complete(frame, self.settings.methods, self._chained)
@@ -181,7 +149,8 @@ class Runner:
 
     def _run(self, frames: Sequence[Frame], names: list[str], batch_size: int, progress: bool, executor) -> Path:
         self.folder.create(self._record)
-        self._check_inputs(frames)
+        self._fingerprints = FrameRecords(frames)
+        self._fingerprints.check(self.folder, self.is_complete)
         listed = set(names)
         self._kept = [name for name in self.folder.frames_with_rows() if name not in listed and self.is_complete(name)]
         executor = executor if executor is not None else InProcess()
@@ -249,7 +218,7 @@ class Runner:
                 self._chain = None  # the frame after this one has no previous
                 entries.append(_Entry(frame, Pending.FAILED, index, error=exc))
                 continue
-            self._fingerprints[frame.name] = self._input_record(frame, radiance)
+            self._fingerprints.loaded(frame, radiance)
             repeat = self._history.loaded(frame, radiance)
             step = None
             if self._chained:
@@ -423,7 +392,7 @@ class Runner:
         self.folder.log_error(frame, exc)
 
     def _write_input_record(self, frame: str) -> None:
-        self.folder.write_input_record(frame, self._fingerprints[frame])
+        self.folder.write_input_record(frame, self._fingerprints.records[frame])
 
     def _write_rows(self, frame: str, rows: list[dict]) -> None:
         self._frame_rows[frame] = self.folder.write_rows(frame, rows)
