@@ -59,11 +59,28 @@ def changed_inputs(stored: dict, now: dict) -> str:
 
 class FrameRecords:
     """The input record of each frame of a run (``records``: frame → record, as JSON values):
-    what identifies its input — the map as sampled, and a sweep cell's overrides."""
+    what identifies its input — the map as sampled, a sweep cell's overrides, and in a time
+    sequence its predecessor's name and record digest (so, by the chain, every frame before
+    it): a frame inserted, removed or changed before a computed frame changes its record,
+    as its flicker and the temporal methods' lights depend on what came before."""
 
-    def __init__(self, frames: Sequence[Frame]):
+    def __init__(self, frames: Sequence[Frame], previous: dict[str, str] | None = None):
         self.frames = list(frames)
+        self.previous = previous or {}  # frame → the frame before it (time sequences only)
         self.records: dict[str, dict] = {}
+        self._by_name = {f.name: f for f in self.frames}
+        self._unloadable: set[str] = set()
+
+    def _link(self, name: str) -> dict:
+        """A predecessor as a record holds it: its name and its record's digest (None: it does not load)."""
+        if name not in self.records and name not in self._unloadable:
+            try:
+                self.loaded(self._by_name[name], self._by_name[name].load())
+            except EnvstrataError:
+                self._unloadable.add(name)
+        record = self.records.get(name)
+        digest = None if record is None else hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
+        return {"name": name, "sha256": digest}
 
     def loaded(self, frame: Frame, radiance: torch.Tensor) -> dict:
         """Record (and return) ``frame``'s input, loaded as ``radiance`` (3, H, W)."""
@@ -73,13 +90,18 @@ class FrameRecords:
             "overrides": frame.overrides,
             "columns": frame.columns,
         }
+        if frame.name in self.previous:
+            record["previous"] = self._link(self.previous[frame.name])
         self.records[frame.name] = json.loads(json.dumps(record))  # as stored
         return self.records[frame.name]
 
     def check(self, folder: "ResultFolder", is_complete: Callable[[str], bool]) -> None:
         """Load every complete frame again and refuse one whose input is not the one it was computed from."""
-        for frame in self.frames:
+        for k, frame in enumerate(self.frames):
             if not is_complete(frame.name):
+                following = self.frames[k + 1].name if k + 1 < len(self.frames) else None
+                if following in self.previous and is_complete(following):
+                    self._link(frame.name)  # the next frame's record needs this one's
                 continue
             stored = folder.read_input_record(frame.name)
             now = self.loaded(frame, frame.load())
@@ -89,6 +111,15 @@ class FrameRecords:
                 what = "a {}x{} map then, {}x{} now".format(*stored.get("size", ["?", "?"]), *now["size"])
             elif now["sha256"] != stored.get("sha256"):
                 what = f"map content sha256 {str(stored.get('sha256'))[:12]}… then, {now['sha256'][:12]}… now"
+            elif now.get("previous") != stored.get("previous"):
+                before, after = (
+                    str((r or {}).get("name", "no frame")) for r in (stored.get("previous"), now.get("previous"))
+                )
+                raise EnvstrataError(
+                    f"{folder.root}: frame {frame.name} was computed after another frame than now ("
+                    + (f"{before} then, {after} now" if before != after else f"{before} or a frame before it changed")
+                    + "): a frame was inserted, removed or changed before it; use a new --out folder"
+                )
             else:
                 what = "other sweep settings of the frame"
             raise EnvstrataError(

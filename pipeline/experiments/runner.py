@@ -149,12 +149,12 @@ class Runner:
 
     def _run(self, frames: Sequence[Frame], names: list[str], batch_size: int, progress: bool, executor) -> Path:
         self.folder.create(self._record)
-        self._fingerprints = FrameRecords(frames)
+        self._history = FrameHistory(names, self.settings.temporal, self.settings.unchanged_tolerance)
+        self._fingerprints = FrameRecords(frames, self._history.previous)
         self._fingerprints.check(self.folder, self.is_complete)
         listed = set(names)
         self._kept = [name for name in self.folder.frames_with_rows() if name not in listed and self.is_complete(name)]
         executor = executor if executor is not None else InProcess()
-        self._history = FrameHistory(names, self.settings.temporal, self.settings.unchanged_tolerance)
         self._frames = {f.name: f for f in frames}
         self._chain = None
         pending = [f for f in frames if not self.is_complete(f.name)]

@@ -11,8 +11,11 @@ import sys
 import textwrap
 import time
 
+import torch
+
 from cli.common import frame_sources
 from cli.main import main
+from pipeline.core import hdr_io
 from pipeline.experiments.runner import Runner
 from pipeline.experiments.spec import SEQUENCE_METHODS, RunSettings
 from tests.stress import CASES, case_counter
@@ -141,3 +144,32 @@ def test_a_resume_after_the_mesh_file_was_rewritten_is_refused(tmp_path, capsys)
     assert code == 2, line
     assert "another scene input" in line and "mesh file's content" in line, line
     assert (tmp_path / "o" / "metrics.csv").read_text() == before
+
+
+def test_a_frame_inserted_before_a_computed_one_is_refused(tmp_path, capsys):
+    """f_2's flicker (and tmms_temporal's lights) were measured after f_0: with f_1 inserted
+    between them they would be stale, so the resume is refused naming f_2."""
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    x = torch.rand((3, 8, 16), generator=torch.Generator().manual_seed(5))
+    for k in (0, 2, 4):
+        hdr_io.save(frames / f"f_{k}.exr", x * (k + 1))
+    args = ["sequence", str(frames), *TINY, "--out", str(tmp_path / "o"), "--cache-dir", str(tmp_path / "gt")]
+    assert main(args) == 0
+    before = (tmp_path / "o" / "metrics.csv").read_text()
+    hdr_io.save(frames / "f_1.exr", x * 7)
+    CASES[LABEL] += 1
+    capsys.readouterr()
+    code = main(args)
+    line = error_line(capsys.readouterr().err)
+    assert code == 2, line
+    assert "frame f_2" in line and "f_0 then, f_1 now" in line and "inserted" in line, line
+    assert (tmp_path / "o" / "metrics.csv").read_text() == before
+    # The frames in their old neighbourhood resume as before; a frame removed is refused too.
+    (frames / "f_1.exr").unlink()
+    assert main(args) == 0
+    (frames / "f_2.exr").unlink()
+    CASES[LABEL] += 1
+    capsys.readouterr()
+    assert main(args) == 2
+    assert "frame f_4" in capsys.readouterr().err
