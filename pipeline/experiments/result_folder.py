@@ -30,7 +30,6 @@ import contextlib
 import csv
 import io as stdio
 import json
-import logging
 import os
 import socket
 import time
@@ -45,8 +44,6 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.core.hdr_io import natural_key
 
 from .fingerprint import changed_inputs
-
-log = logging.getLogger("envstrata")
 
 #: The standard columns of ``metrics.csv``, in order; sweep columns follow in first-seen order.
 COLUMNS = ("frame", "method", "n", "ssim", "ssim_paper", "rmse", "rel_rmse", "jod", "sample_s", "render_s")
@@ -131,9 +128,11 @@ class ResultFolder:
                     "(or it was damaged): use a new --out folder"
                 ) from None
             if isinstance(stored, dict) and "inputs" in wanted and "inputs" not in stored:
-                # Written before inputs were fingerprinted: its scene cannot be checked, only its settings.
-                log.warning("%s: run.json records no scene fingerprint (an older envstrata); not checked", self.root)
-                wanted = {k: v for k, v in wanted.items() if k != "inputs"}
+                # Its scene cannot be checked, and its hsw, mcis and lightcuts were seeded by batch position.
+                raise EnvstrataError(
+                    f"{self.root}: a run of an older envstrata (no scene fingerprint in run.json); "
+                    "it cannot be resumed safely: use a new --out folder"
+                )
             if isinstance(stored, dict) and stored.get("inputs") != wanted.get("inputs"):
                 raise EnvstrataError(
                     f"{self.root}: holds a run of another scene input "

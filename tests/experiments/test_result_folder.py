@@ -66,6 +66,9 @@ def test_other_settings_and_a_damaged_run_json_are_refused(tmp_path):
     folder.check_settings({"n": 1})
     with pytest.raises(EnvstrataError, match=r"other settings \(n\)"):
         folder.check_settings({"n": 2})
+    # A run.json of an older envstrata, without the scene's fingerprint, cannot be checked.
+    with pytest.raises(EnvstrataError, match="older envstrata"):
+        folder.check_settings({"n": 1, "inputs": {"scene": "ball-0"}})
     folder.run_json.write_text("{")
     with pytest.raises(EnvstrataError, match="not valid JSON"):
         folder.check_settings({"n": 1})
