@@ -287,7 +287,9 @@ _PRINTF = re.compile(r"%(0?)(\d*)d")
 
 
 def sequence_files(spec: str | os.PathLike) -> list[Path]:
-    """The frames of a sequence spec, sorted: a folder, a glob, or a printf pattern.
+    """The frames of a sequence spec, sorted: a file, a folder, a glob, or a printf pattern.
+    A file or folder that exists is taken as itself, even when its name looks like a
+    pattern (``map[1].exr``, ``take[2]``).
 
     - a folder: every file in it with an HDR extension (``HDR_EXTENSIONS``);
     - a glob (``frames/*.exr``): the matches, sorted by name with numbers compared
@@ -296,7 +298,14 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
       sorted by frame number.
     """
     text = str(spec)
-    if _PRINTF.search(Path(text).name):
+    if Path(text).is_file():
+        return [Path(text)]
+    if Path(text).is_dir():
+        folder = Path(text)
+        files = sorted(
+            (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in HDR_EXTENSIONS), key=natural_key
+        )
+    elif _PRINTF.search(Path(text).name):
         folder = Path(text).parent
         head, tail = _PRINTF.split(Path(text).name, maxsplit=1)[0], _PRINTF.split(Path(text).name, maxsplit=1)[-1]
         pattern = re.compile(re.escape(head) + r"(\d+)" + re.escape(tail) + r"$")
@@ -307,13 +316,6 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
     elif any(ch in text for ch in "*?["):
         files = sorted((Path(p) for p in globlib.glob(text)), key=natural_key)
         files = [p for p in files if p.is_file()]
-    elif Path(text).is_dir():
-        folder = Path(text)
-        files = sorted(
-            (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in HDR_EXTENSIONS), key=natural_key
-        )
-    elif Path(text).is_file():
-        files = [Path(text)]
     else:
         raise SequenceError(f"{spec}: no such file, folder or pattern")
     if not files:

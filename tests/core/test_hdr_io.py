@@ -116,6 +116,19 @@ def test_sequence_by_folder_glob_and_printf_in_numeric_order(tmp_path):
         assert [float(x[0, 0, 0]) for _, x in frames] == list(range(12))
 
 
+def test_an_existing_file_or_folder_wins_over_a_glob_pattern(tmp_path):
+    """``map[1].exr`` names that file, not the glob's match map1.exr; ``take[2]`` that folder (issue 24)."""
+    for name, value in (("map[1].exr", 1.0), ("map1.exr", 2.0)):
+        hdr_io.save(tmp_path / name, torch.full((3, 4, 8), value))
+    assert hdr_io.sequence_files(tmp_path / "map[1].exr") == [tmp_path / "map[1].exr"]
+    assert float(hdr_io.load(tmp_path / "map[1].exr")[0, 0, 0]) == 1.0
+    _write_frames(tmp_path / "take[2]", 2)
+    _write_frames(tmp_path / "take2", 3)
+    assert [n for n, _ in hdr_io.load_sequence(tmp_path / "take[2]")] == ["frame_0000", "frame_0001"]
+    # A pattern that names nothing as itself is still a pattern.
+    assert hdr_io.sequence_files(f"{tmp_path}/map[1x].exr") == [tmp_path / "map1.exr"]
+
+
 def test_natural_sort_without_zero_padding(tmp_path):
     (tmp_path / "s").mkdir()
     for k in (1, 2, 10):
