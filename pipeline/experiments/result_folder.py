@@ -7,8 +7,9 @@ Layout of a result folder ``DIR``::
     DIR/run.json                      the settings, and under ``inputs`` the scene's content and
                                       camera (a rerun must use the same ones)
     DIR/metrics.csv                   frame,method,n,ssim,ssim_paper,rmse,rel_rmse,jod,sample_s,render_s
-    DIR/frames/<frame>.csv            the rows of one frame: written last, atomically — the
-                                      frame's completion marker
+    DIR/frames/<frame>.csv            the rows of one frame
+    DIR/frames/<frame>.manifest.json  size and sha256 of every file of the frame, written
+                                      last: the frame is complete when they all match
     DIR/frames/<frame>.npz            its renders (methods + GT) and mask, for plots/report
     DIR/frames/<frame>.input.json     the fingerprint of its input (content hash of the map as
                                       sampled, sweep overrides): a resume refuses another input
@@ -43,7 +44,7 @@ from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.hdr_io import natural_key
 
-from .fingerprint import changed_inputs
+from .fingerprint import changed_inputs, file_sha256
 
 #: The standard columns of ``metrics.csv``, in order; sweep columns follow in first-seen order.
 COLUMNS = ("frame", "method", "n", "ssim", "ssim_paper", "rmse", "rel_rmse", "jod", "sample_s", "render_s")
@@ -55,6 +56,7 @@ class ResultFolder:
     def __init__(self, root: str | Path):
         self.root = Path(root)
         self._lock: FileLock | None = None
+        self._checked: dict[str, tuple] = {}  # frame → (methods, chained, damage) of its last check
 
     def __repr__(self) -> str:
         return f"ResultFolder({str(self.root)!r})"
@@ -98,6 +100,9 @@ class ResultFolder:
 
     def renders_npz(self, frame: str) -> Path:
         return self.frames_dir / f"{frame}.npz"
+
+    def manifest_json(self, frame: str) -> Path:
+        return self.frames_dir / f"{frame}.manifest.json"
 
     def input_json(self, frame: str) -> Path:
         return self.frames_dir / f"{frame}.input.json"
@@ -195,14 +200,63 @@ class ResultFolder:
 
     # ------------------------------------------------------------------ frames
 
+    def frame_files(self, frame: str, methods: Sequence[str], chained: Sequence[str] = ()) -> list[Path]:
+        """The files a complete frame has: rows, renders, input record, lights of ``methods``,
+        state of the ``chained`` methods."""
+        return [
+            self.rows_csv(frame),
+            self.renders_npz(frame),
+            self.input_json(frame),
+            *(self.lights_json(m, frame) for m in methods),
+            *(self.state_npz(m, frame) for m in chained),
+        ]
+
+    def write_manifest(self, frame: str, files: Sequence[Path]) -> None:
+        """Record the size and sha256 of ``files`` as they are on disk now: the frame's
+        completion marker, so written after all of them."""
+        entries = {
+            p.relative_to(self.root).as_posix(): {"bytes": p.stat().st_size, "sha256": file_sha256(p)} for p in files
+        }
+        write_text_atomic(self.manifest_json(frame), json.dumps(entries, indent=1))
+        self._checked.pop(frame, None)
+
+    def damage(self, frame: str, methods: Sequence[str], chained: Sequence[str] = ()) -> str | None:
+        """None when ``frame`` is complete: its manifest lists every file it needs and each
+        matches its size and sha256. Else what is wrong, in words ("" when nothing of the
+        frame was written)."""
+        key = (tuple(methods), tuple(chained))
+        if self._checked.get(frame, (None,))[:2] != key:
+            self._checked[frame] = (*key, self._damage(frame, methods, chained))
+        return self._checked[frame][2]
+
+    def _damage(self, frame: str, methods: Sequence[str], chained: Sequence[str]) -> str | None:
+        manifest = self.manifest_json(frame)
+        if not manifest.is_file():
+            return f"{self.rows_csv(frame).name} without a manifest" if self.rows_csv(frame).is_file() else ""
+        try:
+            entries = json.loads(manifest.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            entries = None
+        if not isinstance(entries, dict):
+            return f"{manifest.name} is damaged"
+        for path in self.frame_files(frame, methods, chained):
+            if path.relative_to(self.root).as_posix() not in entries:
+                return f"{path.relative_to(self.root)} is not in its manifest"
+        for name, entry in entries.items():
+            path = self.root / name
+            try:
+                size = path.stat().st_size
+            except OSError:
+                return f"{name} is missing"
+            if not isinstance(entry, dict) or size != entry.get("bytes"):
+                return f"{name} has {size} bytes, its manifest {entry.get('bytes') if isinstance(entry, dict) else '?'}"
+            if file_sha256(path) != entry.get("sha256"):
+                return f"{name} differs from its manifest (sha256)"
+        return None
+
     def is_complete(self, frame: str, methods: Sequence[str], chained: Sequence[str] = ()) -> bool:
-        """True when ``frame``'s rows, input record, lights of ``methods`` and state of the
-        ``chained`` methods are all written."""
-        if not self.rows_csv(frame).is_file() or not self.input_json(frame).is_file():
-            return False
-        return all(self.lights_json(m, frame).is_file() for m in methods) and all(
-            self.state_npz(m, frame).is_file() for m in chained
-        )
+        """True when every file of ``frame`` (:meth:`frame_files`) matches its manifest."""
+        return self.damage(frame, methods, chained) is None
 
     def frames_with_rows(self) -> list[str]:
         """Names of the frames that have a rows file, in natural order."""

@@ -158,6 +158,9 @@ class Runner:
         self._frames = {f.name: f for f in frames}
         self._chain = None
         pending = [f for f in frames if not self.is_complete(f.name)]
+        for frame in pending:
+            if damage := self.folder.damage(frame.name, self.settings.methods, self._chained):
+                log.warning("frame %s: its result files are damaged (%s); recomputing it", frame.name, damage)
         skipped = len(frames) - len(pending)
         if skipped:
             log.info("%s: %d of %d frame(s) already complete, resuming", self.out, skipped, len(frames))
@@ -395,7 +398,9 @@ class Runner:
         self.folder.write_input_record(frame, self._fingerprints.records[frame])
 
     def _write_rows(self, frame: str, rows: list[dict]) -> None:
+        """Write ``frame``'s rows, then its manifest: the frame is complete."""
         self._frame_rows[frame] = self.folder.write_rows(frame, rows)
+        self.folder.write_manifest(frame, self.folder.frame_files(frame, self.settings.methods, self._chained))
 
     def _rows_of(self, frame: str) -> list[dict] | None:
         """``frame``'s rows: known once written or read, else read from the folder (None: it has none)."""

@@ -30,18 +30,25 @@ def test_metrics_csv_puts_the_standard_columns_first_and_fills_gaps(tmp_path):
     assert folder.read_metrics() == list(csv.DictReader(open(folder.metrics_csv, newline="")))
 
 
-def test_a_frame_is_complete_only_with_rows_input_record_lights_and_state(tmp_path):
+def test_a_frame_is_complete_only_when_its_manifest_matches_all_its_files(tmp_path):
     folder = ResultFolder(tmp_path)
     folder.create({})
     folder.write_rows("f", [{"frame": "f"}])
-    assert not folder.is_complete("f", ["tmms"])
+    folder.write_renders("f", b"npz")
     folder.write_input_record("f", {"sha256": "0"})
     folder.lights_json("tmms", "f").parent.mkdir(parents=True)
     folder.lights_json("tmms", "f").write_text("{}")
+    assert not folder.is_complete("f", ["tmms"])  # every file there, but no manifest yet
+    assert "without a manifest" in folder.damage("f", ["tmms"])
+    folder.write_manifest("f", folder.frame_files("f", ["tmms"]))
     assert folder.is_complete("f", ["tmms"]) and not folder.is_complete("f", ["tmms"], chained=["tmms"])
     folder.state_npz("tmms", "f").write_bytes(b"")
+    folder.write_manifest("f", folder.frame_files("f", ["tmms"], chained=["tmms"]))
     assert folder.is_complete("f", ["tmms"], chained=["tmms"])
     assert folder.frames_with_rows() == ["f"]
+    folder.lights_json("tmms", "f").write_text("[]")  # same size, other bytes
+    assert ResultFolder(tmp_path).damage("f", ["tmms"]) == "lights/tmms/f.json differs from its manifest (sha256)"
+    assert ResultFolder(tmp_path).damage("g", ["tmms"]) == ""  # nothing of it written
 
 
 def test_renders_round_trip_and_a_frame_without_them_has_none(tmp_path):

@@ -6,16 +6,22 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
+import os
+import stat
 import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
+import pytest
 import torch
 
 from cli.common import frame_sources
 from cli.main import main
 from pipeline.core import hdr_io
+from pipeline.core.atomic import atomic_path, write_text_atomic
 from pipeline.experiments.runner import Runner
 from pipeline.experiments.spec import SEQUENCE_METHODS, RunSettings
 from tests.stress import CASES, case_counter
@@ -173,3 +179,53 @@ def test_a_frame_inserted_before_a_computed_one_is_refused(tmp_path, capsys):
     capsys.readouterr()
     assert main(args) == 2
     assert "frame f_4" in capsys.readouterr().err
+
+
+def _tiny_run(tmp_path, count: int) -> Runner:
+    settings = RunSettings(
+        scene="ball", n=4, methods=["median_cut", "tmms"], width=16, height=16, gt_resolution=(16, 8), jod=False
+    )
+    runner = Runner(tmp_path / "o", settings, cache_dir=tmp_path / "gt")
+    runner.run(frame_sources("synthetic:flame:8")[:count], progress=False)
+    return runner
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda out: (out / "frames" / "flame_0001.csv").write_bytes(b""),
+        lambda out: (out / "frames" / "flame_0001.csv").write_text("frame,method\n"),
+        lambda out: (out / "lights" / "tmms" / "flame_0001.json").write_text('{"directions": [[0, 0, 1]]'),
+        lambda out: (out / "frames" / "flame_0001.npz").unlink(),
+    ],
+    ids=["empty rows", "rows cut short", "truncated lights", "renders gone"],
+)
+def test_a_frame_with_a_damaged_file_is_recomputed_with_a_warning(tmp_path, caplog, damage):
+    _tiny_run(tmp_path, 2)
+    before = _results(tmp_path / "o")
+    damage(tmp_path / "o")
+    CASES[LABEL] += 1
+    with caplog.at_level(logging.WARNING, logger="envstrata"):
+        _tiny_run(tmp_path, 2)
+    assert "frame flame_0001: its result files are damaged" in caplog.text
+    assert "flame_0000" not in caplog.text  # the intact frame is kept as it is
+    assert _results(tmp_path / "o") == before
+
+
+def test_result_files_and_their_folder_are_synced_to_disk(tmp_path, monkeypatch):
+    synced = []
+    real = os.fsync
+
+    def fsync(fd):
+        info = os.fstat(fd)
+        synced.append((info.st_ino, stat.S_ISDIR(info.st_mode)))
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    CASES[LABEL] += 1
+    write_text_atomic(tmp_path / "a.txt", "text")
+    with atomic_path(tmp_path / "b.bin") as tmp:
+        Path(tmp).write_bytes(b"library output")
+    for name in ("a.txt", "b.bin"):
+        assert ((tmp_path / name).stat().st_ino, False) in synced  # the file, under its final name
+    assert (tmp_path.stat().st_ino, True) in synced  # and the rename in its folder
