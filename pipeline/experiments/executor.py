@@ -232,8 +232,15 @@ class DaskExecutor:
                 )
                 self.client = Client(self._cluster)
             else:
+                _probe_scheduler(self.scheduler, CONNECT_TIMEOUT_S)
                 self.client = Client(self.scheduler, timeout=CONNECT_TIMEOUT_S)
-        except (OSError, TimeoutError, ValueError, RuntimeError) as exc:
+        except TimeoutError:
+            self.__exit__(None, None, None)
+            raise EnvstrataError(
+                f"--scheduler {self.scheduler}: cannot reach a Dask scheduler (no answer within "
+                f"{CONNECT_TIMEOUT_S:g} s: is it a Dask scheduler?)"
+            ) from None
+        except (OSError, ValueError, RuntimeError) as exc:
             self.__exit__(None, None, None)
             where = (
                 "cannot start a local Dask cluster" if self.scheduler == "local" else "cannot reach a Dask scheduler"
@@ -343,6 +350,33 @@ class DaskExecutor:
         if self.scheduler == "local" and self.client is not None:
             return f"dask local cluster {self.client.scheduler.address}, {self.workers} worker(s)"
         return f"dask {self.scheduler}"
+
+
+def _probe_scheduler(address: str, seconds: float) -> None:
+    """Ask the scheduler at ``address`` who it is, connecting and waiting for the answer within
+    one deadline of ``seconds`` in all: a server that accepts the connection but never answers
+    would otherwise hang ``Client`` forever. Raises TimeoutError or OSError."""
+    import asyncio
+    from concurrent.futures import ThreadPoolExecutor
+
+    from distributed.comm import connect
+
+    async def identity():
+        comm = await connect(address, timeout=seconds)
+        try:
+            await comm.write({"op": "identity"})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    async def bounded():
+        return await asyncio.wait_for(identity(), seconds)
+
+    # A loop of its own, in a thread of its own: the caller may already run one (a notebook).
+    with ThreadPoolExecutor(1) as pool:
+        answer = pool.submit(asyncio.run, bounded()).result()
+    if not isinstance(answer, dict) or answer.get("type") != "Scheduler":
+        raise OSError(f"{address} answered, but not as a Dask scheduler")
 
 
 #: What a local cluster says while it stops as asked: the nanny kills workers slow to exit.

@@ -130,7 +130,7 @@ def test_killed_worker_loses_no_result(tmp_path, cluster, reference):
     assert killed["committed"] < UNITS
     assert not psutil.pid_exists(killed["pid"]) or psutil.Process(killed["pid"]).status() == psutil.STATUS_ZOMBIE
     assert _rows(out) == reference  # every unit, the killed worker's included, recomputed by Dask
-    assert not [p for p in out.rglob("*") if p.name.startswith(".")], "temp files left"
+    assert not [p for p in out.rglob("*") if p.name.startswith(".") and p.name != ".envstrata.lock"], "temp files left"
     assert len(list((tmp_path / "gt").glob("*.npz"))) == UNITS  # one shared ground truth per unit
     timing = json.loads((out / "timing.json").read_text())
     assert timing["units"] == UNITS and all(w.startswith("tcp://127.0.0.1:") for w in timing["workers"])
@@ -146,11 +146,11 @@ def test_interrupted_distributed_run_resumes(tmp_path, cluster, reference):
         [sys.executable, "-m", "cli", *args], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     deadline = time.time() + 240
-    while not list((out / "frames").glob("*.csv")) and proc.poll() is None and time.time() < deadline:
+    while not list((out / "frames").glob("*.manifest.json")) and proc.poll() is None and time.time() < deadline:
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)  # the client dies: nothing commits its results any more
     proc.wait()
-    done = len(list((out / "frames").glob("*.csv")))
+    done = len(list((out / "frames").glob("*.manifest.json")))  # a frame's completion marker
     assert 0 < done < UNITS, "the run finished before it could be killed; the test proves nothing"
     assert main(args) == 0
     assert _rows(out) == reference
@@ -304,6 +304,36 @@ def test_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys, monkeypatch
         ],
     )
     assert "tcp://127.0.0.1:1: cannot reach a Dask scheduler" in line
+
+
+def test_a_scheduler_that_accepts_and_never_answers_is_refused_within_the_deadline(monkeypatch):
+    """A server that takes the TCP connection and then says nothing: one deadline covers the
+    connection and the handshake (issue 24, item 7)."""
+    import socket
+
+    monkeypatch.setattr(executor_module, "CONNECT_TIMEOUT_S", 1.0)
+    server = socket.create_server(("127.0.0.1", 0))
+    accepted = []
+    threading.Thread(target=lambda: accepted.append(server.accept()), daemon=True).start()
+    outcome = []
+
+    def enter():
+        try:
+            executor_module.DaskExecutor(f"tcp://127.0.0.1:{server.getsockname()[1]}").__enter__()
+        except Exception as exc:  # noqa: BLE001 - what it raised is the outcome
+            outcome.append(exc)
+
+    thread = threading.Thread(target=enter, daemon=True)
+    start = time.monotonic()
+    thread.start()
+    thread.join(15)
+    try:
+        assert not thread.is_alive(), "still waiting for the silent server"
+        assert time.monotonic() - start < 10
+        assert accepted, "the server never saw the connection"
+        assert "cannot reach a Dask scheduler (no answer within 1 s" in str(outcome[0])
+    finally:
+        server.close()
 
 
 def test_a_repeated_frame_hands_its_reused_lights_to_the_next(tmp_path, seen):

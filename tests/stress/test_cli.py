@@ -699,7 +699,9 @@ def test_subprocess_sequence_skips_a_corrupt_middle_frame(tmp_path):
     for k in (0, 1, 3, 4):
         assert (out / "lights" / "median_cut" / f"frame_{k:04d}.json").is_file()
     assert not (out / "lights" / "median_cut" / "frame_0002.json").exists()
-    assert not [p for p in out.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"], "temp files left"
+    assert not [
+        p for p in out.rglob("*") if p.name.startswith(".") and p.name != ".envstrata.lock" or p.suffix == ".tmp"
+    ], "temp files left"
 
 
 def test_subprocess_sequence_fail_fast_stops_at_the_corrupt_frame(tmp_path):
