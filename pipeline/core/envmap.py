@@ -24,6 +24,7 @@ from typing import Sequence
 
 import torch
 
+from .checks import check_angle, check_radiance, check_size
 from .errors import EnvstrataError
 
 #: Rec. 709 / sRGB luminance weights for linear RGB.
@@ -81,6 +82,7 @@ def directions_to_pixels(d: torch.Tensor, height: int, width: int) -> tuple[torc
 
 def directions(height: int, width: int, device=None, dtype=torch.float32) -> torch.Tensor:
     """Unit direction of every pixel centre, shape (H, W, 3) (a fresh tensor: callers may write to it)."""
+    check_size(height, width, "directions")
     if height * width <= _CACHED_DIRECTIONS_MAX:  # samplers ask for the same grid several times a frame
         return _cached_directions(height, width, torch.device(device or "cpu"), dtype).clone()
     return _directions(height, width, device, dtype)
@@ -109,6 +111,7 @@ def row_solid_angles(height: int, width: int, device=None) -> torch.Tensor:
 
 def solid_angles(height: int, width: int, device=None) -> torch.Tensor:
     """Exact solid angle (sr) of every pixel, float64, shape (H, W); sums to 4π."""
+    check_size(height, width, "solid_angles")
     return row_solid_angles(height, width, device=device)[:, None].expand(height, width)
 
 
@@ -117,6 +120,7 @@ def solid_angles(height: int, width: int, device=None) -> torch.Tensor:
 
 def luminance(x: torch.Tensor) -> torch.Tensor:
     """Rec. 709 luminance of linear RGB: (..., 3, H, W) -> (..., H, W), same dtype."""
+    check_radiance(x, "luminance", batch=None, equirect=False)
     w = torch.tensor(REC709, dtype=x.dtype, device=x.device)
     return torch.einsum("...chw,c->...hw", x, w)
 
@@ -129,6 +133,7 @@ def weighted_luminance(x: torch.Tensor) -> torch.Tensor:
 
 def total_power(x: torch.Tensor) -> torch.Tensor:
     """Σ radiance × Δω per channel in float64: (3, H, W) -> (3,), (B, 3, H, W) -> (B, 3)."""
+    check_radiance(x, "total_power")
     h, w = x.shape[-2:]
     omega = row_solid_angles(h, w, device=x.device)
     # Sum along rows first, then weight each row by its solid angle: exact and cheap.
@@ -140,7 +145,7 @@ def total_power(x: torch.Tensor) -> torch.Tensor:
 
 def rotation_matrix_y(degrees: float, dtype=torch.float64, device=None) -> torch.Tensor:
     """Right-handed rotation about +Y by ``degrees``: the 3×3 matrix R with d' = R d."""
-    a = math.radians(degrees)
+    a = math.radians(check_angle(degrees, "rotation_matrix_y"))
     c, s = math.cos(a), math.sin(a)
     return torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=dtype, device=device)
 
@@ -155,6 +160,8 @@ def rotate(x: torch.Tensor, degrees: float) -> torch.Tensor:
     Each source column gives weights summing to one to the same row, so power is
     preserved either way. Works on (3, H, W) and (B, 3, H, W).
     """
+    check_radiance(x, "rotate")
+    degrees = check_angle(degrees, "rotate")
     w = x.shape[-1]
     # A right-handed turn by +a about +Y moves content towards smaller φ.
     shift = -degrees * w / 360.0
@@ -200,8 +207,9 @@ def downsample(x: torch.Tensor, factor: int) -> torch.Tensor:
     block (the blocks' rows have different solid angles), so Σ radiance × Δω is the
     same before and after, up to float32 rounding of the result.
     """
-    if factor < 1 or int(factor) != factor:
-        raise EnvstrataError(f"downsample factor must be a positive integer, got {factor}")
+    check_radiance(x, "downsample")
+    if isinstance(factor, bool) or not isinstance(factor, int) or factor < 1:
+        raise EnvstrataError(f"downsample factor must be a positive integer, got {factor!r}")
     batch, single = as_batch(x)
     b, c, h, w = batch.shape
     if h % factor or w % factor:
@@ -224,7 +232,9 @@ def probe_to_equirect(probe: torch.Tensor, height: int) -> torch.Tensor:
     lat-long map) with +Y up, and sample the probe bilinearly at each pixel centre.
     Radiance is resampled, not integrated, so power matches only up to resampling error.
     """
-    if probe.dim() != 3 or probe.shape[0] != 3 or probe.shape[1] != probe.shape[2]:
+    check_radiance(probe, "probe_to_equirect", batch=False, equirect=False)
+    check_size(height, 2 * height if isinstance(height, int) else height, "probe_to_equirect")
+    if probe.shape[1] != probe.shape[2]:
         raise EnvstrataError(f"an angular light probe must be a square (3, S, S) image, got {tuple(probe.shape)}")
     d = directions(height, 2 * height, device=probe.device, dtype=torch.float64)
     dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
@@ -268,10 +278,13 @@ class EnvMapBatch:
         if isinstance(self.radiance, (list, tuple)):
             if not self.radiance:
                 raise EnvstrataError("an environment-map batch needs at least one frame")
+            for frame in self.radiance:
+                check_radiance(frame, "environment map", batch=False)
             shapes = {tuple(t.shape) for t in self.radiance}
             if len(shapes) != 1:
                 raise EnvstrataError(f"frames of one batch must share a size, got {sorted(shapes)}")
             self.radiance = torch.stack(list(self.radiance))
+        check_radiance(self.radiance, "environment map")
         batch, _ = as_batch(self.radiance)
         check_map_shape(batch.shape, what="environment map")
         if batch.dtype != torch.float32:

@@ -276,6 +276,8 @@ def load(path: str | os.PathLike, sanitize: bool = False, layer: str | None = No
     """
     from . import data
 
+    if not isinstance(path, (str, os.PathLike)):
+        raise EnvstrataError(f"load: expected a file path or a data set name, got {type(path).__name__}")
     if not Path(path).exists() and str(path) in data.manifest():
         path = data.resolve(str(path))
     return read_map(path, sanitize=sanitize, layer=layer).radiance
@@ -361,6 +363,8 @@ def save(path: str | os.PathLike, image: torch.Tensor, half: bool = False) -> No
     8-bit, as given (apply a display mapping first). Other formats via OpenImageIO as float.
     """
     path = Path(path)
+    if not isinstance(image, torch.Tensor) or image.dtype.is_complex:
+        raise EnvstrataError(f"{path}: expected a real (3, H, W) torch.Tensor to write, got {type(image).__name__}")
     if image.dim() != 3 or image.shape[0] not in (1, 3, 4):
         raise EnvstrataError(f"{path}: expected a (3, H, W) image to write, got {tuple(image.shape)}")
     pixels = image.detach().float().cpu().permute(1, 2, 0).contiguous().numpy()

@@ -22,11 +22,13 @@ channel, so all three channels share one Is.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
+from .checks import check_radiance
 from .envmap import REC709, as_batch
 from .errors import EnvstrataError
 
@@ -144,6 +146,9 @@ def tone_map(x: torch.Tensor, rho: float = -2.0, semisaturation: str = "channel"
         >>> bool(y.min() >= 0 and y.max() <= 1)
         True
     """
+    check_radiance(x, "tone_map", equirect=False)
+    if isinstance(rho, bool) or not isinstance(rho, (int, float)) or not math.isfinite(rho):
+        raise EnvstrataError(f"tone_map: rho must be a finite number, got {rho!r}")
     batch, single = as_batch(x)
     params = tone_map_params(batch, rho=rho, semisaturation=semisaturation)
     out = normalise_channels(tone_map_curve(batch, params)).float()
