@@ -296,8 +296,9 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
     - a folder: every file in it with an HDR extension (``HDR_EXTENSIONS``);
     - a glob (``frames/*.exr``): the matches, sorted by name with numbers compared
       as numbers (``f2`` before ``f10``);
-    - a printf pattern (``frames/frame_%04d.exr``): every file whose name matches,
-      sorted by frame number.
+    - a printf pattern (``frames/frame_%04d.exr``): every file whose name is the pattern
+      printed with some number (``%04d`` takes ``frame_0003``, not ``frame_3`` nor
+      ``frame_00003``), sorted by frame number; gaps in the numbers are logged.
     """
     text = str(spec)
     if Path(text).is_file():
@@ -309,12 +310,19 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
         )
     elif _PRINTF.search(Path(text).name):
         folder = Path(text).parent
+        fmt = _PRINTF.search(Path(text).name).group(0)
         head, tail = _PRINTF.split(Path(text).name, maxsplit=1)[0], _PRINTF.split(Path(text).name, maxsplit=1)[-1]
-        pattern = re.compile(re.escape(head) + r"(\d+)" + re.escape(tail) + r"$")
+        pattern = re.compile(re.escape(head) + r"( *\d+)" + re.escape(tail) + r"$")
         if not folder.is_dir():
             raise SequenceError(f"{spec}: folder {folder} does not exist")
-        numbered = [(int(m.group(1)), folder / name) for name in os.listdir(folder) if (m := pattern.match(name))]
-        files = [p for _, p in sorted(numbered)]
+        # The width exactly as printf prints it: one file per number, never two spellings of one frame.
+        numbered = sorted(
+            (int(m.group(1)), folder / name)
+            for name in os.listdir(folder)
+            if (m := pattern.match(name)) and fmt % int(m.group(1)) == m.group(1)
+        )
+        _log_gaps(spec, [k for k, _ in numbered])
+        files = [p for _, p in numbered]
     elif any(ch in text for ch in "*?["):
         files = sorted((Path(p) for p in globlib.glob(text)), key=natural_key)
         files = [p for p in files if p.is_file()]
@@ -323,6 +331,15 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
     if not files:
         raise SequenceError(f"{spec}: the sequence has no frames")
     return files
+
+
+def _log_gaps(spec, numbers: list[int]) -> None:
+    """Warn when consecutive frame numbers of a printf sequence jump (3 → 5: a frame missing?)."""
+    jumps = [(a, b) for a, b in zip(numbers, numbers[1:]) if b - a > 1]
+    if jumps:
+        shown = ", ".join(f"{a} → {b}" for a, b in jumps[:3]) + (", ..." if len(jumps) > 3 else "")
+        missing = sum(b - a - 1 for a, b in jumps)
+        log.warning("%s: the frame numbers jump (%s): %d number(s) missing", spec, shown, missing)
 
 
 def natural_key(name: str | os.PathLike) -> list:

@@ -129,6 +129,20 @@ def test_an_existing_file_or_folder_wins_over_a_glob_pattern(tmp_path):
     assert hdr_io.sequence_files(f"{tmp_path}/map[1x].exr") == [tmp_path / "map1.exr"]
 
 
+def test_a_printf_pattern_takes_its_width_exactly_and_logs_gaps(tmp_path, caplog):
+    """%04d is frame_0003, not frame_3 or frame_00002 (one frame run twice); 3 → 5 → 9 is logged (issue 24)."""
+    (tmp_path / "s").mkdir()
+    for name in ("frame_0003", "frame_0005", "frame_0009", "frame_3", "frame_00002", "frame_12345"):
+        hdr_io.save(tmp_path / "s" / f"{name}.exr", torch.zeros((3, 4, 8)))
+    with caplog.at_level("WARNING", logger="envstrata"):
+        files = hdr_io.sequence_files(f"{tmp_path}/s/frame_%04d.exr")
+    assert [p.stem for p in files] == ["frame_0003", "frame_0005", "frame_0009", "frame_12345"]
+    assert "3 → 5, 5 → 9, 9 → 12345" in caplog.text
+    caplog.clear()
+    assert [p.stem for p in hdr_io.sequence_files(f"{tmp_path}/s/frame_%d.exr")] == ["frame_3", "frame_12345"]
+    assert [p.stem for p in hdr_io.sequence_files(f"{tmp_path}/s/frame_%05d.exr")] == ["frame_00002", "frame_12345"]
+
+
 def test_natural_sort_without_zero_padding(tmp_path):
     (tmp_path / "s").mkdir()
     for k in (1, 2, 10):
