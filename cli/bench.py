@@ -119,4 +119,5 @@ def run(args) -> int:
     report = write_report(args.out, title=f"run time against error — {args.scene}")
     print(summary(job.folder))
     print(f"metrics: {csv_path}\nreport: {report}")
+    job.raise_if_failed(len(frames), "bench unit(s)")  # as sequence and sweep: exit code 2
     return 0

@@ -146,11 +146,7 @@ def run(args) -> int:
                 executor=executor,
             )
             gt_adequacy.record(job.out, experiment.settings, experiment.frames, job.device, cache_dir)
-            if job.failed:
-                raise EnvstrataError(
-                    f"{experiment.name}: {len(job.failed)} unit(s) failed (first: {job.failed[0]}); "
-                    f"see {job.folder.errors_log}"
-                )
+            job.raise_if_failed(len(experiment.frames), "unit(s)", prefix=f"{experiment.name}: ")
     if "timing" in only:
         log.info("timing (Table 5): %d map(s)", len(maps["timing"]))
         run_timing(out / "timing", maps["timing"], SWEEP_METHODS, config.n, device)

@@ -104,9 +104,5 @@ def run(args) -> int:
     gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
     report = write_report(args.out, title=f"{args.frames} — {args.scene}, n = {args.n}")
     print(f"metrics: {csv_path}\nreport: {report}")
-    if job.failed:
-        raise EnvstrataError(
-            f"{len(job.failed)} of {len(frames)} frame(s) could not be processed (first: {job.failed[0]}); "
-            f"see {job.folder.errors_log} — the other frames are in {csv_path}"
-        )
+    job.raise_if_failed(len(frames))
     return 0

@@ -98,10 +98,7 @@ def run(args) -> int:
     gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
     report = write_report(args.out, title=f"{args.kind} sweep — {', '.join(n for n, _ in maps)} — {scene}")
     print(f"metrics: {csv_path}\nreport: {report}")
-    if job.failed:
-        raise EnvstrataError(
-            f"{len(job.failed)} sweep unit(s) failed (first: {job.failed[0]}); see {job.folder.errors_log}"
-        )
+    job.raise_if_failed(len(frames), "sweep unit(s)")
     return 0
 
 

@@ -191,6 +191,15 @@ class Runner:
                 log.info("%s", line)
         return self.folder.metrics_csv
 
+    def raise_if_failed(self, total: int, what: str = "frame(s)", prefix: str = "") -> None:
+        """After :meth:`run`, the rule of every command that runs one: any unit that could not
+        be processed is an EnvstrataError (one line, exit code 2), after the others were written."""
+        if self.failed:
+            raise EnvstrataError(
+                f"{prefix}{len(self.failed)} of {total} {what} could not be processed (first: {self.failed[0]}); "
+                f"see {self.folder.errors_log} — the others are in {self.folder.metrics_csv}"
+            )
+
     def _spec(self, executor: Executor) -> UnitSpec:
         cache = self.cache_dir
         if executor.distributed:

@@ -154,3 +154,15 @@ def test_bench_scores_every_row_with_the_exact_lighting_error(tmp_path, capsys):
     ours = lighting_error(stored, sky_with_sun(16), lobes=(1,))[1]
     assert abs(ours - float(row["lighting_diffuse"])) <= 1e-5 * ours
     assert 'alt="error against sampling time"' in (tmp_path / "b" / "report.html").read_text()
+
+
+def test_bench_exits_2_when_a_unit_fails_as_sequence_and_sweep_do(tmp_path, capsys):
+    """N = 1000 lights cannot be drawn from a 32x16 map: that unit fails, the other is written (issue 24)."""
+    args = ["bench", "synthetic:sky:16", "--n", "4,1000", "--methods", "median_cut", "--scene", "ball"]
+    args += ["--width", "16", "--height", "16", "--gt-resolution", "16x8", "--no-jod", "--no-progress"]
+    code = main([*args, "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")])
+    captured = capsys.readouterr()
+    lines = [line for line in captured.err.splitlines() if line.startswith("envstrata: error:")]
+    assert code == 2 and len(lines) == 1, captured.err
+    assert "1 of 2 bench unit(s) could not be processed" in lines[0]
+    assert "median_cut" in captured.out and (tmp_path / "b" / "errors.log").is_file()
