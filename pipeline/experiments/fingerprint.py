@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 
 import torch
 
+from pipeline.core.checks import check_size
 from pipeline.core.envmap import content_hash
 from pipeline.core.errors import EnvstrataError
 
@@ -38,13 +39,25 @@ def file_sha256(path: str | Path) -> str:
 
 
 def run_inputs(settings: RunSettings) -> dict:
-    """The scene's geometry hash, the bytes of its mesh file (when it is one) and the camera
-    of ``settings.view``, as JSON values. Raises EnvstrataError for an unknown scene or view."""
-    from renderers.camera import view_camera  # the renderer's own definitions of both
+    """The scene's geometry hash, the bytes of its mesh file (when it is one), the camera of
+    ``settings.view`` and the material, as JSON values. Raises EnvstrataError for an unknown
+    scene, view or material, a render size or light count below 1: a run is refused before
+    it writes anything, so a bad argument leaves no folder that blocks the corrected run."""
+    from renderers.camera import view_camera  # the renderer's own definitions of all three
+    from renderers.materials import material
     from renderers.scenes import get_scene
 
+    check_size(settings.height, settings.width, "render size (--width, --height)")
+    for name in ("n", "runs"):
+        value = getattr(settings, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise EnvstrataError(f"{name} must be a positive integer, got {value!r}")
     scene = get_scene(settings.scene)
-    record = {"scene": scene.key, "camera": dataclasses.asdict(view_camera(scene, settings.view))}
+    record = {
+        "scene": scene.key,
+        "camera": dataclasses.asdict(view_camera(scene, settings.view)),
+        "material": material(settings.material, settings.ks, settings.ns).key(),
+    }
     path = Path(settings.scene)
     if path.is_file():
         record["scene_file"] = {"bytes": path.stat().st_size, "sha256": file_sha256(path)}
@@ -53,7 +66,12 @@ def run_inputs(settings: RunSettings) -> dict:
 
 def changed_inputs(stored: dict, now: dict) -> str:
     """Which of two :func:`run_inputs` records differ, in words."""
-    names = {"scene": "the scene's geometry", "camera": "the camera", "scene_file": "the mesh file's content"}
+    names = {
+        "scene": "the scene's geometry",
+        "camera": "the camera",
+        "scene_file": "the mesh file's content",
+        "material": "the material",
+    }
     return ", ".join(names.get(k, k) for k in sorted({*stored, *now}) if stored.get(k) != now.get(k))
 
 

@@ -229,3 +229,34 @@ def test_result_files_and_their_folder_are_synced_to_disk(tmp_path, monkeypatch)
     for name in ("a.txt", "b.bin"):
         assert ((tmp_path / name).stat().st_ino, False) in synced  # the file, under its final name
     assert (tmp_path.stat().st_ino, True) in synced  # and the rename in its folder
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--scene", "girll"], "unknown scene 'girll'"),
+        (["--width", "0"], "width must be a positive integer"),
+        (["--view", "-1"], "view"),
+        (["--material", "banana"], "unknown material 'banana'"),
+        (["--ks", "0.5"], "material diffuse takes no ks"),
+        (["--material", "phong", "--ns", "nan"], "ns (Phong shininess) must be a finite number"),
+    ],
+)
+def test_a_bad_argument_is_refused_before_anything_is_written(tmp_path, capsys, extra, needle):
+    CASES[LABEL] += 1
+    capsys.readouterr()
+    code = main([*_sequence(tmp_path), *extra])
+    line = error_line(capsys.readouterr().err)
+    assert code == 2 and needle in line, line
+    assert not (tmp_path / "o").exists()  # no folder to block the corrected run
+
+
+def test_a_sweep_of_no_lights_is_refused_before_anything_is_written(tmp_path, capsys):
+    CASES[LABEL] += 1
+    capsys.readouterr()
+    args = ["sweep", "rotation", "synthetic:sky:8", "--angles", "2", "--scene", "ball", "-n", "0", *TINY[4:]]
+    args += ["--out", str(tmp_path / "o")]
+    code = main([*args, "--cache-dir", str(tmp_path / "gt")])
+    line = error_line(capsys.readouterr().err)
+    assert code == 2 and "positive" in line, line
+    assert not (tmp_path / "o").exists()
