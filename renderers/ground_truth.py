@@ -29,7 +29,7 @@ import torch
 
 from pipeline.core.atomic import write_bytes_atomic
 from pipeline.core.envmap import check_map_shape, content_hash, downsample, downsample_factor, rotate
-from pipeline.core.errors import EnvstrataError
+from pipeline.core.errors import DAMAGED_NPZ, EnvstrataError
 from pipeline.core.lights import LightSet, pixel_lights
 
 from .api import render
@@ -195,7 +195,7 @@ def _read_cache(path: Path, key: dict) -> tuple[torch.Tensor, torch.Tensor] | No
             if json.loads(str(data["key"])) != json.loads(json.dumps(key, sort_keys=True)):
                 return None
             return torch.from_numpy(data["image"].copy()), torch.from_numpy(data["mask"].copy())
-    except (OSError, ValueError, KeyError):
+    except DAMAGED_NPZ:
         return None  # a damaged entry is recomputed and overwritten
 
 

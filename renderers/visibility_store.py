@@ -24,6 +24,7 @@ import torch
 import warp as wp
 
 from pipeline.core.atomic import write_bytes_atomic
+from pipeline.core.errors import DAMAGED_NPZ
 
 #: Bump when a change alters which blocks get rays or their bits: old entries are then ignored.
 VISIBILITY_VERSION = 1
@@ -79,7 +80,7 @@ def recall(key: dict, folder: Path | None, device: torch.device, warp_device: st
             if json.loads(str(data["key"])) != _stored_key(key):
                 return None, ""
             rows, bits = data["rows"].astype(np.int32), data["bits"].astype(np.uint32)
-    except (OSError, ValueError, KeyError):
+    except DAMAGED_NPZ:
         return None, ""  # a damaged entry is recomputed and overwritten
     if bits.shape[0] != max(2, 2 * int(rows.astype(np.int64).sum())):
         return None, ""

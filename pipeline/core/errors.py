@@ -5,6 +5,10 @@ Every problem with the user's input (a file, a frame, an argument) is raised as 
 The CLI prints that line and exits with code 2; anything else is a bug.
 """
 
+import struct
+import zipfile
+import zlib
+
 
 class EnvstrataError(Exception):
     """A clear, one-line problem with the user's input or request."""
@@ -20,6 +24,12 @@ class SequenceError(EnvstrataError):
 
 class DataError(EnvstrataError):
     """A named data set is missing under ENVSTRATA_DATA or fails its checksum."""
+
+
+#: What reading a damaged ``.npz`` raises: a truncated or bit-flipped archive fails its zip
+#: structure or its CRC-32 (BadZipFile), its compressed stream (zlib.error), a header field
+#: (NotImplementedError, RuntimeError: "encrypted", struct.error), or ends early.
+DAMAGED_NPZ = (OSError, ValueError, KeyError, EOFError, RuntimeError, struct.error, zipfile.BadZipFile, zlib.error)
 
 
 def first_line(message) -> str:

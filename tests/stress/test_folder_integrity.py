@@ -15,6 +15,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -260,3 +261,56 @@ def test_a_sweep_of_no_lights_is_refused_before_anything_is_written(tmp_path, ca
     line = error_line(capsys.readouterr().err)
     assert code == 2 and "positive" in line, line
     assert not (tmp_path / "o").exists()
+
+
+def _flips(path: Path):
+    """Every single-bit damage of a file: yields after each flip (the file restored after)."""
+    data = path.read_bytes()
+    for k in range(len(data)):
+        path.write_bytes(data[:k] + bytes([data[k] ^ 0x10]) + data[k + 1 :])
+        yield k
+    path.write_bytes(data)
+
+
+def test_a_damaged_ground_truth_cache_entry_is_recomputed(tmp_path):
+    from renderers.ground_truth import _read_cache, ground_truth_entry
+
+    CASES[LABEL] += 1
+    x = frame_sources("synthetic:flame:8")[0].load()
+    kwargs = dict(width=16, height=16, cache_dir=tmp_path / "gt")
+    image, mask, cached = ground_truth_entry("ball", x, (16, 8), **kwargs)
+    (entry,) = (tmp_path / "gt").rglob("*.npz")
+    assert not cached
+    with np.load(entry) as data:
+        key = json.loads(str(data["key"]))
+    # A bit flipped anywhere: the entry reads as absent (to recompute) or as what was stored, never as other data.
+    for _ in _flips(entry):
+        CASES[LABEL] += 1
+        read = _read_cache(entry, key)
+        assert read is None or (torch.equal(read[0], image.cpu()) and torch.equal(read[1], mask.cpu()))
+    entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])  # truncated: recomputed and rewritten
+    again, again_mask, cached = ground_truth_entry("ball", x, (16, 8), **kwargs)
+    assert not cached and torch.equal(again, image) and torch.equal(again_mask, mask)
+    assert ground_truth_entry("ball", x, (16, 8), **kwargs)[2]  # rewritten whole: read from the cache again
+
+
+def test_a_damaged_visibility_entry_is_ignored_so_it_is_recomputed(tmp_path):
+    from renderers import visibility_store
+
+    CASES[LABEL] += 1
+    key = {"test": "issue 24"}
+    rows = torch.tensor([1, 0, 2], dtype=torch.int32)
+    bits = np.arange(6, dtype=np.uint32)
+    vis = visibility_store.Visibility(rows, visibility_store.wp.array(bits, dtype=visibility_store.wp.uint32))
+    visibility_store.keep(key, vis, tmp_path)
+    (entry,) = tmp_path.glob("*.npz")
+    entry.write_bytes(entry.read_bytes()[:-40])  # truncated
+    visibility_store.forget()
+    assert visibility_store.recall(key, tmp_path, torch.device("cpu"), "cpu") == (None, "")
+    visibility_store.keep(key, vis, tmp_path)
+    for _ in _flips(entry):
+        CASES[LABEL] += 1
+        visibility_store.forget()
+        read, _ = visibility_store.recall(key, tmp_path, torch.device("cpu"), "cpu")
+        assert read is None or (torch.equal(read.rows, rows) and np.array_equal(read.bits.numpy(), bits))
+    visibility_store.forget()
