@@ -299,6 +299,8 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
     - a printf pattern (``frames/frame_%04d.exr``): every file whose name is the pattern
       printed with some number (``%04d`` takes ``frame_0003``, not ``frame_3`` nor
       ``frame_00003``), sorted by frame number; gaps in the numbers are logged.
+
+    A dangling or looping link among them is a frame too: loading it fails, naming it.
     """
     text = str(spec)
     if Path(text).is_file():
@@ -306,7 +308,7 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
     if Path(text).is_dir():
         folder = Path(text)
         files = sorted(
-            (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in HDR_EXTENSIONS), key=natural_key
+            (p for p in folder.iterdir() if _is_frame_file(p) and p.suffix.lower() in HDR_EXTENSIONS), key=natural_key
         )
     elif _PRINTF.search(Path(text).name):
         folder = Path(text).parent
@@ -325,12 +327,18 @@ def sequence_files(spec: str | os.PathLike) -> list[Path]:
         files = [p for _, p in numbered]
     elif any(ch in text for ch in "*?["):
         files = sorted((Path(p) for p in globlib.glob(text)), key=natural_key)
-        files = [p for p in files if p.is_file()]
+        files = [p for p in files if _is_frame_file(p)]
     else:
         raise SequenceError(f"{spec}: no such file, folder or pattern")
     if not files:
         raise SequenceError(f"{spec}: the sequence has no frames")
     return files
+
+
+def _is_frame_file(path: Path) -> bool:
+    """A file, or a link that leads nowhere or to itself: kept as a frame, so that loading it
+    fails naming the link and a run logs it as a bad frame instead of dropping it unseen."""
+    return path.is_file() or (path.is_symlink() and not path.exists())
 
 
 def _log_gaps(spec, numbers: list[int]) -> None:

@@ -314,3 +314,24 @@ def test_a_damaged_visibility_entry_is_ignored_so_it_is_recomputed(tmp_path):
         read, _ = visibility_store.recall(key, tmp_path, torch.device("cpu"), "cpu")
         assert read is None or (torch.equal(read.rows, rows) and np.array_equal(read.bits.numpy(), bits))
     visibility_store.forget()
+
+
+def test_dangling_and_looping_links_in_a_sequence_folder_are_logged_as_bad_frames(tmp_path, capsys):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    x = torch.rand((3, 8, 16), generator=torch.Generator().manual_seed(6))
+    for k in (0, 1):
+        hdr_io.save(frames / f"f_{k}.exr", x * (k + 1))
+    (frames / "f_2.exr").symlink_to(tmp_path / "gone.exr")
+    (frames / "f_3.exr").symlink_to(frames / "f_3.exr")
+    CASES[LABEL] += 1
+    args = ["sequence", str(frames), *TINY, "--out", str(tmp_path / "o"), "--cache-dir", str(tmp_path / "gt")]
+    capsys.readouterr()
+    code = main(args)
+    line = error_line(capsys.readouterr().err)
+    assert code == 2 and "2 of 4 frame(s) could not be processed" in line, line
+    log = (tmp_path / "o" / "errors.log").read_text()
+    assert "f_2: " in log and "a symbolic link to a missing file" in log
+    assert "f_3: " in log and "a symbolic link loop" in log
+    with open(tmp_path / "o" / "metrics.csv", newline="") as fh:
+        assert {row["frame"] for row in csv.DictReader(fh)} == {"f_0", "f_1"}
