@@ -44,9 +44,11 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
         os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
         _fsync_folder(path.parent)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):  # a full disk, a file too large, a folder in the way: one line
+            raise _write_error(path, exc) from None
         raise
 
 
@@ -67,9 +69,17 @@ def atomic_path(path: str | os.PathLike):
         os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
         _fsync_folder(path.parent)
+    except OSError as exc:
+        raise _write_error(path, exc) from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _write_error(path: Path, exc: OSError) -> EnvstrataError:
+    """A failed write as one line; the file under ``path`` is left as it was."""
+    why = "it is a folder" if path.is_dir() else (exc.strerror or str(exc))
+    return EnvstrataError(f"{path}: cannot write it ({why}); nothing was changed there")
 
 
 def _fsync_file(path: str | os.PathLike) -> None:

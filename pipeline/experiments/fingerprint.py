@@ -66,6 +66,7 @@ def run_inputs(settings: RunSettings) -> dict:
 
 def changed_inputs(stored: dict, now: dict) -> str:
     """Which of two :func:`run_inputs` records differ, in words."""
+    stored, now = (r if isinstance(r, dict) else {} for r in (stored, now))
     names = {
         "scene": "the scene's geometry",
         "camera": "the camera",

@@ -128,17 +128,19 @@ class ResultFolder:
             try:
                 stored = json.loads(self.run_json.read_text())
             except (json.JSONDecodeError, UnicodeDecodeError):
+                stored = None
+            if not isinstance(stored, dict):
                 raise EnvstrataError(
-                    f"{self.run_json}: not valid JSON; this is not a result folder of envstrata "
+                    f"{self.run_json}: not valid JSON settings; this is not a result folder of envstrata "
                     "(or it was damaged): use a new --out folder"
                 ) from None
-            if isinstance(stored, dict) and "inputs" in wanted and "inputs" not in stored:
+            if "inputs" in wanted and "inputs" not in stored:
                 # Its scene cannot be checked, and its hsw, mcis and lightcuts were seeded by batch position.
                 raise EnvstrataError(
                     f"{self.root}: a run of an older envstrata (no scene fingerprint in run.json); "
                     "it cannot be resumed safely: use a new --out folder"
                 )
-            if isinstance(stored, dict) and stored.get("inputs") != wanted.get("inputs"):
+            if stored.get("inputs") != wanted.get("inputs"):
                 raise EnvstrataError(
                     f"{self.root}: holds a run of another scene input "
                     f"({changed_inputs(stored.get('inputs') or {}, wanted.get('inputs') or {})} changed since); "
@@ -322,8 +324,13 @@ class ResultFolder:
             raise EnvstrataError(
                 f"{self.metrics_csv}: no metrics.csv here; run `envstrata sequence` (or a sweep) first"
             )
-        with open(self.metrics_csv, newline="", encoding="utf-8") as fh:
-            return list(csv.DictReader(fh))
+        try:
+            with open(self.metrics_csv, newline="", encoding="utf-8") as fh:
+                return list(csv.DictReader(fh))
+        except UnicodeDecodeError:
+            raise EnvstrataError(
+                f"{self.metrics_csv}: not UTF-8 text (damaged); rerun the command that wrote it to rebuild it"
+            ) from None
 
 
 def _write_holder(path: Path) -> None:

@@ -335,3 +335,49 @@ def test_dangling_and_looping_links_in_a_sequence_folder_are_logged_as_bad_frame
     assert "f_3: " in log and "a symbolic link loop" in log
     with open(tmp_path / "o" / "metrics.csv", newline="") as fh:
         assert {row["frame"] for row in csv.DictReader(fh)} == {"f_0", "f_1"}
+
+
+def test_a_failed_write_is_one_line_and_leaves_the_old_file(tmp_path, monkeypatch):
+    import errno
+
+    from pipeline.core.errors import EnvstrataError
+
+    CASES[LABEL] += 2
+    (tmp_path / "a folder").mkdir()
+    with pytest.raises(EnvstrataError, match="cannot write it \\(it is a folder\\)"):
+        write_text_atomic(tmp_path / "a folder", "text")
+    write_text_atomic(tmp_path / "f.txt", "old")
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(EnvstrataError, match="cannot write it \\(No space left on device\\)"):
+        write_text_atomic(tmp_path / "f.txt", "new")
+    with pytest.raises(EnvstrataError, match="No space left on device"):
+        with atomic_path(tmp_path / "g.bin") as tmp:
+            Path(tmp).write_bytes(b"library output")
+    assert (tmp_path / "f.txt").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a folder", "f.txt"]  # no temp file left
+
+
+@pytest.mark.parametrize("text", ["[]", '"settings"', "17", "null"])
+def test_a_run_json_of_the_wrong_type_is_refused_in_one_line(tmp_path, text):
+    from pipeline.core.errors import EnvstrataError
+
+    CASES[LABEL] += 1
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "run.json").write_text(text)
+    settings = RunSettings(scene="ball", n=4, methods=["median_cut"], width=16, height=16, gt_resolution=(16, 8))
+    with pytest.raises(EnvstrataError, match="not valid JSON settings"):
+        Runner(tmp_path / "o", settings)
+
+
+def test_a_metrics_csv_that_is_not_utf8_is_refused_in_one_line(tmp_path):
+    from pipeline.core.errors import EnvstrataError
+    from pipeline.experiments.result_folder import ResultFolder
+
+    CASES[LABEL] += 1
+    (tmp_path / "metrics.csv").write_bytes(b"frame,method\n\xff\xfe,tmms\n")
+    with pytest.raises(EnvstrataError, match="not UTF-8 text"):
+        ResultFolder(tmp_path).read_metrics()
