@@ -289,7 +289,7 @@ class EnvMapBatch:
         check_map_shape(batch.shape, what="environment map")
         if batch.dtype != torch.float32:
             batch = batch.float()
-        self.radiance = batch
+        self.radiance = batch.detach()  # lights are no differentiable function of the map
         if not self.names:
             self.names = [f"frame_{i:04d}" for i in range(batch.shape[0])]
         if len(self.names) != batch.shape[0]:

@@ -52,6 +52,11 @@ def _check_previous(previous, batch: EnvMapBatch, method: str):
         raise EnvstrataError(f"{method}: the previous frame must be a {size} radiance tensor, got {got}")
     if not isinstance(lights, LightSet) or lights.labels is None or tuple(lights.labels.shape) != size[1:]:
         raise EnvstrataError(f"{method}: the previous frame's lights must carry a {size[1]}x{size[2]} strata map")
+    if not bool(torch.isfinite(radiance).all()):
+        raise EnvstrataError(f"{method}: the previous frame's radiance holds non-finite pixels")
+    labels = lights.labels
+    if bool((labels < 0).any()) or bool((labels >= len(lights)).any()):
+        raise EnvstrataError(f"{method}: the previous frame's strata labels must lie in 0..{len(lights) - 1}")
     return radiance.to(batch.radiance.device, torch.float32), lights
 
 
@@ -75,6 +80,8 @@ def sample(envmap_batch, n: int, method: str = "tmms", seed: int = 0, previous=N
     batch = EnvMapBatch.of(envmap_batch)
     if isinstance(n, bool) or not isinstance(n, int):
         raise EnvstrataError(f"the light count n must be an integer, got {n!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise EnvstrataError(f"the seed must be an integer, got {seed!r}")
     pixels = batch.height * batch.width
     if n < 1 or n > pixels:
         raise EnvstrataError(f"n = {n} lights requested, but a {batch.width}x{batch.height} map allows 1..{pixels}")

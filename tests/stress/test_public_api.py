@@ -6,6 +6,7 @@ ones are checked against brute-force values."""
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -122,3 +123,30 @@ def test_load_of_no_path_is_refused(thing):
     CASES[LABEL] += 1
     with pytest.raises(pipeline.EnvstrataError, match="expected a file path"):
         pipeline.load(thing)
+
+
+def test_sample_refuses_a_seed_that_is_no_integer_and_a_damaged_previous_frame():
+    x = torch.rand(3, 8, 16, generator=torch.Generator().manual_seed(1))
+    for seed in (None, 1.5, "0", True):
+        CASES[LABEL] += 1
+        with pytest.raises(pipeline.EnvstrataError, match="the seed must be an integer"):
+            sample(x, 4, method="mcis", seed=seed)
+    before = sample(x, 4, method="tmms_temporal")[0]
+    CASES[LABEL] += 2
+    with pytest.raises(pipeline.EnvstrataError, match="non-finite"):
+        sample(x, 4, method="tmms_temporal", previous=(x * float("nan"), before))
+    for label in (-1, len(before)):
+        broken = copy.copy(before)
+        broken.labels = before.labels.clone()
+        broken.labels[0, 0] = label
+        with pytest.raises(pipeline.EnvstrataError, match="strata labels must lie in"):
+            sample(x, 4, method="tmms_temporal", previous=(x, broken))
+
+
+def test_a_map_that_requires_grad_is_sampled_as_its_values():
+    CASES[LABEL] += 1
+    x = torch.rand(3, 8, 16, generator=torch.Generator().manual_seed(2))
+    for method in ("tmms", "hsw"):
+        plain = sample(x, 4, method=method)[0]
+        graded = sample(x.clone().requires_grad_(), 4, method=method)[0]
+        assert torch.equal(plain.directions, graded.directions) and torch.equal(plain.power, graded.power)
