@@ -48,7 +48,7 @@ QUICK_MAPS = ["synthetic:sky:32", "synthetic:studio:32"]
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("paper", help="the paper's Section 4: every table and figure, and the claims' verdicts")
+    p = subparsers.add_parser("paper")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
     p.add_argument(
         "--quick",
@@ -82,10 +82,12 @@ def _config(args) -> PaperConfig:
     if args.height is not None:
         config.height = args.height
     check_image_size(config.width, config.height)
+    config.scene_aware = args.scene_aware
     if args.gt_resolution is not None:
         config.gt_resolution = parse_gt_resolution(args.gt_resolution)
     if args.no_jod:
         config.jod = False
+    config.light_model = args.light_model
     if args.sequence:
         config.sequence, config.sequence_frames = args.sequence, None
     return config

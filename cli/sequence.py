@@ -31,7 +31,7 @@ DEFAULT_FRAMES = "synthetic:flame:32"
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("sequence", help="sample, render and score every frame of a sequence with every method")
+    p = subparsers.add_parser("sequence")
     p.add_argument(
         "frames",
         metavar="FRAMES",
@@ -86,6 +86,8 @@ def run(args) -> int:
         view=args.view,
         seed=args.seed,
         jod=not args.no_jod,
+        light_model=args.light_model,
+        scene_aware=args.scene_aware,
         save_images=args.save_images,
         unchanged_tolerance=args.unchanged_tolerance,
     )

@@ -5,9 +5,9 @@ A :class:`LightSet` is N directional lights: unit ``directions`` (N, 3) and RGB 
 (W/m² of irradiance on a surface facing the light), so a stratifying sampler's powers sum
 to the map's total power.
 
-Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema version 2::
+Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema version 3::
 
-    {"schema": "envstrata.lights", "version": 2,
+    {"schema": "envstrata.lights", "version": 3,
      "units": {...},                   # the two lines below, in words
      "method": str, "params": {...},   # the sampler and its parameters
      "n": int,
@@ -20,18 +20,26 @@ Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema versio
      "labels": {"runs": [label, count, label, count, ...]},  # the strata, if any: the (height,
                                        # width) label map, row-major, run-length encoded;
                                        # stratum k is light k
-     "timing_s": {stage: seconds}}
+     "lobes": {"kind": "vmf",          # each light's spread, if any (pipeline.core.lobes):
+               "sharpness": [κ or null, ...],     # concentration ≥ 0; null: a delta light
+               "amplitude": [[r, g, b] or null, ...],  # peak radiance a: a·exp(κ(d·ω − 1))
+                                       # integrates to the light's power (written for other
+                                       # tools; checked against power and κ on reading)
+               "half_power_angle_deg": [θ, ...]},  # diameter of the cone holding half the power
+     "timing_s": {stage: seconds},
+     "power_dropped": [r, g, b]}       # scene-aware sampling only: the power of the directions
+                                       # the scene cannot receive, left out of every light
 
-Version 1 (files without ``schema``) had no ``units``, ``map`` or ``labels`` and is read as
-well. The ``.npz`` form (:func:`write_npz`) holds the same fields, labels as an array.
+Version 1 (files without ``schema``) had no ``units``, ``map`` or ``labels``, version 2 no
+``lobes``; both are read as well. The ``.npz`` form (:func:`write_npz`) holds the same fields, labels as an array.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,6 +62,12 @@ class LightSet:
         params: the sampler's parameters (JSON-serialisable).
         timing_s: seconds per stage, e.g. {"meanshift": 0.4, "total": 0.9}.
         width, height: size of the map it was sampled from.
+        sharpness: (N,) float64 vMF concentration κ ≥ 0 of each light's lobe, ∞ for a delta
+            light (:mod:`pipeline.core.lobes`), or None for lights without lobes (point
+            samplers, the ground truth, files before schema version 3). The lobe spreads the
+            light's power about its direction; directions and power do not depend on it.
+        power_dropped: (3,) float64 power of the map's directions the scene cannot receive
+            (scene-aware sampling, :func:`pipeline.samplers.sample`'s ``receptance``), else None.
     """
 
     directions: torch.Tensor
@@ -66,6 +80,8 @@ class LightSet:
     height: int = 0
     #: The map sampled, when known: {"name": ..., "sha256": content hash}.
     source: dict[str, str] = field(default_factory=dict)
+    sharpness: torch.Tensor | None = None
+    power_dropped: torch.Tensor | None = None
 
     def __post_init__(self):
         self.directions = torch.as_tensor(self.directions, dtype=torch.float64)
@@ -78,6 +94,16 @@ class LightSet:
             )
         if self.labels is not None and self.labels.dtype != torch.int32:
             self.labels = self.labels.to(torch.int32)
+        if self.sharpness is not None:
+            self.sharpness = torch.as_tensor(self.sharpness, dtype=torch.float64, device=self.directions.device)
+            if tuple(self.sharpness.shape) != (len(self),):
+                raise EnvstrataError(f"light sharpness must be ({len(self)},), got {tuple(self.sharpness.shape)}")
+            bad = torch.isnan(self.sharpness) | (self.sharpness < 0)
+            if bool(bad.any()):
+                k = int(bad.nonzero()[0, 0])
+                raise EnvstrataError(
+                    f"light {k}'s lobe sharpness is {float(self.sharpness[k])}; it must be >= 0 (inf: a delta)"
+                )
 
     def __len__(self) -> int:
         return self.directions.shape[0]
@@ -90,8 +116,28 @@ class LightSet:
         """Σ power over lights, (3,) float64."""
         return self.power.sum(dim=0)
 
+    @property
+    def has_lobes(self) -> bool:
+        return self.sharpness is not None
+
+    def as_lobes(self) -> "LightSet":
+        """These lights with lobes: themselves, or (lights without lobes) as many delta lobes (κ = ∞)."""
+        if self.sharpness is not None:
+            return self
+        deltas = torch.full((len(self),), math.inf, dtype=torch.float64, device=self.directions.device)
+        return dataclasses.replace(self, sharpness=deltas)
+
+    def lobe_amplitude(self) -> torch.Tensor:
+        """(N, 3) peak radiance of each lobe: its integral over the sphere is the light's power."""
+        from .lobes import amplitude
+
+        if self.sharpness is None:
+            raise EnvstrataError("these lights have no lobes")
+        return amplitude(self.power, self.sharpness)
+
     def to(self, device) -> "LightSet":
         labels = None if self.labels is None else self.labels.to(device)
+        sharpness = None if self.sharpness is None else self.sharpness.to(device)
         return LightSet(
             self.directions.to(device),
             self.power.to(device),
@@ -102,6 +148,8 @@ class LightSet:
             self.width,
             self.height,
             dict(self.source),
+            sharpness,
+            None if self.power_dropped is None else self.power_dropped.to(device),
         )
 
     # ------------------------------------------------------------------ JSON
@@ -125,7 +173,11 @@ class LightSet:
         if self.labels is not None:
             values, counts = torch.unique_consecutive(self.labels.cpu().reshape(-1), return_counts=True)
             data["labels"] = {"runs": torch.stack([values.long(), counts]).T.reshape(-1).tolist()}
+        if self.sharpness is not None:
+            data["lobes"] = _lobes_entry(self)
         data["timing_s"] = self.timing_s
+        if self.power_dropped is not None:
+            data["power_dropped"] = self.power_dropped.cpu().tolist()
         return data
 
     def to_json(self, path: str | os.PathLike) -> None:
@@ -171,6 +223,7 @@ class LightSet:
             raise EnvstrataError(f"{source}: 'params', 'timing_s' and 'map' must be JSON objects")
         width, height = (_count(data.get(key, 0) or 0, source, key) for key in ("width", "height"))
         labels = _labels(data["labels"], source, width, height, len(dirs)) if data.get("labels") is not None else None
+        sharpness = _sharpness(data["lobes"], source, power) if data.get("lobes") is not None else None
         return cls(
             torch.tensor(dirs, dtype=torch.float64).reshape(-1, 3),
             torch.tensor(power, dtype=torch.float64).reshape(-1, 3),
@@ -181,6 +234,8 @@ class LightSet:
             width=width,
             height=height,
             source={str(k): str(v) for k, v in mapped.items()},
+            sharpness=sharpness,
+            power_dropped=_dropped(data.get("power_dropped"), source),
         )
 
     @classmethod
@@ -207,13 +262,80 @@ class LightSet:
 
 #: The ``schema`` and ``version`` a lights file carries (see the module docstring).
 SCHEMA = "envstrata.lights"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 UNITS = {
     "directions": "unit vectors from the scene towards each light, world frame, +Y up (Mitsuba 3's envmap frame)",
     "power": "RGB, sum of radiance x solid angle over the light's stratum: the irradiance the light gives a "
     "surface facing it (W/m^2 for a map in W/(m^2 sr))",
     "labels": "row-major (height, width) strata map, run-length encoded as label, count pairs; stratum k is light k",
+    "lobes": "von Mises-Fisher lobe per light: radiance amplitude*exp(sharpness*(direction . w - 1)) integrates "
+    "over the sphere to the light's power; sharpness null is a delta light",
 }
+
+
+def _lobes_entry(lights: "LightSet") -> dict[str, Any]:
+    """The ``lobes`` object of a lights file (infinite sharpness, a delta, written as null)."""
+    from .lobes import half_power_angle
+
+    kappa = lights.sharpness.cpu()
+    amp = lights.lobe_amplitude().cpu()
+    finite = torch.isfinite(kappa).tolist()
+    return {
+        "kind": "vmf",
+        "sharpness": [k if f else None for k, f in zip(kappa.tolist(), finite)],
+        "amplitude": [a if f else None for a, f in zip(amp.tolist(), finite)],
+        "half_power_angle_deg": half_power_angle(kappa).tolist(),
+    }
+
+
+def _sharpness(value: Any, source: str, power: list[list[float]]) -> torch.Tensor:
+    """Check a file's ``lobes`` object and return its (n,) sharpness (null -> inf)."""
+    from .lobes import amplitude
+
+    n = len(power)
+    if not isinstance(value, dict) or value.get("kind", "vmf") != "vmf":
+        raise EnvstrataError(f'{source}: \'lobes\' must be {{"kind": "vmf", "sharpness": [...]}}')
+    raw = value.get("sharpness")
+    if not isinstance(raw, list) or len(raw) != n:
+        raise EnvstrataError(f"{source}: 'lobes' must hold one sharpness per light ({n})")
+    kappa = []
+    for i, k in enumerate(raw):
+        if k is None:
+            kappa.append(math.inf)
+        elif isinstance(k, bool) or not isinstance(k, (int, float)) or not (math.isfinite(k) and k >= 0):
+            raise EnvstrataError(
+                f"{source}: lobe {i} has sharpness {_short(k)}; it must be a finite number >= 0 or null"
+            )
+        else:
+            kappa.append(float(k))
+    kappa_t = torch.tensor(kappa, dtype=torch.float64)
+    if value.get("amplitude") is not None:
+        amp = value["amplitude"]
+        if not isinstance(amp, list) or len(amp) != n:
+            raise EnvstrataError(f"{source}: 'lobes' must hold one amplitude per light ({n})")
+        expected = amplitude(torch.tensor(power, dtype=torch.float64).reshape(-1, 3), kappa_t)
+        for i, a in enumerate(amp):
+            if a is None:
+                if math.isfinite(kappa[i]):
+                    raise EnvstrataError(f"{source}: lobe {i} has no amplitude but a finite sharpness")
+                continue
+            if not isinstance(a, list) or len(a) != 3 or not all(isinstance(c, (int, float)) for c in a):
+                raise EnvstrataError(f"{source}: lobe {i}'s amplitude must be 3 numbers, got {_short(a)}")
+            if not torch.allclose(torch.tensor(a, dtype=torch.float64), expected[i], rtol=1e-6, atol=0.0):
+                raise EnvstrataError(
+                    f"{source}: lobe {i}'s amplitude {_short(a)} does not integrate to its power (damaged file?)"
+                )
+    return kappa_t
+
+
+def _dropped(value: Any, source: str) -> torch.Tensor | None:
+    """The optional ``power_dropped`` triple (finite, ≥ 0) as (3,) float64."""
+    if value is None:
+        return None
+    triple = _triples([value], source, "power_dropped")[0]
+    if min(triple) < 0:
+        raise EnvstrataError(f"{source}: power_dropped is negative ({triple})")
+    return torch.tensor(triple, dtype=torch.float64)
 
 
 def _short(value: Any) -> str:
@@ -264,311 +386,23 @@ def _triples(value: Any, source: str, key: str) -> list[list[float]]:
     return out
 
 
-def read_lights(path: str | os.PathLike) -> LightSet:
-    """A lights file as ``envstrata sample`` writes it: ``.json`` or ``.npz`` (by content)."""
-    path = Path(path)
-    if path.suffix.lower() in (".xml", ".pbrt"):
-        raise EnvstrataError(
-            f"{path}: an export for {'Mitsuba 3' if path.suffix.lower() == '.xml' else 'pbrt'}; "
-            "read lights from the .json or .npz that `envstrata sample` writes"
-        )
-    try:
-        with open(path, "rb") as fh:
-            magic = fh.read(4)
-    except FileNotFoundError:
-        raise EnvstrataError(f"{path}: no such lights file") from None
-    except OSError as exc:
-        raise EnvstrataError(f"{path}: cannot read lights file ({exc.strerror})") from None
-    return read_npz(path) if magic == b"PK\x03\x04" else LightSet.from_json(path)
+# The placement step and the file formats live in their own modules; importing them here keeps
+# ``pipeline.core.lights`` the one place to import light sets and their helpers from.
+from .light_files import read_lights, read_npz, to_mitsuba_xml, to_pbrt, write_npz  # noqa: E402
+from .light_placement import FALLBACKS, lights_from_labels, pixel_lights, stratum_power  # noqa: E402
 
-
-def pixel_lights(radiance: torch.Tensor, method: str = "ground_truth") -> LightSet:
-    """Every pixel of a (3, H, W) map as its own directional light (the paper's ground truth).
-
-    Directions are the pixel centres, power is radiance × exact solid angle (float64).
-    Pixels with zero power are kept so that ``labels`` maps pixel (i, j) to light i·W + j.
-    """
-    from .envmap import directions, row_solid_angles
-
-    _, h, w = radiance.shape
-    dirs = directions(h, w, device=radiance.device, dtype=torch.float64).reshape(-1, 3)
-    power = (radiance.double() * row_solid_angles(h, w, device=radiance.device)[:, None]).reshape(3, -1).T
-    labels = torch.arange(h * w, device=radiance.device, dtype=torch.int32).reshape(h, w)
-    return LightSet(dirs, power.contiguous(), labels, method=method, width=w, height=h)
-
-
-def stratum_power(radiance: torch.Tensor, labels: torch.Tensor, n: int) -> torch.Tensor:
-    """RGB power (n, 3) float64 of every stratum: Σ radiance × Δω over its pixels.
-
-    Args:
-        radiance: (3, H, W) linear RGB radiance.
-        labels: (H, W) (or flat (H·W,)) integer stratum index in [0, n) of every pixel.
-    """
-    from .envmap import row_solid_angles
-
-    _, h, w = radiance.shape
-    weighted = (radiance.double() * row_solid_angles(h, w, device=radiance.device)[:, None]).reshape(3, -1)
-    idx = labels.reshape(-1).to(device=radiance.device, dtype=torch.int64)
-    return torch.zeros(n, 3, dtype=torch.float64, device=radiance.device).index_add_(0, idx, weighted.T)
-
-
-#: Where ``placement="energy"`` puts a stratum whose energy centroid is undefined (it is black,
-#: or its luminance-weighted mean direction vanishes): see :func:`lights_from_labels`.
-FALLBACKS = ("centre", "area")
-
-#: A mean direction shorter than this fraction of its total weight is "no direction".
-_DEGENERATE = 1e-9
-
-
-def lights_from_labels(
-    radiance: torch.Tensor,
-    labels: torch.Tensor,
-    method: str = "",
-    placement: str = "centre",
-    *,
-    fallback: str = "centre",
-    count: int | None = None,
-    empty: torch.Tensor | None = None,
-    directions: torch.Tensor | None = None,
-    params: dict | None = None,
-) -> LightSet:
-    """One directional light per stratum of a (3, H, W) map: the one label map → lights step.
-
-    Power: Σ radiance × Δω over the stratum, accumulated in float64 (so the lights sum to
-    the map's total power). Direction, with ``placement="centre"`` (the paper's "a
-    directional light source located at the center"): the stratum's solid-angle-weighted
-    mean direction, normalised; when that direction falls in a pixel of another stratum (a
-    non-convex stratum), the stratum's pixel centre closest to it instead. A stratum
-    whose mean vanishes (e.g. the whole sphere) uses its luminance-weighted mean
-    direction instead, and +Y if that vanishes too. With ``placement="energy"``: the
-    luminance × Δω weighted mean direction (where the stratum's light comes from, inside
-    the stratum or not). Every mean is of unit vectors, so a stratum astride the seam or
-    around a pole gets its true centre.
-
-    Args:
-        radiance: (3, H, W) linear RGB radiance.
-        labels: (H, W) stratum index of every pixel, in [0, count).
-        method: registry name recorded on the lights.
-        placement: "centre" or "energy" (above); not used when ``directions`` is given.
-        fallback: for ``placement="energy"``, a stratum without an energy centroid takes
-            "centre": its ``placement="centre"`` direction; "area": its solid-angle
-            centroid, else (a stratum wrapping the sphere) its first pixel's centre, else
-            (a stratum without pixels) its row of ``empty``.
-        count: number of strata, max label + 1 when None.
-        empty: (count, 3) directions of strata that hold no pixel (``fallback="area"``);
-            without it such a stratum is an error.
-        directions: (count, 3) the lights' directions chosen by the caller (e.g. a
-            stratum's k-centre pixel); only the power is computed then.
-        params: the sampler's parameters, recorded on the lights.
-
-    Returns:
-        A :class:`LightSet` whose light k is stratum k, ``labels`` the (H, W) int32 map.
-    """
-    if placement not in ("centre", "energy"):
-        raise EnvstrataError(f"light placement must be 'centre' or 'energy', got {placement!r}")
-    if fallback not in FALLBACKS:
-        raise EnvstrataError(f"light fallback must be one of {', '.join(FALLBACKS)}, got {fallback!r}")
-    from .envmap import directions as pixel_directions
-    from .envmap import luminance, row_solid_angles
-
-    _, h, w = radiance.shape
-    device = radiance.device
-    flat = labels.to(device=device, dtype=torch.int64).reshape(-1)
-    n = int(flat.max()) + 1 if count is None else count
-    power = stratum_power(radiance, flat, n)
-    if directions is None:
-        omega = row_solid_angles(h, w, device=device)[:, None].expand(h, w).reshape(-1)
-        dirs = pixel_directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
-        if placement == "centre":
-            directions = _geometric_centres(radiance, flat, dirs, omega, n)
-        else:
-            lum = luminance(radiance.double()).reshape(-1) * omega
-            weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
-            total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
-            length = weighted.norm(dim=1, keepdim=True)
-            usable = (length[:, 0] > _DEGENERATE * total) & (total > 0)
-            directions = weighted / length.clamp_min(1e-300)
-            if not usable.all():  # black strata (or a vanishing mean) fall back
-                other = (
-                    _geometric_centres(radiance, flat, dirs, omega, n)
-                    if fallback == "centre"
-                    else _area_centroids(flat, dirs, omega, n, empty)
-                )
-                directions = torch.where(usable[:, None], directions, other)
-    return LightSet(
-        directions.to(torch.float64),
-        power,
-        labels.to(torch.int32).reshape(h, w),
-        method=method,
-        params=dict(params or {}),
-        width=w,
-        height=h,
-    )
-
-
-def _area_centroids(
-    flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, n: int, empty: torch.Tensor | None
-) -> torch.Tensor:
-    """(n, 3) ``fallback="area"`` directions of the strata ``flat`` (H·W,): the solid-angle
-    centroid, else the first pixel's centre, else ``empty`` (strata without pixels)."""
-    pixels = flat.shape[0]
-    device = flat.device
-    mean = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * omega[:, None])
-    area = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, omega)
-    length = mean.norm(dim=1, keepdim=True)
-    usable = (length[:, 0] > _DEGENERATE * area) & (length[:, 0] > 0)
-    first = torch.full((n,), pixels, dtype=torch.int64, device=device)
-    first.scatter_reduce_(0, flat, torch.arange(pixels, device=device), reduce="amin")
-    hollow = first == pixels
-    if bool(hollow.any()) and empty is None:
-        raise EnvstrataError(f"{int(hollow.sum())} of {n} regions hold no pixel and no fallback direction was given")
-    by_pixel = dirs[first.clamp_max(pixels - 1)]
-    if empty is not None:
-        by_pixel = torch.where(hollow[:, None], empty.to(device, torch.float64), by_pixel)
-    return torch.where(usable[:, None], mean / length.clamp_min(1e-300), by_pixel)
-
-
-def _geometric_centres(
-    radiance: torch.Tensor, flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, n: int
-) -> torch.Tensor:
-    """(n, 3) placement="centre" directions of the strata ``flat`` (H·W,) of a (3, H, W) map."""
-    from .envmap import directions_to_pixels, luminance
-
-    _, h, w = radiance.shape
-    device = radiance.device
-    mean = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * omega[:, None])
-    norm = mean.norm(dim=1, keepdim=True)
-    degenerate = norm[:, 0] < 1e-9
-    if degenerate.any():
-        lum = luminance(radiance.double()).reshape(-1) * omega
-        by_lum = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
-        mean = torch.where(degenerate[:, None], by_lum, mean)
-        norm = mean.norm(dim=1, keepdim=True)
-        up = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64, device=device).expand(n, 3)
-        mean = torch.where(norm < 1e-300, up, mean)
-        norm = mean.norm(dim=1, keepdim=True)
-    centre = mean / norm
-    row, col = directions_to_pixels(centre, h, w)
-    outside = flat[row * w + col] != torch.arange(n, device=device)
-    if outside.any():
-        # closest pixel of the stratum to its mean: max over its pixels of d · centre
-        score = (dirs * centre[flat]).sum(dim=1)
-        best = torch.full((n,), -2.0, dtype=torch.float64, device=device).scatter_reduce(0, flat, score, "amax")
-        hit = torch.nonzero(score == best[flat])[:, 0]
-        pick = torch.full((n,), h * w, dtype=torch.int64, device=device).scatter_reduce(0, flat[hit], hit, "amin")
-        centre = torch.where(outside[:, None], dirs[pick.clamp_max(h * w - 1)], centre)
-    return centre
-
-
-def write_npz(lights: LightSet, path: str | os.PathLike) -> None:
-    """Write a LightSet as .npz (arrays + JSON strings for params/timing), atomically."""
-    import numpy as np
-
-    from .atomic import atomic_path
-
-    arrays = {
-        "schema": np.array(SCHEMA),
-        "version": np.array(SCHEMA_VERSION, np.int64),
-        "directions": lights.directions.cpu().numpy(),
-        "power": lights.power.cpu().numpy(),
-        "method": np.array(lights.method),
-        "size": np.array([lights.width, lights.height], np.int64),
-        "params": np.array(json.dumps(lights.params)),
-        "timing_s": np.array(json.dumps(lights.timing_s)),
-        "map": np.array(json.dumps(lights.source)),
-    }
-    if lights.labels is not None:
-        arrays["labels"] = lights.labels.cpu().numpy()
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-
-
-def read_npz(path: str | os.PathLike) -> LightSet:
-    """Read a LightSet written by :func:`write_npz` (no pickles are ever loaded)."""
-    import numpy as np
-
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in ("directions", "power") if k not in data]
-            if missing:
-                raise EnvstrataError(f"{path}: missing array(s) {', '.join(missing)}")
-            size = data["size"].tolist() if "size" in data else [0, 0]
-            payload = {
-                "method": str(data["method"]) if "method" in data else "",
-                "directions": data["directions"].tolist(),
-                "power": data["power"].tolist(),
-                "params": json.loads(str(data["params"])) if "params" in data else {},
-                "timing_s": json.loads(str(data["timing_s"])) if "timing_s" in data else {},
-                "map": json.loads(str(data["map"])) if "map" in data else {},
-                "width": size[0] if len(size) == 2 else None,
-                "height": size[1] if len(size) == 2 else None,
-            }
-            if "schema" in data:
-                payload.update(schema=str(data["schema"]), version=data["version"].tolist())
-            labels = torch.from_numpy(data["labels"].astype("int32")) if "labels" in data else None
-    except FileNotFoundError:
-        raise EnvstrataError(f"{path}: no such lights file") from None
-    except (OSError, ValueError, KeyError, RecursionError, zipfile.BadZipFile) as exc:
-        raise EnvstrataError(f"{path}: not a readable lights .npz ({first_line(exc)})") from None
-    lights = LightSet.from_dict(payload, source=str(path))
-    if labels is not None:
-        if tuple(labels.shape) != (lights.height, lights.width) or labels.min() < 0 or labels.max() >= len(lights):
-            raise EnvstrataError(f"{path}: 'labels' is not a {lights.width}x{lights.height} map of light indices")
-        lights.labels = labels
-    return lights
-
-
-def to_mitsuba_xml(lights: LightSet) -> str:
-    """A Mitsuba 3 scene file holding one ``directional`` emitter per light, and nothing else.
-
-    ``mitsuba.load_file`` loads it as it is, and a full scene takes it in with
-    ``<include filename="lights.xml"/>``. Mitsuba's ``direction`` is the direction the light
-    travels (−d for a light seen in direction d) and ``irradiance`` is the light's power (W/m²
-    on a facing surface), in this project's world frame (+Y up, the same as Mitsuba's
-    ``envmap``). Render with the ``path`` integrator (``max_depth`` 2 for direct light only):
-    the ``direct`` integrator with several emitter samples counts delta lights once per sample.
-    """
-    lines = [
-        '<scene version="3.0.0">',
-        '    <!-- envstrata: %d directional lights (%s); +Y up; use <include filename="..."/> from a scene '
-        "and the path integrator -->" % (len(lights), _xml_comment(lights.method or "unknown")),
-    ]
-    for d, p in zip(lights.directions.cpu().tolist(), lights.power.cpu().tolist()):
-        lines.append('    <emitter type="directional">')
-        lines.append('        <vector name="direction" x="%r" y="%r" z="%r"/>' % (-d[0], -d[1], -d[2]))
-        lines.append('        <rgb name="irradiance" value="%r, %r, %r"/>' % tuple(p))
-        lines.append("    </emitter>")
-    lines.append("</scene>")
-    return "\n".join(lines) + "\n"
-
-
-def _xml_comment(text: str) -> str:
-    """``text`` safe inside an XML comment (no ``--``) and on one line."""
-    return " ".join(text.replace("--", "- -").split())
-
-
-def to_pbrt(lights: LightSet) -> str:
-    """pbrt-v4 scene snippet: one ``LightSource "distant"`` per light.
-
-    ``from`` is the light direction d and ``to`` the origin, so light travels along −d;
-    ``L`` is the light's power (pbrt-v4's distant light delivers irradiance L·scale on a
-    facing surface). Directions are in this project's world frame, +Y up; the header says so
-    and gives the transform that puts them into a +Z-up scene.
-    """
-    lines = [
-        "# envstrata: %d distant lights (%s)" % (len(lights), " ".join((lights.method or "unknown").split())),
-        "# Frame: +Y up (Mitsuba 3's envmap frame). For a +Z-up scene, wrap these lines in",
-        "#   AttributeBegin",
-        "#   Rotate 90 1 0 0    # (x, y, z) -> (x, -z, y): this frame's +Y up becomes +Z up",
-        "#   ...the LightSource lines...",
-        "#   AttributeEnd",
-        "# L is each light's irradiance on a facing surface (radiance x solid angle of its stratum).",
-    ]
-    for d, p in zip(lights.directions.cpu().tolist(), lights.power.cpu().tolist()):
-        lines.append(
-            'LightSource "distant" "point3 from" [ %r %r %r ] "point3 to" [ 0 0 0 ] "rgb L" [ %r %r %r ]'
-            % (d[0], d[1], d[2], p[0], p[1], p[2])
-        )
-    return "\n".join(lines) + "\n"
+__all__ = [
+    "FALLBACKS",
+    "SCHEMA",
+    "SCHEMA_VERSION",
+    "UNITS",
+    "LightSet",
+    "lights_from_labels",
+    "pixel_lights",
+    "read_lights",
+    "read_npz",
+    "stratum_power",
+    "to_mitsuba_xml",
+    "to_pbrt",
+    "write_npz",
+]

@@ -44,10 +44,17 @@ from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.hdr_io import natural_key
 
+from . import metric_table
 from .fingerprint import changed_inputs, file_sha256
 
-#: The standard columns of ``metrics.csv``, in order; sweep columns follow in first-seen order.
-COLUMNS = ("frame", "method", "n", "ssim", "ssim_paper", "rmse", "rel_rmse", "jod", "sample_s", "render_s")
+
+def standard_columns() -> tuple[str, ...]:
+    """The fixed columns of ``metrics.csv``, in order: the frame, method and light count, then the
+    metric table's standard entries; other metrics and sweep columns follow in first-seen order."""
+    return ("frame", "method", "n", *metric_table.names(standard=True))
+
+
+COLUMNS = standard_columns()
 
 
 class ResultFolder:
@@ -358,9 +365,10 @@ def ensure_parent(path: Path) -> Path:
 
 
 def _fieldnames(rows: list[dict]) -> list[str]:
-    """The standard COLUMNS first, then any sweep columns in first-seen order."""
-    extra = [k for k in dict.fromkeys(k for row in rows for k in row) if k not in COLUMNS]
-    return [*COLUMNS, *extra]
+    """The standard columns first, then any other columns in first-seen order."""
+    columns = standard_columns()
+    extra = [k for k in dict.fromkeys(k for row in rows for k in row) if k not in columns]
+    return [*columns, *extra]
 
 
 def _csv_text(rows: list[dict], fieldnames: list[str]) -> str:

@@ -278,9 +278,9 @@ def test_a_damaged_ground_truth_cache_entry_is_recomputed(tmp_path):
     CASES[LABEL] += 1
     x = frame_sources("synthetic:flame:8")[0].load()
     kwargs = dict(width=16, height=16, cache_dir=tmp_path / "gt")
-    image, mask, cached = ground_truth_entry("ball", x, (16, 8), **kwargs)
+    image, mask, stats = ground_truth_entry("ball", x, (16, 8), **kwargs)
     (entry,) = (tmp_path / "gt").rglob("*.npz")
-    assert not cached
+    assert not stats.cached
     with np.load(entry) as data:
         key = json.loads(str(data["key"]))
     # A bit flipped anywhere: the entry reads as absent (to recompute) or as what was stored, never as other data.
@@ -289,9 +289,9 @@ def test_a_damaged_ground_truth_cache_entry_is_recomputed(tmp_path):
         read = _read_cache(entry, key)
         assert read is None or (torch.equal(read[0], image.cpu()) and torch.equal(read[1], mask.cpu()))
     entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])  # truncated: recomputed and rewritten
-    again, again_mask, cached = ground_truth_entry("ball", x, (16, 8), **kwargs)
-    assert not cached and torch.equal(again, image) and torch.equal(again_mask, mask)
-    assert ground_truth_entry("ball", x, (16, 8), **kwargs)[2]  # rewritten whole: read from the cache again
+    again, again_mask, stats = ground_truth_entry("ball", x, (16, 8), **kwargs)
+    assert not stats.cached and torch.equal(again, image) and torch.equal(again_mask, mask)
+    assert ground_truth_entry("ball", x, (16, 8), **kwargs)[2].cached  # rewritten whole: read from the cache again
 
 
 def test_a_damaged_visibility_entry_is_ignored_so_it_is_recomputed(tmp_path):
