@@ -28,10 +28,16 @@ def child(out: str, frames: int, batch: int) -> None:
     """One run, in this process: what a killed and a resumed ``envstrata sequence`` do."""
     from cli.common import frame_sources
     from pipeline.experiments.runner import Runner
-    from pipeline.experiments.spec import SEQUENCE_METHODS, RunSettings
+    from pipeline.experiments.spec import RunSettings, compared_methods
 
     settings = RunSettings(
-        scene="ball", n=6, methods=list(SEQUENCE_METHODS), width=16, height=16, gt_resolution=(16, 8), jod=False
+        scene="ball",
+        n=6,
+        methods=list(compared_methods(temporal=True)),
+        width=16,
+        height=16,
+        gt_resolution=(16, 8),
+        jod=False,
     )
     Runner(out, settings, cache_dir=Path(out).parent / "gt").run(
         frame_sources("synthetic:flame:8")[:frames], batch, progress=False

@@ -21,21 +21,23 @@ import torch
 
 from pipeline.core import data
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments import gt_adequacy, metric_table
+from pipeline.experiments import metric_table
 from pipeline.experiments.bench import bench_frames, timed_sampler_params, warm_up
-from pipeline.experiments.report import write_report
+from pipeline.experiments.experiment import Experiment
 from pipeline.experiments.result_folder import ResultFolder
-from pipeline.experiments.runner import Runner
-from pipeline.experiments.spec import ALL_METHODS, RunSettings
-from pipeline.samplers import get as get_sampler
+from pipeline.experiments.spec import RunSettings, compared_methods, merge_sampler_params
 
 from .common import (
     add_gt_resolution_argument,
+    add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
+    add_scene_argument,
     executor_from_args,
     load_maps,
     parse_gt_resolution,
+    parse_methods,
+    parse_params,
     resolve_device,
 )
 
@@ -49,10 +51,11 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument(
         "--methods",
-        default=",".join(ALL_METHODS),
-        help=f"comma-separated sampler names (default: all of {', '.join(ALL_METHODS)})",
+        help="comma-separated sampler names (default: every registered method but the ground truth and the "
+        "temporal ones; see `envstrata methods`)",
     )
-    p.add_argument("--scene", default="girl", help="scene (default girl)")
+    add_scene_argument(p, "girl", " (default girl)")
+    add_param_argument(p)
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)
     add_run_arguments(p)
@@ -91,9 +94,8 @@ def run(args) -> int:
         raise EnvstrataError(f"--n must be comma-separated integers, got {args.n!r}") from None
     if not counts or min(counts) < 1:
         raise EnvstrataError(f"--n needs positive light counts, got {args.n!r}")
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    for method in methods:
-        get_sampler(method)  # an unknown name fails before any map is loaded
+    methods = parse_methods(args.methods, compared_methods())  # an unknown name fails before any map is loaded
+    sampler_params = merge_sampler_params(timed_sampler_params(), parse_params(args.param, methods))
     executor = executor_from_args(args)
     specs = args.maps or data.names((1024, 512))
     maps = load_maps(specs, sanitize=False)
@@ -111,15 +113,17 @@ def run(args) -> int:
         x_column="n",
         temporal=False,
         lighting_error=True,
-        sampler_params=timed_sampler_params(),
+        sampler_params=sampler_params,
     )
-    job = Runner(args.out, settings, device=resolve_device(args.device), cache_dir=args.cache_dir)
+    title = f"run time against error — {args.scene}"
+    job = Experiment("", settings, frames, title=title).open(
+        args.out, device=resolve_device(args.device), cache_dir=args.cache_dir
+    )
     with executor:
-        executor.run_everywhere(warm_up, maps[0][1], min(counts), methods, settings.sampler_params, str(job.device))
-        csv_path = job.run(frames, batch_size=1, progress=not args.no_progress, executor=executor)
-    gt_adequacy.record(args.out, settings, frames, job.device, args.cache_dir)
-    report = write_report(args.out, title=f"run time against error — {args.scene}")
-    print(summary(job.folder))
-    print(f"metrics: {csv_path}\nreport: {report}")
-    job.raise_if_failed(len(frames), "bench unit(s)")  # as sequence and sweep: exit code 2
+        device = str(job.runner.device)
+        executor.run_everywhere(warm_up, maps[0][1], min(counts), methods, settings.sampler_params, device)
+        outcome = job.run(executor, progress=not args.no_progress)
+    print(summary(job.runner.folder))
+    print(f"metrics: {outcome.metrics}\nreport: {outcome.report}")
+    outcome.check()
     return 0

@@ -15,8 +15,8 @@ from pathlib import Path
 
 from pipeline.core import data
 from pipeline.core.errors import EnvstrataError
-from pipeline.experiments import gt_adequacy
-from pipeline.experiments.paper import ABLATIONS, SWEEP_METHODS, PaperConfig, default_maps, experiments
+from pipeline.experiments.experiment import Experiment
+from pipeline.experiments.paper import ABLATIONS, PaperConfig, default_maps, experiments, sweep_methods
 from pipeline.experiments.paper_direct import (
     ablation_settings,
     check,
@@ -26,16 +26,18 @@ from pipeline.experiments.paper_direct import (
     timing_settings,
 )
 from pipeline.experiments.paper_report import build
-from pipeline.experiments.runner import Runner
+from pipeline.experiments.spec import compared_methods
 
 from .common import (
     INPUT_HELP,
+    add_param_argument,
     add_run_arguments,
     check_image_size,
     executor_from_args,
     frame_sources,
     load_maps,
     parse_gt_resolution,
+    parse_params,
     resolve_device,
 )
 
@@ -66,6 +68,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--width", type=int, help="render width (default 256; --quick 32)")
     p.add_argument("--height", type=int, help="render height (default 256; --quick 32)")
     p.add_argument("--gt-resolution", help="full (every map pixel a light, the default) or WxH (--quick: 32x16)")
+    add_param_argument(p)
     add_run_arguments(
         p,
         jod_help="skip ColorVideoVDP (--quick always does)",
@@ -90,6 +93,7 @@ def _config(args) -> PaperConfig:
     config.light_model = args.light_model
     if args.sequence:
         config.sequence, config.sequence_frames = args.sequence, None
+    config.sampler_params = parse_params(args.param, compared_methods(temporal=True))
     return config
 
 
@@ -111,12 +115,20 @@ def _map_lists(args) -> dict[str, list[str]]:
     return default_maps(data.names())
 
 
+def _job(experiment, out: Path, device, cache_dir: str):
+    """A paper experiment bound to its sub-folder of ``out`` (its run.json checked, nothing written)."""
+    batch = 4 if experiment.settings.temporal else 1
+    run = Experiment(experiment.name, experiment.settings, experiment.frames, batch_size=batch)
+    return run.open(out / experiment.name, device=device, cache_dir=cache_dir)
+
+
 def run(args) -> int:
     started = time.perf_counter()
     only = _only(args.only)
     config = _config(args)
     executor = executor_from_args(args)
     device = resolve_device(args.device)
+    tmms_params = config.sampler_params.get("tmms", {})
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise EnvstrataError(f"{out}: exists and is not a folder")
@@ -129,32 +141,26 @@ def run(args) -> int:
     sequence = frame_sources(config.sequence)[: config.sequence_frames]
     cache_dir = args.cache_dir or str(out / "gt_cache")
     out.mkdir(exist_ok=True)
-    runs = [
-        (e, Runner(out / e.name, e.settings, device=device, cache_dir=cache_dir))
+    # Every experiment's run.json is checked before any unit runs.
+    jobs = [
+        (e, _job(e, out, device, cache_dir))
         for e in experiments(config, maps, sequence)
         if e.name.split("_")[0] in only
-    ]  # settings checked first
+    ]
     if "timing" in only:
-        check(out / "timing", timing_settings(SWEEP_METHODS, config.n, device))
+        check(out / "timing", timing_settings(sweep_methods(), config.n, device, config.sampler_params))
     if "ablation" in only:
-        check(out / "ablation", ablation_settings(ABLATIONS, config.n, config.seed, device))
+        check(out / "ablation", ablation_settings(ABLATIONS, config.n, config.seed, device, tmms_params))
     with executor:
-        for experiment, job in runs:
+        for experiment, job in jobs:
             log.info("%s (%s): %d unit(s)", experiment.name, experiment.paper, len(experiment.frames))
-            job.run(
-                experiment.frames,
-                batch_size=4 if experiment.settings.temporal else 1,
-                progress=not args.no_progress,
-                executor=executor,
-            )
-            gt_adequacy.record(job.out, experiment.settings, experiment.frames, job.device, cache_dir)
-            job.raise_if_failed(len(experiment.frames), "unit(s)", prefix=f"{experiment.name}: ")
+            job.run(executor, progress=not args.no_progress).check()
     if "timing" in only:
         log.info("timing (Table 5): %d map(s)", len(maps["timing"]))
-        run_timing(out / "timing", maps["timing"], SWEEP_METHODS, config.n, device)
+        run_timing(out / "timing", maps["timing"], sweep_methods(), config.n, device, config.sampler_params)
     if "ablation" in only:
         log.info("ablation: %d tmms variant(s) x %d map(s)", len(ABLATIONS), len(maps["all"]))
-        run_ablation(out / "ablation", maps["all"], ABLATIONS, config.n, config.seed, device)
+        run_ablation(out / "ablation", maps["all"], ABLATIONS, config.n, config.seed, device, tmms_params)
     note = (
         f"{'--quick' if config.quick else 'the full protocol'}: renders {config.width}x{config.height}, GT "
         f"{config.gt_resolution if isinstance(config.gt_resolution, str) else '%dx%d' % config.gt_resolution}, "

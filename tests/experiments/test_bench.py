@@ -157,13 +157,11 @@ def test_bench_scores_every_row_with_the_exact_lighting_error(tmp_path, capsys):
     assert 'alt="error against sampling time"' in (tmp_path / "b" / "report.html").read_text()
 
 
-def test_bench_exits_2_when_a_unit_fails_as_sequence_and_sweep_do(tmp_path, capsys):
-    """N = 1000 lights cannot be drawn from a 32x16 map: that unit fails, the other is written (issue 24)."""
-    args = ["bench", "synthetic:sky:16", "--n", "4,1000", "--methods", "median_cut", "--scene", "ball"]
-    args += ["--width", "16", "--height", "16", "--gt-resolution", "16x8", "--no-jod", "--no-progress"]
-    code = main([*args, "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")])
-    captured = capsys.readouterr()
-    lines = [line for line in captured.err.splitlines() if line.startswith("envstrata: error:")]
-    assert code == 2 and len(lines) == 1, captured.err
-    assert "1 of 2 bench unit(s) could not be processed" in lines[0]
-    assert "median_cut" in captured.out and (tmp_path / "b" / "errors.log").is_file()
+def test_a_unit_that_fails_is_an_error_after_the_others_are_kept(tmp_path, capsys):
+    # 300 lights from a 16x8 map (128 pixels) cannot be sampled: that unit fails, the N = 4 one is kept.
+    argv = ["bench", "synthetic:sky:8", "--n", "4,300", "--methods", "median_cut", "--scene", "ball"]
+    argv += ["--width", "8", "--height", "8", "--gt-resolution", "full", "--no-jod", "--no-progress"]
+    assert main([*argv, "--cache-dir", str(tmp_path / "gt"), "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert "envstrata: error: 1 of 2 unit(s) could not be processed (first: sky__n0300)" in err, err
+    assert (tmp_path / "b" / "metrics.csv").read_text().count("median_cut") == 1

@@ -24,7 +24,7 @@ from cli.main import main
 from pipeline.core import hdr_io
 from pipeline.core.atomic import atomic_path, write_text_atomic
 from pipeline.experiments.runner import Runner
-from pipeline.experiments.spec import SEQUENCE_METHODS, RunSettings
+from pipeline.experiments.spec import RunSettings, compared_methods
 from tests.stress import CASES, case_counter
 from tests.stress.test_cli import error_line
 from tests.stress.test_resume import TINY
@@ -107,7 +107,13 @@ def test_results_do_not_depend_on_the_batch_layout_or_where_a_run_stopped(tmp_pa
     """Every method of a time sequence, unbroken in batches of 1, unbroken in batches of 3, and
     stopped after 2 frames (batches of 2) then resumed in batches of 3: the same results."""
     settings = RunSettings(
-        scene="ball", n=6, methods=list(SEQUENCE_METHODS), width=16, height=16, gt_resolution=(16, 8), jod=False
+        scene="ball",
+        n=6,
+        methods=list(compared_methods(temporal=True)),
+        width=16,
+        height=16,
+        gt_resolution=(16, 8),
+        jod=False,
     )
     frames = frame_sources("synthetic:flame:8")[:4]
     results = {}
@@ -116,7 +122,7 @@ def test_results_do_not_depend_on_the_batch_layout_or_where_a_run_stopped(tmp_pa
             CASES[LABEL] += 1
             Runner(tmp_path / name, settings, cache_dir=tmp_path / "gt").run(frames[:count], batch, progress=False)
         results[name] = _results(tmp_path / name)
-    assert len(results["batch1"]["lights"]) == 4 * len(SEQUENCE_METHODS)
+    assert len(results["batch1"]["lights"]) == 4 * len(compared_methods(temporal=True))
     for name in ("batch3", "resumed"):
         assert _differences(results[name], results["batch1"]) == [], name
 
