@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import torch
 
+from benchmarks import resume_identity
 from cli.common import frame_sources
 from cli.main import main
 from pipeline.core import hdr_io
@@ -31,6 +32,7 @@ from tests.stress.test_resume import TINY
 
 LABEL = "folder integrity"
 _report = case_counter(LABEL)
+_results = resume_identity.results  # metrics.csv without timing columns, lights files without timings
 
 
 def _sequence(tmp_path, *extra: str) -> list[str]:
@@ -87,40 +89,14 @@ def test_a_second_run_on_a_held_folder_is_refused_at_once_naming_the_holder(tmp_
     assert (tmp_path / "o" / "metrics.csv").exists()
 
 
-#: Columns that measure the machine, not the result.
-_TIMING = ("sample_s", "render_s")
-
-
-def _results(out) -> dict:
-    """metrics.csv without its timing columns, and every lights file without its timings."""
-    with open(out / "metrics.csv", newline="") as fh:
-        rows = [{k: v for k, v in row.items() if k not in _TIMING} for row in csv.DictReader(fh)]
-    lights = {}
-    for path in sorted((out / "lights").rglob("*.json")):
-        data = json.loads(path.read_text())
-        data.pop("timing_s", None)
-        lights[str(path.relative_to(out))] = data
-    return {"rows": rows, "lights": lights}
-
-
 def test_results_do_not_depend_on_the_batch_layout_or_where_a_run_stopped(tmp_path):
     """Every method of a time sequence, unbroken in batches of 1, unbroken in batches of 3, and
     stopped after 2 frames (batches of 2) then resumed in batches of 3: the same results."""
-    settings = RunSettings(
-        scene="ball",
-        n=6,
-        methods=list(compared_methods(temporal=True)),
-        width=16,
-        height=16,
-        gt_resolution=(16, 8),
-        jod=False,
-    )
-    frames = frame_sources("synthetic:flame:8")[:4]
     results = {}
     for name, runs in {"batch1": [(4, 1)], "batch3": [(4, 3)], "resumed": [(2, 2), (4, 3)]}.items():
         for count, batch in runs:
             CASES[LABEL] += 1
-            Runner(tmp_path / name, settings, cache_dir=tmp_path / "gt").run(frames[:count], batch, progress=False)
+            resume_identity.child(str(tmp_path / name), count, batch)  # the benchmark's run, at 4 frames
         results[name] = _results(tmp_path / name)
     assert len(results["batch1"]["lights"]) == 4 * len(compared_methods(temporal=True))
     for name in ("batch3", "resumed"):
