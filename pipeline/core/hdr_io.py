@@ -276,6 +276,8 @@ def load(path: str | os.PathLike, sanitize: bool = False, layer: str | None = No
     """
     from . import data
 
+    if not isinstance(path, (str, os.PathLike)):
+        raise EnvstrataError(f"load: expected a file path or a data set name, got {type(path).__name__}")
     if not Path(path).exists() and str(path) in data.manifest():
         path = data.resolve(str(path))
     return read_map(path, sanitize=sanitize, layer=layer).radiance
@@ -287,38 +289,65 @@ _PRINTF = re.compile(r"%(0?)(\d*)d")
 
 
 def sequence_files(spec: str | os.PathLike) -> list[Path]:
-    """The frames of a sequence spec, sorted: a folder, a glob, or a printf pattern.
+    """The frames of a sequence spec, sorted: a file, a folder, a glob, or a printf pattern.
+    A file or folder that exists is taken as itself, even when its name looks like a
+    pattern (``map[1].exr``, ``take[2]``).
 
     - a folder: every file in it with an HDR extension (``HDR_EXTENSIONS``);
     - a glob (``frames/*.exr``): the matches, sorted by name with numbers compared
       as numbers (``f2`` before ``f10``);
-    - a printf pattern (``frames/frame_%04d.exr``): every file whose name matches,
-      sorted by frame number.
+    - a printf pattern (``frames/frame_%04d.exr``): every file whose name is the pattern
+      printed with some number (``%04d`` takes ``frame_0003``, not ``frame_3`` nor
+      ``frame_00003``), sorted by frame number; gaps in the numbers are logged.
+
+    A dangling or looping link among them is a frame too: loading it fails, naming it.
     """
     text = str(spec)
-    if _PRINTF.search(Path(text).name):
-        folder = Path(text).parent
-        head, tail = _PRINTF.split(Path(text).name, maxsplit=1)[0], _PRINTF.split(Path(text).name, maxsplit=1)[-1]
-        pattern = re.compile(re.escape(head) + r"(\d+)" + re.escape(tail) + r"$")
-        if not folder.is_dir():
-            raise SequenceError(f"{spec}: folder {folder} does not exist")
-        numbered = [(int(m.group(1)), folder / name) for name in os.listdir(folder) if (m := pattern.match(name))]
-        files = [p for _, p in sorted(numbered)]
-    elif any(ch in text for ch in "*?["):
-        files = sorted((Path(p) for p in globlib.glob(text)), key=natural_key)
-        files = [p for p in files if p.is_file()]
-    elif Path(text).is_dir():
+    if Path(text).is_file():
+        return [Path(text)]
+    if Path(text).is_dir():
         folder = Path(text)
         files = sorted(
-            (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in HDR_EXTENSIONS), key=natural_key
+            (p for p in folder.iterdir() if _is_frame_file(p) and p.suffix.lower() in HDR_EXTENSIONS), key=natural_key
         )
-    elif Path(text).is_file():
-        files = [Path(text)]
+    elif _PRINTF.search(Path(text).name):
+        folder = Path(text).parent
+        fmt = _PRINTF.search(Path(text).name).group(0)
+        head, tail = _PRINTF.split(Path(text).name, maxsplit=1)[0], _PRINTF.split(Path(text).name, maxsplit=1)[-1]
+        pattern = re.compile(re.escape(head) + r"( *\d+)" + re.escape(tail) + r"$")
+        if not folder.is_dir():
+            raise SequenceError(f"{spec}: folder {folder} does not exist")
+        # The width exactly as printf prints it: one file per number, never two spellings of one frame.
+        numbered = sorted(
+            (int(m.group(1)), folder / name)
+            for name in os.listdir(folder)
+            if (m := pattern.match(name)) and fmt % int(m.group(1)) == m.group(1)
+        )
+        _log_gaps(spec, [k for k, _ in numbered])
+        files = [p for _, p in numbered]
+    elif any(ch in text for ch in "*?["):
+        files = sorted((Path(p) for p in globlib.glob(text)), key=natural_key)
+        files = [p for p in files if _is_frame_file(p)]
     else:
         raise SequenceError(f"{spec}: no such file, folder or pattern")
     if not files:
         raise SequenceError(f"{spec}: the sequence has no frames")
     return files
+
+
+def _is_frame_file(path: Path) -> bool:
+    """A file, or a link that leads nowhere or to itself: kept as a frame, so that loading it
+    fails naming the link and a run logs it as a bad frame instead of dropping it unseen."""
+    return path.is_file() or (path.is_symlink() and not path.exists())
+
+
+def _log_gaps(spec, numbers: list[int]) -> None:
+    """Warn when consecutive frame numbers of a printf sequence jump (3 → 5: a frame missing?)."""
+    jumps = [(a, b) for a, b in zip(numbers, numbers[1:]) if b - a > 1]
+    if jumps:
+        shown = ", ".join(f"{a} → {b}" for a, b in jumps[:3]) + (", ..." if len(jumps) > 3 else "")
+        missing = sum(b - a - 1 for a, b in jumps)
+        log.warning("%s: the frame numbers jump (%s): %d number(s) missing", spec, shown, missing)
 
 
 def natural_key(name: str | os.PathLike) -> list:
@@ -359,6 +388,8 @@ def save(path: str | os.PathLike, image: torch.Tensor, half: bool = False) -> No
     8-bit, as given (apply a display mapping first). Other formats via OpenImageIO as float.
     """
     path = Path(path)
+    if not isinstance(image, torch.Tensor) or image.dtype.is_complex:
+        raise EnvstrataError(f"{path}: expected a real (3, H, W) torch.Tensor to write, got {type(image).__name__}")
     if image.dim() != 3 or image.shape[0] not in (1, 3, 4):
         raise EnvstrataError(f"{path}: expected a (3, H, W) image to write, got {tuple(image.shape)}")
     pixels = image.detach().float().cpu().permute(1, 2, 0).contiguous().numpy()

@@ -2,10 +2,14 @@
 
 Layout of a result folder ``DIR``::
 
-    DIR/run.json                      the settings (a rerun must use the same ones)
+    DIR/.envstrata.lock               held by the run writing the folder (its pid and host
+                                      inside): a second run on it is refused
+    DIR/run.json                      the settings, and under ``inputs`` the scene's content and
+                                      camera (a rerun must use the same ones)
     DIR/metrics.csv                   frame,method,n,ssim,ssim_paper,rmse,rel_rmse,jod,sample_s,render_s
-    DIR/frames/<frame>.csv            the rows of one frame: written last, atomically — the
-                                      frame's completion marker
+    DIR/frames/<frame>.csv            the rows of one frame
+    DIR/frames/<frame>.manifest.json  size and sha256 of every file of the frame, written
+                                      last: the frame is complete when they all match
     DIR/frames/<frame>.npz            its renders (methods + GT) and mask, for plots/report
     DIR/frames/<frame>.input.json     the fingerprint of its input (content hash of the map as
                                       sampled, sweep overrides): a resume refuses another input
@@ -23,19 +27,25 @@ The runner writes it, the reports read it; nothing else spells these paths.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io as stdio
 import json
+import os
+import socket
+import time
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from filelock import FileLock, Timeout
 
 from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.hdr_io import natural_key
 
 from . import metric_table
+from .fingerprint import changed_inputs, file_sha256
 
 
 def standard_columns() -> tuple[str, ...]:
@@ -52,11 +62,17 @@ class ResultFolder:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        self._lock: FileLock | None = None
+        self._checked: dict[str, tuple] = {}  # frame → (methods, chained, damage) of its last check
 
     def __repr__(self) -> str:
         return f"ResultFolder({str(self.root)!r})"
 
     # ------------------------------------------------------------------ paths
+
+    @property
+    def lock_file(self) -> Path:
+        return self.root / ".envstrata.lock"
 
     @property
     def run_json(self) -> Path:
@@ -92,6 +108,9 @@ class ResultFolder:
     def renders_npz(self, frame: str) -> Path:
         return self.frames_dir / f"{frame}.npz"
 
+    def manifest_json(self, frame: str) -> Path:
+        return self.frames_dir / f"{frame}.manifest.json"
+
     def input_json(self, frame: str) -> Path:
         return self.frames_dir / f"{frame}.input.json"
 
@@ -116,10 +135,24 @@ class ResultFolder:
             try:
                 stored = json.loads(self.run_json.read_text())
             except (json.JSONDecodeError, UnicodeDecodeError):
+                stored = None
+            if not isinstance(stored, dict):
                 raise EnvstrataError(
-                    f"{self.run_json}: not valid JSON; this is not a result folder of envstrata "
+                    f"{self.run_json}: not valid JSON settings; this is not a result folder of envstrata "
                     "(or it was damaged): use a new --out folder"
                 ) from None
+            if "inputs" in wanted and "inputs" not in stored:
+                # Its scene cannot be checked, and its hsw, mcis and lightcuts were seeded by batch position.
+                raise EnvstrataError(
+                    f"{self.root}: a run of an older envstrata (no scene fingerprint in run.json); "
+                    "it cannot be resumed safely: use a new --out folder"
+                )
+            if stored.get("inputs") != wanted.get("inputs"):
+                raise EnvstrataError(
+                    f"{self.root}: holds a run of another scene input "
+                    f"({changed_inputs(stored.get('inputs') or {}, wanted.get('inputs') or {})} changed since); "
+                    "use a new --out folder or the same scene"
+                )
             if stored != wanted:
                 changed = sorted(k for k in {*wanted, *stored} if stored.get(k) != wanted.get(k))
                 raise EnvstrataError(
@@ -145,16 +178,94 @@ class ResultFolder:
             raise EnvstrataError(f"{self.run_json}: not valid JSON") from None
         return data if isinstance(data, dict) else {}
 
+    # ------------------------------------------------------------------ lock
+
+    @contextlib.contextmanager
+    def lock(self):
+        """Hold the folder for this process (re-entrant), creating it; a folder another live
+        process holds is refused at once, naming the holder. The lock is an OS file lock, so
+        a holder that died released it: its stale lock file is taken over."""
+        try:
+            self.root.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise EnvstrataError(f"{self.root}: cannot create the output folder ({exc.strerror})") from None
+        if self._lock is None:
+            self._lock = FileLock(self.lock_file)
+        try:
+            self._lock.acquire(timeout=0)
+            if self._lock.lock_counter == 1:
+                _write_holder(self.lock_file)
+        except Timeout:
+            raise EnvstrataError(
+                f"{self.root}: in use by another run ({_read_holder(self.lock_file)}); "
+                "wait for it to end or use another --out folder"
+            ) from None
+        except OSError as exc:
+            raise EnvstrataError(f"{self.lock_file}: cannot lock the output folder ({exc.strerror})") from None
+        try:
+            yield self
+        finally:
+            self._lock.release()
+
     # ------------------------------------------------------------------ frames
 
+    def frame_files(self, frame: str, methods: Sequence[str], chained: Sequence[str] = ()) -> list[Path]:
+        """The files a complete frame has: rows, renders, input record, lights of ``methods``,
+        state of the ``chained`` methods."""
+        return [
+            self.rows_csv(frame),
+            self.renders_npz(frame),
+            self.input_json(frame),
+            *(self.lights_json(m, frame) for m in methods),
+            *(self.state_npz(m, frame) for m in chained),
+        ]
+
+    def write_manifest(self, frame: str, files: Sequence[Path]) -> None:
+        """Record the size and sha256 of ``files`` as they are on disk now: the frame's
+        completion marker, so written after all of them."""
+        entries = {
+            p.relative_to(self.root).as_posix(): {"bytes": p.stat().st_size, "sha256": file_sha256(p)} for p in files
+        }
+        write_text_atomic(self.manifest_json(frame), json.dumps(entries, indent=1))
+        self._checked.pop(frame, None)
+
+    def damage(self, frame: str, methods: Sequence[str], chained: Sequence[str] = ()) -> str | None:
+        """None when ``frame`` is complete: its manifest lists every file it needs and each
+        matches its size and sha256. Else what is wrong, in words ("" when nothing of the
+        frame was written)."""
+        key = (tuple(methods), tuple(chained))
+        if self._checked.get(frame, (None,))[:2] != key:
+            self._checked[frame] = (*key, self._damage(frame, methods, chained))
+        return self._checked[frame][2]
+
+    def _damage(self, frame: str, methods: Sequence[str], chained: Sequence[str]) -> str | None:
+        manifest = self.manifest_json(frame)
+        if not manifest.is_file():
+            return f"{self.rows_csv(frame).name} without a manifest" if self.rows_csv(frame).is_file() else ""
+        try:
+            entries = json.loads(manifest.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            entries = None
+        if not isinstance(entries, dict):
+            return f"{manifest.name} is damaged"
+        for path in self.frame_files(frame, methods, chained):
+            if path.relative_to(self.root).as_posix() not in entries:
+                return f"{path.relative_to(self.root)} is not in its manifest"
+        for name, entry in entries.items():
+            path = self.root / name
+            try:
+                size = path.stat().st_size
+            except OSError:
+                return f"{name} is missing"
+            if not isinstance(entry, dict) or size != entry.get("bytes"):
+                return f"{name} has {size} bytes, its manifest {entry.get('bytes') if isinstance(entry, dict) else '?'}"
+            if file_sha256(path) != entry.get("sha256"):
+                return f"{name} differs from its manifest (sha256)"
+        return None
+
     def is_complete(self, frame: str, methods: Sequence[str], chained: Sequence[str] = ()) -> bool:
-        """True when ``frame``'s rows, input record, lights of ``methods`` and state of the
-        ``chained`` methods are all written."""
-        if not self.rows_csv(frame).is_file() or not self.input_json(frame).is_file():
-            return False
-        return all(self.lights_json(m, frame).is_file() for m in methods) and all(
-            self.state_npz(m, frame).is_file() for m in chained
-        )
+        """True when every file of ``frame`` (:meth:`frame_files`) matches its manifest."""
+        return self.damage(frame, methods, chained) is None
 
     def frames_with_rows(self) -> list[str]:
         """Names of the frames that have a rows file, in natural order."""
@@ -220,8 +331,31 @@ class ResultFolder:
             raise EnvstrataError(
                 f"{self.metrics_csv}: no metrics.csv here; run `envstrata sequence` (or a sweep) first"
             )
-        with open(self.metrics_csv, newline="", encoding="utf-8") as fh:
-            return list(csv.DictReader(fh))
+        try:
+            with open(self.metrics_csv, newline="", encoding="utf-8") as fh:
+                return list(csv.DictReader(fh))
+        except UnicodeDecodeError:
+            raise EnvstrataError(
+                f"{self.metrics_csv}: not UTF-8 text (damaged); rerun the command that wrote it to rebuild it"
+            ) from None
+
+
+def _write_holder(path: Path) -> None:
+    """Record who holds the lock in the locked file itself (what a refused run names)."""
+    text = f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}"
+    fd = os.open(path, os.O_WRONLY)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, text.encode())
+    finally:
+        os.close(fd)
+
+
+def _read_holder(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8", errors="replace").strip() or "holder unknown"
+    except OSError:
+        return "holder unknown"
 
 
 def ensure_parent(path: Path) -> Path:

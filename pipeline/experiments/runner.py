@@ -8,7 +8,8 @@ frames are committed in input order; sweeps commit as units finish. Temporal met
 (``SamplerInfo.temporal``) get the previous frame's radiance and lights from a chain of
 ``sample_temporal`` units, each depending on the one before.
 
-Resuming: a frame whose rows file exists (and whose lights files and input record all exist)
+The folder is locked for the whole run (:meth:`ResultFolder.lock`): a second run on it is
+refused at once, naming the holder. Resuming: a frame whose rows file exists (and whose lights files and input record all exist)
 is skipped; anything else of a frame is redone. Before any work, every complete frame is
 loaded again and its fingerprint compared with the stored one: another input under the same
 frame name (another file, another synthetic size, ``--sanitize`` changing pixels) is refused,
@@ -21,7 +22,6 @@ frames' rows after each frame.
 from __future__ import annotations
 
 import enum
-import json
 import logging
 from collections import deque
 from dataclasses import dataclass
@@ -31,13 +31,13 @@ from typing import Sequence
 import torch
 
 from pipeline import metrics
-from pipeline.core.envmap import content_hash
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.hdr_io import save
 from pipeline.core.lights import read_npz, write_npz
 from pipeline.samplers import get as get_sampler
 
 from .executor import Executor, Handle, InProcess, Timings
+from .fingerprint import FrameRecords, run_inputs
 from .progress import NoBar, progress_bar
 from .result_folder import ResultFolder, ensure_parent
 from .spec import Frame, RunSettings, unit_label
@@ -99,7 +99,7 @@ class Runner:
         self.timings = Timings()
         self._frame_rows: dict[str, list[dict]] = {}  # the rows of each frame, once read or written
         self._bar = NoBar()
-        self._fingerprints: dict[str, dict] = {}  # frame → input record, of the frames loaded by this run
+        self._fingerprints = FrameRecords([])  # the input record of each frame loaded by this run
         self._kept: list[str] = []  # complete frames in the folder that this run does not list
         self._frames: dict[str, Frame] = {}  # the frames of the current run(), by name
         self._history = FrameHistory([], settings.temporal, settings.unchanged_tolerance)
@@ -113,39 +113,10 @@ class Runner:
                 raise EnvstrataError(f"{method}: a temporal method is sampled once per frame; runs must be 1")
         if settings.target_error is not None:
             check_target_run(settings)
-        self.folder.check_settings(self.settings.to_json())
+        self._record = {**settings.to_json(), "inputs": run_inputs(settings)}  # what run.json holds
+        self.folder.check_settings(self._record)
 
     # ------------------------------------------------------------------ inputs
-
-    @staticmethod
-    def _input_record(frame: Frame, radiance: torch.Tensor) -> dict:
-        """What identifies a frame's input: the map as sampled, and a sweep cell's overrides."""
-        return {
-            "sha256": content_hash(radiance),
-            "size": [int(radiance.shape[-1]), int(radiance.shape[-2])],
-            "overrides": frame.overrides,
-            "columns": frame.columns,
-        }
-
-    def _check_inputs(self, frames: Sequence[Frame]) -> None:
-        """Load every complete frame again and refuse one whose input is not the one it was computed from."""
-        for frame in frames:
-            if not self.is_complete(frame.name):
-                continue
-            stored = self.folder.read_input_record(frame.name)
-            now = json.loads(json.dumps(self._input_record(frame, frame.load())))  # as stored
-            if now == stored:
-                continue
-            if now["size"] != stored.get("size"):
-                what = "a {}x{} map then, {}x{} now".format(*stored.get("size", ["?", "?"]), *now["size"])
-            elif now["sha256"] != stored.get("sha256"):
-                what = f"map content sha256 {str(stored.get('sha256'))[:12]}… then, {now['sha256'][:12]}… now"
-            else:
-                what = "other sweep settings of the frame"
-            raise EnvstrataError(
-                f"{self.out}: frame {frame.name} was computed from another input ({what}: another "
-                "file, map size or --sanitize); use a new --out folder or the same input"
-            )
 
     def is_complete(self, frame: str) -> bool:
         return self.folder.is_complete(frame, self.settings.methods, self._chained)
@@ -175,15 +146,24 @@ class Runner:
                 raise EnvstrataError(f"frame name {name!r} is not a plain file name")
         if len(set(names)) != len(names):
             raise EnvstrataError("frame names repeat in the input; give every frame a unique file name")
-        self.folder.create(self.settings.to_json())
-        self._check_inputs(frames)
+        with self.folder.lock():  # the whole run: a second run on the folder is refused, not mixed in
+            self.folder.check_settings(self._record)  # another run may have begun it meanwhile
+            return self._run(frames, names, batch_size, progress, executor)
+
+    def _run(self, frames: Sequence[Frame], names: list[str], batch_size: int, progress: bool, executor) -> Path:
+        self.folder.create(self._record)
+        self._history = FrameHistory(names, self.settings.temporal, self.settings.unchanged_tolerance)
+        self._fingerprints = FrameRecords(frames, self._history.previous)
+        self._fingerprints.check(self.folder, self.is_complete)
         listed = set(names)
         self._kept = [name for name in self.folder.frames_with_rows() if name not in listed and self.is_complete(name)]
         executor = executor if executor is not None else InProcess()
-        self._history = FrameHistory(names, self.settings.temporal, self.settings.unchanged_tolerance)
         self._frames = {f.name: f for f in frames}
         self._chain = None
         pending = [f for f in frames if not self.is_complete(f.name)]
+        for frame in pending:
+            if damage := self.folder.damage(frame.name, self.settings.methods, self._chained):
+                log.warning("frame %s: its result files are damaged (%s); recomputing it", frame.name, damage)
         skipped = len(frames) - len(pending)
         if skipped:
             log.info("%s: %d of %d frame(s) already complete, resuming", self.out, skipped, len(frames))
@@ -244,7 +224,7 @@ class Runner:
                 self._chain = None  # the frame after this one has no previous
                 entries.append(_Entry(frame, Pending.FAILED, index, error=exc))
                 continue
-            self._fingerprints[frame.name] = self._input_record(frame, radiance)
+            self._fingerprints.loaded(frame, radiance)
             repeat = self._history.loaded(frame, radiance)
             step = None
             if self._chained:
@@ -418,10 +398,12 @@ class Runner:
         self.folder.log_error(frame, exc)
 
     def _write_input_record(self, frame: str) -> None:
-        self.folder.write_input_record(frame, self._fingerprints[frame])
+        self.folder.write_input_record(frame, self._fingerprints.records[frame])
 
     def _write_rows(self, frame: str, rows: list[dict]) -> None:
+        """Write ``frame``'s rows, then its manifest: the frame is complete."""
         self._frame_rows[frame] = self.folder.write_rows(frame, rows)
+        self.folder.write_manifest(frame, self.folder.frame_files(frame, self.settings.methods, self._chained))
 
     def _rows_of(self, frame: str) -> list[dict] | None:
         """``frame``'s rows: known once written or read, else read from the folder (None: it has none)."""

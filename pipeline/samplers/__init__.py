@@ -54,6 +54,11 @@ def _check_previous(previous, batch: EnvMapBatch, method: str):
         raise EnvstrataError(f"{method}: the previous frame must be a {size} radiance tensor, got {got}")
     if not isinstance(lights, LightSet) or lights.labels is None or tuple(lights.labels.shape) != size[1:]:
         raise EnvstrataError(f"{method}: the previous frame's lights must carry a {size[1]}x{size[2]} strata map")
+    if not bool(torch.isfinite(radiance).all()):
+        raise EnvstrataError(f"{method}: the previous frame's radiance holds non-finite pixels")
+    labels = lights.labels
+    if bool((labels < 0).any()) or bool((labels >= len(lights)).any()):
+        raise EnvstrataError(f"{method}: the previous frame's strata labels must lie in 0..{len(lights) - 1}")
     return radiance.to(batch.radiance.device, torch.float32), lights
 
 
@@ -82,6 +87,8 @@ def sample(
     info = get(method)
     batch = EnvMapBatch.of(envmap_batch)
     _check_n(n, batch)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise EnvstrataError(f"the seed must be an integer, got {seed!r}")
     _check_radiance(batch)
     if info.temporal:
         before = _check_previous(previous, batch, method)

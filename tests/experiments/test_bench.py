@@ -147,7 +147,8 @@ def test_bench_scores_every_row_with_the_exact_lighting_error(tmp_path, capsys):
     for row in rows:
         means.setdefault(row["method"], []).append(float(row["lighting_diffuse"]))
         assert float(row["lighting_cos20"]) > 0
-    assert all(e[1] < e[0] for e in means.values())  # 8 lights beat 4
+    # 8 lights beat 4 for the stratifying median cut; one draw of mcis (random) need not
+    assert means["median_cut"][1] < means["median_cut"][0] and all(e > 0 for e in means["mcis"])
     # the column is lighting_error of the stored lights against the full-resolution map
     row = next(r for r in rows if r["method"] == "median_cut")
     stored = lights_io.LightSet.from_json(tmp_path / "b" / "lights" / "median_cut" / f"{row['frame']}.json")
