@@ -17,8 +17,6 @@ into tiles run in parallel on the CPU without changing a pixel.
 
 from __future__ import annotations
 
-import math
-
 import warp as wp
 
 from pipeline.core import lobes as lobe_math
@@ -183,10 +181,6 @@ _ROWS = wp.constant(lobe_math.TABLE_ROWS)
 _COLUMNS = wp.constant(lobe_math.TABLE_COLUMNS)
 _KAPPA_MIN = wp.constant(lobe_math.KAPPA_MIN)
 _KAPPA_MAX = wp.constant(lobe_math.KAPPA_MAX)
-_LOG_KAPPA_MIN = wp.constant(math.log(lobe_math.KAPPA_MIN))
-_ROWS_PER_LOG = wp.constant(
-    (lobe_math.TABLE_ROWS - 1) / (math.log(lobe_math.KAPPA_MAX) - math.log(lobe_math.KAPPA_MIN))
-)
 
 
 @wp.func
@@ -206,27 +200,14 @@ def _cosine_row(
 
 @wp.func
 def lobe_cosine(
-    table: wp.array(dtype=float), reach: wp.array(dtype=float), slope: wp.array(dtype=float), kappa: float, c: float
+    table: wp.array(dtype=float), reach: wp.array(dtype=float), slope: wp.array(dtype=float), pos: float, c: float
 ):
     """∫ vMF_κ(ω) max(0, n·ω) dω for n·μ = c, read from pipeline.core.lobes.cosine_table
-    exactly as :func:`pipeline.core.lobes.lookup_cosine` reads it (κ ≥ KAPPA_MAX: a delta)."""
-    if kappa >= _KAPPA_MAX:
-        return wp.max(c, 0.0)
-    pos = (wp.log(wp.max(kappa, _KAPPA_MIN)) - _LOG_KAPPA_MIN) * _ROWS_PER_LOG
+    as :func:`pipeline.core.lobes.lookup_cosine` reads it; ``pos`` is κ's fractional row
+    (:func:`renderers.light_upload.lobe_terms`)."""
     j0 = wp.clamp(int(wp.floor(pos)), 0, _ROWS - 2)
     f = wp.clamp(pos - float(j0), 0.0, 1.0)
     return _cosine_row(table, reach, slope, j0, c) * (1.0 - f) + _cosine_row(table, reach, slope, j0 + 1, c) * f
-
-
-@wp.func
-def mean_resultant(kappa: float):
-    """A₃(κ) = coth κ − 1/κ (pipeline.core.lobes.mean_resultant), in float32."""
-    if kappa >= _KAPPA_MAX:
-        return 1.0
-    if kappa < 1.0e-3:
-        return kappa / 3.0
-    e = wp.exp(-2.0 * kappa)
-    return 1.0 + 2.0 * e / (1.0 - e) - 1.0 / kappa
 
 
 @wp.func
@@ -241,7 +222,7 @@ def _shade_lobes(
     origin: wp.vec3,
     light_dir: wp.array(dtype=wp.vec3),
     light_pow: wp.array(dtype=wp.vec3),
-    light_kappa: wp.array(dtype=float),
+    light_lobe: wp.array(dtype=wp.vec4),
     has_ground: int,
     ground_extent: float,
     diffuse: float,
@@ -263,8 +244,16 @@ def _shade_lobes(
         w = light_dir[k]
         e = light_pow[k]
         cos_g = wp.dot(g, w)
+        cos_n = wp.dot(n, w)
+        lobe = light_lobe[k]  # κ, its table row, A₃(κ), its reach (light_upload.lobe_terms)
+        kappa = lobe[0]
         if cull != 0:
             if e[0] + e[1] + e[2] <= 0.0:
+                continue
+            if kappa >= _KAPPA_MAX:
+                if cos_n <= 0.0 or cos_g <= 0.0:  # a delta below a horizon adds exactly 0
+                    continue
+            elif cos_n < -lobe[3]:  # the lobe wholly below the shading horizon
                 continue
         if shadows != 0:
             # no ray is cast below the geometric horizon: the lobe's part above it is unshadowed
@@ -273,9 +262,7 @@ def _shade_lobes(
             if has_ground != 0:
                 if ground_hit(origin, w, ground_extent, 1.0e30) < 1.0e30:
                     continue
-        kappa = light_kappa[k]
         if kappa >= _KAPPA_MAX:  # a delta: the delta loop's formula, operation for operation (same bits)
-            cos_n = wp.dot(n, w)
             if cos_g <= 0.0:
                 continue
             f = diffuse
@@ -286,9 +273,9 @@ def _shade_lobes(
                     f = f + ks * (shininess + 2.0) / (2.0 * wp.pi) * wp.pow(rv, shininess)
             acc = acc + e * (1.0 * f * wp.max(cos_n, 0.0))
             continue
-        d = lobe_cosine(cos_table, table_reach, table_slope, kappa, wp.dot(n, w))
+        d = lobe_cosine(cos_table, table_reach, table_slope, lobe[1], cos_n)
         if cos_g <= 0.0:  # centred behind the facet: only what the lobe puts in front of it
-            d = wp.min(d, lobe_cosine(cos_table, table_reach, table_slope, kappa, cos_g))
+            d = wp.min(d, lobe_cosine(cos_table, table_reach, table_slope, lobe[1], cos_g))
         f = diffuse * d
         if specular != 0 and cos_g > 0.0:
             rv = wp.dot(w, mirror)
@@ -296,7 +283,7 @@ def _shade_lobes(
                 # first-moment match (renderers.materials): the Phong lobe as a density,
                 # (e + 1)/(2π)·x^e with mean x (e + 1)/(e + 2), convolved with the vMF
                 r_phong = (shininess + 1.0) / (shininess + 2.0)
-                r_both = r_phong * mean_resultant(kappa)
+                r_both = r_phong * lobe[2]
                 e_lobe = wp.max((2.0 * r_both - 1.0) / (1.0 - r_both), 0.0)
                 k_phong = r_phong * (3.0 - r_phong * r_phong) / (1.0 - r_phong * r_phong)
                 axis = wp.normalize(w + (k_phong / wp.max(kappa, _KAPPA_MIN)) * mirror)  # their product's axis
@@ -316,7 +303,7 @@ def shade(
     view: wp.array(dtype=wp.vec3),
     light_dir: wp.array(dtype=wp.vec3),
     light_pow: wp.array(dtype=wp.vec3),
-    light_kappa: wp.array(dtype=float),
+    light_lobe: wp.array(dtype=wp.vec4),
     set_start: wp.array(dtype=wp.int32),
     ambient: wp.array(dtype=wp.vec3),
     kd: float,
@@ -347,7 +334,7 @@ def shade(
     to chunk, and the ``last`` chunk adds the ambient term. ``cull`` skips lights below
     the shading or geometric horizon or with zero power; ``specular`` evaluates the Phong
     lobe; ``shadows`` applies shadows at all. Each skip only avoids work whose result is
-    multiplied by zero. With ``lobes`` each light is a vMF lobe of sharpness ``light_kappa``
+    multiplied by zero. With ``lobes`` each light is a vMF lobe (``light_lobe``: its sharpness first)
     (∞: a delta) shaded as :mod:`renderers.materials` states, its shadow that of its centre
     direction; ``cull`` then skips only lights of zero power, since a lobe centred below a
     horizon may still light the point.
@@ -380,7 +367,7 @@ def shade(
             origin,
             light_dir,
             light_pow,
-            light_kappa,
+            light_lobe,
             has_ground,
             ground_extent,
             diffuse,

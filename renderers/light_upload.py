@@ -8,6 +8,7 @@ order the shadow rays' packets follow; :func:`cosine_table` puts the lobe lights
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -32,7 +33,7 @@ class LightUpload:
     total_power: torch.Tensor  # float64 (S, 3), for the default ambient term
     sources: tuple  # the LightSet tensors, kept alive so their ids stay unique while cached
     sizes: tuple = ()  # lights per set, on the host
-    sharpness: torch.Tensor | None = None  # float32 (L,) lobe sharpness, inf for a delta (light_model "lobe")
+    lobes: torch.Tensor | None = None  # float32 (L, 4) per light :func:`lobe_terms` (light_model "lobe")
     _orders: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -113,7 +114,7 @@ def upload_lights(light_sets: Sequence[LightSet], device: torch.device) -> Light
         total,
         tuple((ls.directions, ls.power, ls.sharpness) for ls in light_sets),
         tuple(counts),
-        torch.cat([_delta_or_sharpness(ls).to(device) for ls in light_sets]).float().contiguous(),
+        lobe_terms(torch.cat([_delta_or_sharpness(ls).to(device) for ls in light_sets])),
     )
     with _LOCK:
         UPLOAD_COUNT += 1
@@ -132,6 +133,19 @@ def _delta_or_sharpness(ls: LightSet) -> torch.Tensor:
     if ls.sharpness is None:
         return torch.full((len(ls),), float("inf"), dtype=torch.float64, device=ls.directions.device)
     return ls.sharpness
+
+
+def lobe_terms(kappa: torch.Tensor) -> torch.Tensor:
+    """(L, 4) float32 per lobe what the shading kernel needs of κ, computed once per light:
+    κ (∞: a delta), its fractional row in the cosine table (log-spaced κ), A₃(κ), and its
+    reach min(1, TABLE_REACH/√κ) (below n·μ = −reach the lobe lies wholly behind the horizon)."""
+    from pipeline.core import lobes
+
+    k = kappa.double()
+    per_log = (lobes.TABLE_ROWS - 1) / (math.log(lobes.KAPPA_MAX) - math.log(lobes.KAPPA_MIN))
+    row = (torch.log(k.clamp(lobes.KAPPA_MIN, lobes.KAPPA_MAX)) - math.log(lobes.KAPPA_MIN)) * per_log
+    reach = torch.where(torch.isinf(k), torch.zeros_like(k), lobes.row_reach(k.clamp_min(1e-300)))
+    return torch.stack([k, row, lobes.mean_resultant(k), reach], dim=1).float().contiguous()
 
 
 _TABLES: dict = {}

@@ -374,7 +374,7 @@ def _shade_pixels(
             + [_vec3(view)]
             + light_args
             + [
-                wp.from_torch(lights.sharpness),
+                wp.from_torch(lights.lobes, dtype=wp.vec4),
                 wp.from_torch(lights.set_start),
                 _vec3(ka_ambient),
                 float(material.kd),
