@@ -8,7 +8,6 @@ order the shadow rays' packets follow; :func:`cosine_table` puts the lobe lights
 
 from __future__ import annotations
 
-import math
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -142,8 +141,7 @@ def lobe_terms(kappa: torch.Tensor) -> torch.Tensor:
     from pipeline.core import lobes
 
     k = kappa.double()
-    per_log = (lobes.TABLE_ROWS - 1) / (math.log(lobes.KAPPA_MAX) - math.log(lobes.KAPPA_MIN))
-    row = (torch.log(k.clamp(lobes.KAPPA_MIN, lobes.KAPPA_MAX)) - math.log(lobes.KAPPA_MIN)) * per_log
+    row = lobes.table_row(k)
     reach = torch.where(torch.isinf(k), torch.zeros_like(k), lobes.row_reach(k.clamp_min(1e-300)))
     return torch.stack([k, row, lobes.mean_resultant(k), reach], dim=1).float().contiguous()
 

@@ -19,12 +19,15 @@ Lobe lights (``render(..., light_model="lobe")``): light k spreads E_k over the 
 vMF lobe of sharpness κ_k about ω_k (:mod:`pipeline.core.lobes`), and its term becomes
 
     E_k · V(x, ω_k) · [ kd/π · D(κ_k, n·ω_k)
-                        + ks·(e_k + 2)/(2π) · max(0, ω_k·r_v)^e_k · max(0, n·a_k) ]
+                        + ks·(ns + 2)/(ns + 1) · (e_k + 1)/(2π) · max(0, ω_k·r_v)^e_k · max(0, n·a_k) ]
 
 with D(κ, c) = ∫ vMF_κ(ω) max(0, n·ω) dω (tabulated by 1D quadrature; the table reads it to 1e-4),
-r_v = 2(n·v)n − v the mirrored view (so r_k·v = ω_k·r_v), e_k = 1/(1/ns + 1/κ_k) the Phong
-lobe widened by the light's (two Gaussians in angle convolve to one whose variances add),
-and a_k = normalise(ω_k + (ns/κ_k)·r_v) the axis of their product, where its cosine is taken.
+r_v = 2(n·v)n − v the mirrored view (so r_k·v = ω_k·r_v), and e_k the Phong lobe widened by
+the light's: the Phong lobe as a density, (ns + 1)/(2π)·x^ns, has mean cosine
+R_p = (ns + 1)/(ns + 2), its convolution with the vMF has mean cosine R = R_p·A₃(κ_k) (first
+moments multiply), and e_k = (2R − 1)/(1 − R) is the shininess of that mean cosine.
+a_k = normalise(ω_k + (λ_p/κ_k)·r_v), with λ_p the vMF concentration of R_p (Banerjee's
+estimate), is the axis of their product, where its cosine is taken.
 The shadow V and the geometric horizon are those of the centre direction ω_k. κ = ∞ gives
 the delta formula above term for term. The lobe term is exact for the diffuse part and an
 approximation for the Phong part whose error tests/renderers/test_render_lobes.py measures

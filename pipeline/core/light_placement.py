@@ -106,9 +106,9 @@ def lights_from_labels(
     flat = labels.to(device=device, dtype=torch.int64).reshape(-1)
     n = int(flat.max()) + 1 if count is None else count
     power = stratum_power(radiance, flat, n)
+    omega = row_solid_angles(h, w, device=device)[:, None].expand(h, w).reshape(-1)
+    dirs = pixel_directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
     if directions is None:
-        omega = row_solid_angles(h, w, device=device)[:, None].expand(h, w).reshape(-1)
-        dirs = pixel_directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
         if placement == "centre":
             directions = _geometric_centres(radiance, flat, dirs, omega, n)
         else:
@@ -134,25 +134,24 @@ def lights_from_labels(
         params=dict(params or {}),
         width=w,
         height=h,
-        sharpness=_sharpness(radiance, flat, directions, n),
+        sharpness=_sharpness(radiance, flat, dirs, omega, directions, n),
     )
 
 
-def _sharpness(radiance: torch.Tensor, flat: torch.Tensor, axes: torch.Tensor, n: int) -> torch.Tensor:
+def _sharpness(
+    radiance: torch.Tensor, flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, axes: torch.Tensor, n: int
+) -> torch.Tensor:
     """(n,) vMF sharpness of each stratum's light (:func:`pipeline.core.lobes.stratum_sharpness`):
-    pixels weighted by luminance × Δω, or by Δω alone in a stratum without light."""
-    from .envmap import directions as pixel_directions
-    from .envmap import luminance, row_solid_angles
+    pixels (directions ``dirs``, solid angles ``omega``) weighted by luminance × Δω, or by Δω
+    alone in a stratum without light."""
+    from .envmap import luminance
     from .lobes import stratum_sharpness
 
-    _, h, w = radiance.shape
     device = radiance.device
-    omega = row_solid_angles(h, w, device=device)[:, None].expand(h, w).reshape(-1)
     lum = luminance(radiance.double()).reshape(-1).clamp_min(0.0) * omega
     lit = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum) > 0
     weights = torch.where(lit[flat], lum, omega)
     counts = torch.bincount(flat, minlength=n)
-    dirs = pixel_directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
     return stratum_sharpness(weights, dirs, flat, axes, counts)
 
 

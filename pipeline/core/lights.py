@@ -116,10 +116,6 @@ class LightSet:
         """Σ power over lights, (3,) float64."""
         return self.power.sum(dim=0)
 
-    @property
-    def has_lobes(self) -> bool:
-        return self.sharpness is not None
-
     def as_lobes(self) -> "LightSet":
         """These lights with lobes: themselves, or (lights without lobes) as many delta lobes (κ = ∞)."""
         if self.sharpness is not None:

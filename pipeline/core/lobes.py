@@ -16,9 +16,9 @@ Shading against a lobe (:mod:`renderers.materials` has the formula):
 - the clamped cosine, ∫ vMF(ω) max(0, n·ω) dω = D(κ, n·μ), is tabulated here by 1D
   quadrature (:func:`cosine_table`; the azimuth integral is closed-form), so a renderer
   looks it up;
-- a Phong lobe of shininess e around the mirror direction is widened by the lobe: both are
-  Gaussians in angle for large κ and e (variance 1/κ and 1/e), so their convolution is
-  the Phong lobe of shininess e' = 1 / (1/e + 1/κ), renormalised (:func:`widened_shininess`);
+- a Phong lobe of shininess e around the mirror direction is widened by the lobe to the
+  Phong lobe whose mean cosine is the product of both mean cosines, (e+1)/(e+2)·A₃(κ)
+  (first moments of a convolution multiply; the renderer computes it);
 - :func:`vmf_quadrature` gives nodes and weights of the lobe itself, for an exact reference
   and for the renderer-free lighting error.
 """
@@ -112,12 +112,6 @@ def half_power_angle(kappa: torch.Tensor) -> torch.Tensor:
     one_minus_cos = -torch.log1p(0.5 * torch.expm1(-2.0 * safe)) / safe
     theta = torch.acos((1.0 - one_minus_cos).clamp(-1.0, 1.0))
     return torch.where(torch.isinf(k), torch.zeros_like(k), torch.rad2deg(2.0 * theta))
-
-
-def widened_shininess(shininess: float, kappa: torch.Tensor) -> torch.Tensor:
-    """e' = 1/(1/e + 1/κ): a Phong lobe cos^e convolved with a vMF of sharpness κ (κ = ∞: e)."""
-    k = torch.as_tensor(kappa, dtype=torch.float64)
-    return shininess / (1.0 + shininess / k)
 
 
 def stratum_sharpness(
@@ -257,6 +251,13 @@ def cosine_table() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     return table, reach, mean_resultant(kappas)
 
 
+def table_row(kappa: torch.Tensor) -> torch.Tensor:
+    """κ's fractional row in :func:`cosine_table` (rows log-spaced in κ), clamped to the table (float64)."""
+    k = torch.as_tensor(kappa, dtype=torch.float64)
+    per_log = (TABLE_ROWS - 1) / (math.log(KAPPA_MAX) - math.log(KAPPA_MIN))
+    return (torch.log(k.clamp(KAPPA_MIN, KAPPA_MAX)) - math.log(KAPPA_MIN)) * per_log
+
+
 def lookup_cosine(kappa: torch.Tensor, cosine: torch.Tensor) -> torch.Tensor:
     """D(κ, c) from :func:`cosine_table` as a renderer reads it (the same interpolation, float64).
 
@@ -266,9 +267,7 @@ def lookup_cosine(kappa: torch.Tensor, cosine: torch.Tensor) -> torch.Tensor:
     k, c = torch.broadcast_tensors(
         torch.as_tensor(kappa, dtype=torch.float64), torch.as_tensor(cosine, dtype=torch.float64)
     )
-    pos = (torch.log(k.clamp(KAPPA_MIN, KAPPA_MAX)) - math.log(KAPPA_MIN)) / (
-        (math.log(KAPPA_MAX) - math.log(KAPPA_MIN)) / (TABLE_ROWS - 1)
-    )
+    pos = table_row(k)
     j0 = pos.floor().long().clamp(0, TABLE_ROWS - 2)
     f = (pos - j0).clamp(0.0, 1.0)
 
