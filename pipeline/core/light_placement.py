@@ -6,10 +6,62 @@ is the paper's ground truth (every pixel of the map a light at its centre).
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import torch
 
 from .errors import EnvstrataError
 from .lights import LightSet
+
+
+class PixelTerms:
+    """The per-pixel terms of a (3, H, W) map that :func:`lights_from_labels` needs whatever
+    the strata: each computed on first use and kept, so that one map given many label maps
+    (a target-error search's ladder) computes them once. All float64, flattened row-major."""
+
+    def __init__(self, radiance: torch.Tensor):
+        self.radiance = radiance
+        self.height, self.width = radiance.shape[-2:]
+
+    @cached_property
+    def omega(self) -> torch.Tensor:
+        """(H·W,) pixel solid angles."""
+        from .envmap import row_solid_angles
+
+        return (
+            row_solid_angles(self.height, self.width, device=self.radiance.device)[:, None]
+            .expand(self.height, self.width)
+            .reshape(-1)
+        )
+
+    @cached_property
+    def power(self) -> torch.Tensor:
+        """(3, H·W) radiance × Δω."""
+        from .envmap import row_solid_angles
+
+        rows = row_solid_angles(self.height, self.width, device=self.radiance.device)
+        return (self.radiance.double() * rows[:, None]).reshape(3, -1)
+
+    @cached_property
+    def dirs(self) -> torch.Tensor:
+        """(H·W, 3) pixel-centre directions."""
+        from .envmap import directions
+
+        return directions(self.height, self.width, device=self.radiance.device, dtype=torch.float64).reshape(-1, 3)
+
+    @cached_property
+    def energy(self) -> torch.Tensor:
+        """(H·W,) luminance × Δω (the energy placement's weights)."""
+        from .envmap import luminance
+
+        return luminance(self.radiance.double()).reshape(-1) * self.omega
+
+    @cached_property
+    def lit(self) -> torch.Tensor:
+        """(H·W,) max(luminance, 0) × Δω (the lobes' weights)."""
+        from .envmap import luminance
+
+        return luminance(self.radiance.double()).reshape(-1).clamp_min(0.0) * self.omega
 
 
 def pixel_lights(radiance: torch.Tensor, method: str = "ground_truth") -> LightSet:
@@ -34,12 +86,13 @@ def stratum_power(radiance: torch.Tensor, labels: torch.Tensor, n: int) -> torch
         radiance: (3, H, W) linear RGB radiance.
         labels: (H, W) (or flat (H·W,)) integer stratum index in [0, n) of every pixel.
     """
-    from .envmap import row_solid_angles
+    return _stratum_power(PixelTerms(radiance), labels, n)
 
-    _, h, w = radiance.shape
-    weighted = (radiance.double() * row_solid_angles(h, w, device=radiance.device)[:, None]).reshape(3, -1)
-    idx = labels.reshape(-1).to(device=radiance.device, dtype=torch.int64)
-    return torch.zeros(n, 3, dtype=torch.float64, device=radiance.device).index_add_(0, idx, weighted.T)
+
+def _stratum_power(terms: PixelTerms, labels: torch.Tensor, n: int) -> torch.Tensor:
+    device = terms.radiance.device
+    idx = labels.reshape(-1).to(device=device, dtype=torch.int64)
+    return torch.zeros(n, 3, dtype=torch.float64, device=device).index_add_(0, idx, terms.power.T)
 
 
 #: Where ``placement="energy"`` puts a stratum whose energy centroid is undefined (it is black,
@@ -61,6 +114,7 @@ def lights_from_labels(
     empty: torch.Tensor | None = None,
     directions: torch.Tensor | None = None,
     params: dict | None = None,
+    terms: PixelTerms | None = None,
 ) -> LightSet:
     """One directional light per stratum of a (3, H, W) map: the one label map → lights step.
 
@@ -90,6 +144,7 @@ def lights_from_labels(
         directions: (count, 3) the lights' directions chosen by the caller (e.g. a
             stratum's k-centre pixel); only the power is computed then.
         params: the sampler's parameters, recorded on the lights.
+        terms: ``radiance``'s :class:`PixelTerms`, where the caller keeps them across calls.
 
     Returns:
         A :class:`LightSet` whose light k is stratum k, ``labels`` the (H, W) int32 map.
@@ -98,21 +153,21 @@ def lights_from_labels(
         raise EnvstrataError(f"light placement must be 'centre' or 'energy', got {placement!r}")
     if fallback not in FALLBACKS:
         raise EnvstrataError(f"light fallback must be one of {', '.join(FALLBACKS)}, got {fallback!r}")
-    from .envmap import directions as pixel_directions
-    from .envmap import luminance, row_solid_angles
-
+    if terms is None:
+        terms = PixelTerms(radiance)
+    elif terms.radiance is not radiance:
+        raise EnvstrataError("lights_from_labels: the pixel terms are of another map")
     _, h, w = radiance.shape
     device = radiance.device
     flat = labels.to(device=device, dtype=torch.int64).reshape(-1)
     n = int(flat.max()) + 1 if count is None else count
-    power = stratum_power(radiance, flat, n)
-    omega = row_solid_angles(h, w, device=device)[:, None].expand(h, w).reshape(-1)
-    dirs = pixel_directions(h, w, device=device, dtype=torch.float64).reshape(-1, 3)
+    power = _stratum_power(terms, flat, n)
+    omega, dirs = terms.omega, terms.dirs
     if directions is None:
         if placement == "centre":
-            directions = _geometric_centres(radiance, flat, dirs, omega, n)
+            directions = _geometric_centres(terms, flat, n)
         else:
-            lum = luminance(radiance.double()).reshape(-1) * omega
+            lum = terms.energy
             weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
             total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
             length = weighted.norm(dim=1, keepdim=True)
@@ -120,7 +175,7 @@ def lights_from_labels(
             directions = weighted / length.clamp_min(1e-300)
             if not usable.all():  # black strata (or a vanishing mean) fall back
                 other = (
-                    _geometric_centres(radiance, flat, dirs, omega, n)
+                    _geometric_centres(terms, flat, n)
                     if fallback == "centre"
                     else _area_centroids(flat, dirs, omega, n, empty)
                 )
@@ -134,25 +189,20 @@ def lights_from_labels(
         params=dict(params or {}),
         width=w,
         height=h,
-        sharpness=_sharpness(radiance, flat, dirs, omega, directions, n),
+        sharpness=_sharpness(terms, flat, directions, n),
     )
 
 
-def _sharpness(
-    radiance: torch.Tensor, flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, axes: torch.Tensor, n: int
-) -> torch.Tensor:
+def _sharpness(terms: PixelTerms, flat: torch.Tensor, axes: torch.Tensor, n: int) -> torch.Tensor:
     """(n,) vMF sharpness of each stratum's light (:func:`pipeline.core.lobes.stratum_sharpness`):
-    pixels (directions ``dirs``, solid angles ``omega``) weighted by luminance × Δω, or by Δω
-    alone in a stratum without light."""
-    from .envmap import luminance
+    pixels weighted by luminance × Δω, or by Δω alone in a stratum without light."""
     from .lobes import stratum_sharpness
 
-    device = radiance.device
-    lum = luminance(radiance.double()).reshape(-1).clamp_min(0.0) * omega
-    lit = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum) > 0
-    weights = torch.where(lit[flat], lum, omega)
+    lum = terms.lit
+    lit = torch.zeros(n, dtype=torch.float64, device=lum.device).index_add_(0, flat, lum) > 0
+    weights = torch.where(lit[flat], lum, terms.omega)
     counts = torch.bincount(flat, minlength=n)
-    return stratum_sharpness(weights, dirs, flat, axes, counts)
+    return stratum_sharpness(weights, terms.dirs, flat, axes, counts)
 
 
 def _area_centroids(
@@ -177,19 +227,17 @@ def _area_centroids(
     return torch.where(usable[:, None], mean / length.clamp_min(1e-300), by_pixel)
 
 
-def _geometric_centres(
-    radiance: torch.Tensor, flat: torch.Tensor, dirs: torch.Tensor, omega: torch.Tensor, n: int
-) -> torch.Tensor:
-    """(n, 3) placement="centre" directions of the strata ``flat`` (H·W,) of a (3, H, W) map."""
-    from .envmap import directions_to_pixels, luminance
+def _geometric_centres(terms: PixelTerms, flat: torch.Tensor, n: int) -> torch.Tensor:
+    """(n, 3) placement="centre" directions of the strata ``flat`` (H·W,) of the terms' map."""
+    from .envmap import directions_to_pixels
 
-    _, h, w = radiance.shape
-    device = radiance.device
+    h, w, device = terms.height, terms.width, terms.radiance.device
+    dirs, omega = terms.dirs, terms.omega
     mean = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * omega[:, None])
     norm = mean.norm(dim=1, keepdim=True)
     degenerate = norm[:, 0] < 1e-9
     if degenerate.any():
-        lum = luminance(radiance.double()).reshape(-1) * omega
+        lum = terms.energy
         by_lum = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
         mean = torch.where(degenerate[:, None], by_lum, mean)
         norm = mean.norm(dim=1, keepdim=True)

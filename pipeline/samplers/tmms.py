@@ -72,6 +72,7 @@ import torch
 
 from pipeline.core.envmap import EnvMapBatch, content_hash, degrees_for_roll, rotation_matrix_y
 from pipeline.core.errors import EnvstrataError
+from pipeline.core.light_placement import PixelTerms
 from pipeline.core.lights import LightSet, lights_from_labels
 from pipeline.core.tonemap import tone_map
 from pipeline.numerics import meanshift, strata
@@ -326,6 +327,7 @@ class MergeLadder:
         u, v, _ = strata.region_adjacency(self.base)
         self.order = strata.merge_order(reg.lum, reg.omega, (u, v), 1, p.a, p.b)
         self.splits: strata.SplitLadder | None = None  # split-to-count's splits, made as larger N ask
+        self.terms = PixelTerms(self.canon)  # the placement's per-pixel terms, shared by every N
 
     def lights(self, n: int) -> LightSet:
         """Exactly ``n`` lights, as :func:`sample_tmms` gives them for this frame."""
@@ -339,7 +341,7 @@ class MergeLadder:
                 self.splits = strata.SplitLadder(self.base, self.pix, p.a, p.b)
             labels = strata.adaptive_merge(self.splits.labels(n), self.pix, n, p.a, p.b)
         t1 = clock()
-        lights = lights_at_seam(self.canon, labels, self.shift, "tmms", p.placement)
+        lights = lights_at_seam(self.canon, labels, self.shift, "tmms", p.placement, self.terms)
         timing.update(merge=t1 - t0, lights=clock() - t1)
         lights.params = p.record()
         lights.timing_s = timing
@@ -347,14 +349,19 @@ class MergeLadder:
 
 
 def lights_at_seam(
-    canon: torch.Tensor, labels: np.ndarray, shift: int, method: str, placement: str = "centre"
+    canon: torch.Tensor,
+    labels: np.ndarray,
+    shift: int,
+    method: str,
+    placement: str = "centre",
+    terms: PixelTerms | None = None,
 ) -> LightSet:
     """One light per stratum of a frame rolled to its canonical seam (``canon``, with its
     ``labels``), returned in the frame's own orientation (rolled back by ``shift``).
     Computing at the canonical seam makes every tie-break of :func:`lights_from_labels`
     content-defined, so a whole-pixel turn of the map turns the lights exactly."""
     lab = torch.from_numpy(np.ascontiguousarray(labels, dtype=np.int32)).to(canon.device)
-    lights = lights_from_labels(canon, lab, method=method, placement=placement)
+    lights = lights_from_labels(canon, lab, method=method, placement=placement, terms=terms)
     if not shift:
         return lights
     h, w = canon.shape[-2:]
