@@ -45,6 +45,7 @@ from pipeline import metrics  # noqa: E402
 from pipeline.core.envmap import pixel_angles, total_power  # noqa: E402
 from pipeline.core.lights import LightSet, stratum_power  # noqa: E402
 from pipeline.core.scene_cut import place_received  # noqa: E402
+from pipeline.experiments.scene_aware import scene_normals  # noqa: E402
 from pipeline.experiments.target_error import sample_to_target  # noqa: E402
 from pipeline.samplers import sample  # noqa: E402
 from pipeline.samplers.tmms import clear_cache  # noqa: E402
@@ -138,10 +139,11 @@ def targets(maps, args) -> None:
     print("| --- | --- | --- | --- | --- | --- |")
     for name, x in maps:
         v = receptance_module.receptance(args.scene, 0, args.size, args.size, *x.shape[-2:])
+        shown = scene_normals(args.scene, 0, args.size, args.size)
         for target in args.targets:
             start = time.perf_counter()
             try:
-                found = sample_to_target(x, target, "tmms", receptance=v, max_n=args.max_n)
+                found = sample_to_target(x, target, "tmms", receptance=v, normals=shown, max_n=args.max_n)
             except Exception as exc:  # a target out of reach is a result here, not a failure
                 print(f"| {name} | {target:g} | — | {exc} | | |")
                 continue

@@ -13,7 +13,7 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.core.lights import LightSet, to_mitsuba_xml, to_pbrt, write_npz
 from pipeline.core.memory import check_memory_budget, parse_bytes
 from pipeline.experiments import target_error
-from pipeline.experiments.scene_aware import scene_receptance
+from pipeline.experiments.scene_aware import scene_normals, scene_receptance
 from pipeline.samplers import methods, sample
 from renderers.scenes import scene_help
 
@@ -159,11 +159,13 @@ def run(args) -> int:
         raise EnvstrataError(f"{args.input}: no frames")
     names = [name for name, _ in frames]
     batch = envmap.EnvMapBatch([t for _, t in frames], names).to(args.device)
-    receptance = None
+    receptance, normals = None, 256
     if scene is not None:
         receptance = scene_receptance(
             scene, args.view or 0, args.width, args.height, batch.height, batch.width, batch.device
         )
+        if args.target_error is not None:  # the error over the normals the scene shows
+            normals = scene_normals(scene, args.view or 0, args.width, args.height, batch.device)
     found = {}
     if args.target_error is None:
         results = sample(batch, args.n, method=args.method, seed=args.seed, receptance=receptance, **params)
@@ -171,7 +173,15 @@ def run(args) -> int:
         for name, radiance in zip(names, batch.radiance):
             start = time.perf_counter()
             found[name] = target_error.sample_to_target(
-                radiance, args.target_error, args.method, args.lobe, args.max_n, receptance, seed=args.seed, **params
+                radiance,
+                args.target_error,
+                args.method,
+                args.lobe,
+                args.max_n,
+                receptance,
+                normals,
+                seed=args.seed,
+                **params,
             )
             found[name].lights.timing_s["total"] = time.perf_counter() - start  # the whole search
         results = [found[name].lights for name in names]

@@ -32,6 +32,36 @@ def fibonacci_sphere(count: int, device=None) -> torch.Tensor:
 
 
 @dataclass(frozen=True)
+class NormalSet:
+    """Normals a lighting error is taken over, each weighted by how much of an image shows it
+    (:func:`pipeline.experiments.scene_aware.scene_normals`: the normals a scene shows).
+
+    Attributes:
+        normals: (K, 3) float64 unit normals.
+        weights: (K,) float64 weights ≥ 0 (image pixels); the error is the weighted RMSE.
+    """
+
+    normals: torch.Tensor
+    weights: torch.Tensor
+
+    def __post_init__(self):
+        if self.normals.dim() != 2 or self.normals.shape[1] != 3 or self.weights.shape != self.normals.shape[:1]:
+            raise EnvstrataError(
+                f"a normal set is (K, 3) normals with (K,) weights, got {tuple(self.normals.shape)} "
+                f"and {tuple(self.weights.shape)}"
+            )
+        if len(self.weights) == 0 or not bool((self.weights >= 0).all()) or not float(self.weights.sum()) > 0:
+            raise EnvstrataError("a normal set needs weights >= 0 that do not all vanish")
+
+
+def _query(normals: "int | NormalSet", device) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The (K, 3) query normals and their (K,) weights (None: every normal alike)."""
+    if isinstance(normals, NormalSet):
+        return normals.normals.to(device, torch.float64), normals.weights.to(device, torch.float64)
+    return fibonacci_sphere(normals, device=device), None
+
+
+@dataclass(frozen=True)
 class CapOccluder:
     """A shadow stand-in: every direction within ``half_angle`` degrees of ``axis`` is blocked
     for every normal, for the map's pixels and for the lights alike (as a shadow ray would)."""
@@ -73,7 +103,7 @@ def lobe_integrals(
 def lighting_error(
     lights,
     envmap: torch.Tensor,
-    normals: int = 256,
+    normals: "int | NormalSet" = 256,
     lobes=DEFAULT_LOBES,
     occluder: CapOccluder | None = None,
     reference: torch.Tensor | None = None,
@@ -86,7 +116,9 @@ def lighting_error(
     pixel a light, the paper's ground truth) is compared with Σ_k P_k max(0, n · d_k)^e over
     the lights: e = 1 is diffuse irradiance, larger e a glossy lobe. The error of a lobe is
     ‖I_lights − I_map‖ / ‖I_map‖ over all normals and the three channels. With an
-    ``occluder`` the directions it blocks are dropped from both sums.
+    ``occluder`` the directions it blocks are dropped from both sums. ``normals`` may instead
+    be a :class:`NormalSet` (e.g. the normals a scene shows), each normal's squared
+    differences then weighted by its weight.
 
     Args:
         lights: a :class:`pipeline.core.lights.LightSet` (directions and float64 power).
@@ -105,22 +137,25 @@ def lighting_error(
     if envmap.dim() != 3 or envmap.shape[0] != 3:
         raise EnvstrataError(f"lighting_error needs a (3, H, W) map, got {tuple(envmap.shape)}")
     device = envmap.device
-    query = fibonacci_sphere(normals, device=device)
+    query, weights = _query(normals, device)
     if reference is None:
         reference = lighting_reference(envmap, normals, lobes, occluder)
-    elif tuple(reference.shape) != (len(lobes), normals, 3):
+    elif tuple(reference.shape) != (len(lobes), query.shape[0], 3):
         raise EnvstrataError(
             f"lighting_error: the reference is {tuple(reference.shape)}, these queries need "
-            f"({len(lobes)}, {normals}, 3)"
+            f"({len(lobes)}, {query.shape[0]}, 3)"
         )
     directions, power = _light_directions(lights, device, light_model)
     if occluder is not None:
         power = power * occluder.visible(directions)[:, None]
     ours = lobe_integrals(directions, power, query, lobes)
     result = {}
+    root = None if weights is None else weights.sqrt()[:, None]
     for slot, e in enumerate(lobes):
-        scale = reference[slot].norm()
-        diff = (ours[slot] - reference[slot]).norm()
+        ref, diff = reference[slot], ours[slot] - reference[slot]
+        if root is not None:
+            ref, diff = ref * root, diff * root
+        scale, diff = ref.norm(), diff.norm()
         result[e] = float(diff / scale) if scale > 0 else (0.0 if diff == 0 else float("inf"))
     return result
 
@@ -149,9 +184,9 @@ def _light_directions(lights, device, light_model: str) -> tuple[torch.Tensor, t
 
 
 def lighting_reference(
-    envmap: torch.Tensor, normals: int = 256, lobes=DEFAULT_LOBES, occluder: CapOccluder | None = None
+    envmap: torch.Tensor, normals: "int | NormalSet" = 256, lobes=DEFAULT_LOBES, occluder: CapOccluder | None = None
 ) -> torch.Tensor:
-    """The map's own lobe integrals, every pixel a light: (len(lobes), normals, 3) float64."""
+    """The map's own lobe integrals, every pixel a light: (len(lobes), K normals, 3) float64."""
     from .core.lights import pixel_lights
 
     if not torch.isfinite(envmap).all():
@@ -161,4 +196,4 @@ def lighting_reference(
     if occluder is not None:
         power = power * occluder.visible(pixels.directions)[:, None]
     keep = power.abs().sum(dim=1) > 0  # black pixels add nothing
-    return lobe_integrals(pixels.directions[keep], power[keep], fibonacci_sphere(normals, device=envmap.device), lobes)
+    return lobe_integrals(pixels.directions[keep], power[keep], _query(normals, envmap.device)[0], lobes)

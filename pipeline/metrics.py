@@ -354,6 +354,7 @@ def flicker(
 from .lighting_error import (  # noqa: E402
     DEFAULT_LOBES,
     CapOccluder,
+    NormalSet,
     fibonacci_sphere,
     lighting_error,
     lighting_reference,
@@ -363,6 +364,7 @@ from .lighting_error import (  # noqa: E402
 __all__ = [
     "DEFAULT_LOBES",
     "CapOccluder",
+    "NormalSet",
     "composite_background",
     "display_8bit",
     "display_exposure",

@@ -2,8 +2,9 @@
 
 Samplers never import renderers (:mod:`pipeline.samplers` takes the receptance as data);
 this module computes it (:func:`renderers.receptance.receptance`, cached per view) for the
-scene, view and image size a run renders, and offers :func:`sample_for_scene`, the Python
-form of ``envstrata sample --for-scene SCENE --view K``.
+scene, view and image size a run renders, the normals that view shows (:func:`scene_normals`,
+which a scene-aware target error is taken over), and offers :func:`sample_for_scene`, the
+Python form of ``envstrata sample --for-scene SCENE --view K``.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import torch
 
 from pipeline.core.envmap import EnvMapBatch, total_power
 from pipeline.core.lights import LightSet
+from pipeline.metrics import NormalSet, fibonacci_sphere
 from pipeline.samplers import sample
 
 from .spec import Frame, RunSettings
@@ -22,6 +24,44 @@ def scene_receptance(scene, view, width: int, height: int, map_height: int, map_
     from renderers.receptance import receptance  # the renderer only once a scene is asked for
 
     return receptance(scene, view, width, height, map_height, map_width, device)
+
+
+#: Bins of :func:`scene_normals`: the visible normals are gathered on a Fibonacci sphere of this many.
+NORMAL_BINS = 256
+
+
+def scene_normals(scene, view, width: int, height: int, device="cpu", bins: int = NORMAL_BINS) -> NormalSet:
+    """The shading normals ``scene`` shows from ``view`` at ``width`` × ``height``, as at most
+    ``bins`` normals weighted by the image pixels that show them.
+
+    Each visible pixel's normal goes to the nearest of ``bins`` Fibonacci directions; a bin
+    is represented by the mean of its normals, weighted by its pixel count (empty bins are
+    dropped). A lighting error over this set weighs normals as an image error weighs pixels.
+    """
+    from renderers.camera import view_camera
+    from renderers.receptance import visible_points
+    from renderers.scenes import get_scene
+
+    scene = get_scene(scene)
+    _, normals, _, weight = visible_points(scene, view_camera(scene, view), width, height, torch.device(device))
+    if normals.shape[0] == 0:
+        from pipeline.core.errors import EnvstrataError
+
+        raise EnvstrataError(f"{scene.name}: view {view} shows no point of the scene")
+    centres = fibonacci_sphere(bins, device=normals.device)
+    nearest = torch.cat([(part @ centres.T).argmax(1) for part in normals.split(1 << 14)])
+    total = torch.zeros(bins, dtype=torch.float64, device=normals.device).index_add_(0, nearest, weight)
+    mean = torch.zeros((bins, 3), dtype=torch.float64, device=normals.device)
+    mean.index_add_(0, nearest, normals * weight[:, None])
+    used = total > 0
+    return NormalSet(mean[used] / mean[used].norm(dim=1, keepdim=True).clamp_min(1e-300), total[used])
+
+
+def run_normals(settings: RunSettings, frames: list[Frame]) -> list[NormalSet] | None:
+    """Per frame, the normals its view shows (:func:`scene_normals`) for a ``--scene-aware`` run, else None."""
+    if not settings.scene_aware:
+        return None
+    return [scene_normals(settings.scene, f.setting(settings, "view"), settings.width, settings.height) for f in frames]
 
 
 def run_receptance(settings: RunSettings, frames: list[Frame], batch: EnvMapBatch) -> torch.Tensor | None:

@@ -27,7 +27,7 @@ from pipeline.samplers import sample
 
 from . import metric_table
 from .executor import prepare_worker
-from .scene_aware import dropped_fraction, run_receptance
+from .scene_aware import dropped_fraction, run_normals, run_receptance
 from .spec import Frame, RunSettings, unit_label
 from .target_error import sample_batch_to_target
 
@@ -121,6 +121,7 @@ def _sample_chained(spec: UnitSpec, items: list, prev, out: TemporalResult) -> N
             if prev is not None and tuple(prev[0].shape) != tuple(items[0][1].shape):
                 prev = None  # another map size: nothing to carry over
             receptance = run_receptance(s, [f for f, _ in items], batch)
+            normals = _target_normals(s, [f for f, _ in items])
             per_method = {
                 m: _sample(
                     s,
@@ -129,6 +130,7 @@ def _sample_chained(spec: UnitSpec, items: list, prev, out: TemporalResult) -> N
                     m,
                     s.seed,
                     receptance,
+                    normals,
                     previous=None if prev is None else (prev[0], prev[1][m]),
                 )
                 for m in spec.chained
@@ -180,8 +182,9 @@ def _process(spec: UnitSpec, items: list, chained: dict) -> list[FrameResult]:
     try:
         batch = EnvMapBatch([x for _, x in items], names=[f.name for f, _ in items]).to(device)
         receptance = run_receptance(s, [f for f, _ in items], batch)
+        normals = _target_normals(s, [f for f, _ in items])
         per_method = {
-            m: [_sample(s, batch, n, m, s.seed + r, receptance) for r in range(_runs(s, m))]
+            m: [_sample(s, batch, n, m, s.seed + r, receptance, normals) for r in range(_runs(s, m))]
             for m in s.methods
             if m not in spec.chained
         }
@@ -201,16 +204,24 @@ def _process(spec: UnitSpec, items: list, chained: dict) -> list[FrameResult]:
     return out
 
 
-def _sample(s: RunSettings, batch: EnvMapBatch, n: int, method: str, seed: int, receptance, **kwargs) -> list:
+def _sample(
+    s: RunSettings, batch: EnvMapBatch, n: int, method: str, seed: int, receptance, normals=None, **kwargs
+) -> list:
     """One LightSet per frame of ``batch``: ``n`` lights, or with ``s.target_error`` the N that
-    frame needs for it (searched per frame and per method: every method its own N)."""
+    frame needs for it (searched per frame and per method: every method its own N; its error
+    over ``normals``, one set per frame, or the Fibonacci sphere's when None)."""
     params = {**s.sampler_params.get(method, {}), **kwargs}
     if s.target_error is None:
         return sample(batch, n, method=method, seed=seed, receptance=receptance, **params)
     found = sample_batch_to_target(
-        batch, s.target_error, method, s.target_lobe, s.target_max_n, receptance, seed=seed, **params
+        batch, s.target_error, method, s.target_lobe, s.target_max_n, receptance, normals, seed=seed, **params
     )
     return [f.lights for f in found]
+
+
+def _target_normals(s: RunSettings, frames: list[Frame]):
+    """Per frame, the normals a scene-aware target error is taken over (those its view shows); else None."""
+    return run_normals(s, frames) if s.target_error is not None else None
 
 
 def _runs(settings: RunSettings, method: str) -> int:
@@ -281,7 +292,8 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         if s.scene_aware:  # share of the map's power in directions the scene cannot receive
             row["power_dropped"] = format(dropped_fraction(lights[method][0], radiance), ".6g")
         if s.target_error is not None:  # the error the N chosen reached (the search's measure, delta lights)
-            reached = lighting_error(lights[method][0], seen, lobes=(s.target_lobe,))[s.target_lobe]
+            normals = (_target_normals(s, [frame]) or [256])[0]
+            reached = lighting_error(lights[method][0], seen, normals, lobes=(s.target_lobe,))[s.target_lobe]
             row["target_reached"] = format(reached, ".6g")
         if s.temporal:
             row["flicker"] = ""  # the runner fills it in: it needs the previous frame's renders

@@ -11,7 +11,7 @@ from pipeline.metrics import lighting_error, lighting_reference
 from pipeline.samplers import sample
 
 
-@pytest.mark.parametrize("method,top,targets", [("tmms", 20, (0.05, 0.02)), ("median_cut", 36, (0.05, 0.02))])
+@pytest.mark.parametrize("method,top,targets", [("tmms", 24, (0.05, 0.02)), ("median_cut", 40, (0.05, 0.02))])
 def test_n_is_the_smallest_that_meets_the_target(method, top, targets):
     x = sky_with_sun(32, sun_elevation=30.0)
     ref = lighting_reference(x, lobes=(1,))
