@@ -240,6 +240,18 @@ def read_map(
     Returns:
         a :class:`LoadedMap` with a (3, H, W) float32 tensor.
     """
+    return read_image(path, sanitize, layer, max_pixels, equirectangular=True)
+
+
+def read_image(
+    path: str | os.PathLike,
+    sanitize: bool = False,
+    layer: str | None = None,
+    max_pixels: int | None = None,
+    equirectangular: bool = False,
+) -> LoadedMap:
+    """Read one RGB image (a rendering, of any size) as :func:`read_map` reads a map: finite and
+    ≥ 0 unless ``sanitize``; ``equirectangular`` also requires 2:1 (what :func:`read_map` does)."""
     path = _readable(Path(path))
     if path.suffix.lower() == ".exr":
         pixels = _read_exr(path, layer, max_pixels)
@@ -248,10 +260,11 @@ def read_map(
     else:
         pixels = _read_oiio(path, max_pixels)
     radiance = torch.from_numpy(np.ascontiguousarray(pixels, dtype=np.float32)).permute(2, 0, 1).contiguous()
-    try:
-        check_map_shape(radiance.shape, what=str(path))
-    except EnvstrataError as exc:
-        raise InputFileError(str(exc)) from None
+    if equirectangular:
+        try:
+            check_map_shape(radiance.shape, what=str(path))
+        except EnvstrataError as exc:
+            raise InputFileError(str(exc)) from None
     non_finite, negative = count_bad_pixels(radiance)
     if non_finite or negative:
         if not sanitize:

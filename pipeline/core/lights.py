@@ -5,9 +5,9 @@ A :class:`LightSet` is N directional lights: unit ``directions`` (N, 3) and RGB 
 (W/m² of irradiance on a surface facing the light), so a stratifying sampler's powers sum
 to the map's total power.
 
-Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema version 3::
+Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema version 4::
 
-    {"schema": "envstrata.lights", "version": 3,
+    {"schema": "envstrata.lights", "version": 4,
      "units": {...},                   # the two lines below, in words
      "method": str, "params": {...},   # the sampler and its parameters
      "n": int,
@@ -16,7 +16,9 @@ Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema versio
                                        # stratum (irradiance on a surface facing the light:
                                        # W/m² for a map in W/(m²·sr))
      "width": int, "height": int,      # the map sampled
-     "map": {"name": str, "sha256": str},   # which map (pipeline.core.envmap.content_hash), if known
+     "map": {"name": str, "pixels_sha256": str},  # which map, if known: its name and the sha256 of
+                                       # its shape and float32 pixels (pipeline.core.envmap.content_hash;
+                                       # not the file's checksum)
      "labels": {"runs": [label, count, label, count, ...]},  # the strata, if any: the (height,
                                        # width) label map, row-major, run-length encoded;
                                        # stratum k is light k
@@ -31,7 +33,8 @@ Lights file, JSON (``LightSet.to_json`` / ``LightSet.from_json``), schema versio
                                        # the scene cannot receive, left out of every light
 
 Version 1 (files without ``schema``) had no ``units``, ``map`` or ``labels``, version 2 no
-``lobes``; both are read as well. The ``.npz`` form (:func:`write_npz`) holds the same fields, labels as an array.
+``lobes``, version 3 named ``pixels_sha256`` ``sha256``; all are read as well (the old name read
+as the new). The ``.npz`` form (:func:`write_npz`) holds the same fields, labels as an array.
 """
 
 from __future__ import annotations
@@ -78,7 +81,7 @@ class LightSet:
     timing_s: dict[str, float] = field(default_factory=dict)
     width: int = 0
     height: int = 0
-    #: The map sampled, when known: {"name": ..., "sha256": content hash}.
+    #: The map sampled, when known: {"name": ..., "pixels_sha256": content hash of its pixels}.
     source: dict[str, str] = field(default_factory=dict)
     sharpness: torch.Tensor | None = None
     power_dropped: torch.Tensor | None = None
@@ -107,6 +110,20 @@ class LightSet:
 
     def __len__(self) -> int:
         return self.directions.shape[0]
+
+    def __repr__(self) -> str:
+        """One line: ``LightSet(300 lights, power=(r, g, b), map=grace, method=tmms, lobes: 287, strata 1024x512)``."""
+        parts = [f"{len(self)} lights", "power=(%s)" % ", ".join(f"{v:.4g}" for v in self.total_power().tolist())]
+        if self.source.get("name"):
+            parts.append(f"map={self.source['name']}")
+        parts.append(f"method={self.method or '?'}")
+        if self.sharpness is not None:
+            parts.append(f"lobes: {int(torch.isfinite(self.sharpness).sum())}")
+        if self.labels is not None:
+            parts.append(f"strata {self.labels.shape[1]}x{self.labels.shape[0]}")
+        if self.power_dropped is not None:
+            parts.append("power_dropped=(%s)" % ", ".join(f"{v:.4g}" for v in self.power_dropped.tolist()))
+        return f"LightSet({', '.join(parts)})"
 
     @property
     def n(self) -> int:
@@ -217,6 +234,8 @@ class LightSet:
         mapped = data.get("map", {})
         if not all(isinstance(v, dict) for v in (params, timing, mapped)):
             raise EnvstrataError(f"{source}: 'params', 'timing_s' and 'map' must be JSON objects")
+        if "sha256" in mapped and "pixels_sha256" not in mapped:  # versions 1 to 3: the same hash, renamed in 4
+            mapped = {("pixels_sha256" if k == "sha256" else k): v for k, v in mapped.items()}
         width, height = (_count(data.get(key, 0) or 0, source, key) for key in ("width", "height"))
         labels = _labels(data["labels"], source, width, height, len(dirs)) if data.get("labels") is not None else None
         sharpness = _sharpness(data["lobes"], source, power) if data.get("lobes") is not None else None
@@ -258,7 +277,7 @@ class LightSet:
 
 #: The ``schema`` and ``version`` a lights file carries (see the module docstring).
 SCHEMA = "envstrata.lights"
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 UNITS = {
     "directions": "unit vectors from the scene towards each light, world frame, +Y up (Mitsuba 3's envmap frame)",
     "power": "RGB, sum of radiance x solid angle over the light's stratum: the irradiance the light gives a "
@@ -384,7 +403,7 @@ def _triples(value: Any, source: str, key: str) -> list[list[float]]:
 
 # The placement step and the file formats live in their own modules; importing them here keeps
 # ``pipeline.core.lights`` the one place to import light sets and their helpers from.
-from .light_files import read_lights, read_npz, to_mitsuba_xml, to_pbrt, write_npz  # noqa: E402
+from .light_files import read_lights, read_npz, to_mitsuba_xml, to_pbrt, write_lights, write_npz  # noqa: E402
 from .light_placement import FALLBACKS, lights_from_labels, pixel_lights, stratum_power  # noqa: E402
 
 __all__ = [
@@ -400,5 +419,6 @@ __all__ = [
     "stratum_power",
     "to_mitsuba_xml",
     "to_pbrt",
+    "write_lights",
     "write_npz",
 ]

@@ -156,12 +156,12 @@ def test_json_is_versioned_and_keeps_the_strata(tmp_path):
     x, labels = _map_and_labels()
     lights = lights_from_labels(x, labels, method="tmms")
     lights.params = {"h_s": 3.0}
-    lights.source = {"name": "test", "sha256": "ab" * 32}
+    lights.source = {"name": "test", "pixels_sha256": "ab" * 32}
     lights.to_json(tmp_path / "l.json")
     raw = json.loads((tmp_path / "l.json").read_text())
-    assert raw["schema"] == SCHEMA == "envstrata.lights" and raw["version"] == SCHEMA_VERSION == 3
+    assert raw["schema"] == SCHEMA == "envstrata.lights" and raw["version"] == SCHEMA_VERSION == 4
     assert "towards" in raw["units"]["directions"] and "solid angle" in raw["units"]["power"]
-    assert raw["map"] == {"name": "test", "sha256": "ab" * 32} and raw["method"] == "tmms"
+    assert raw["map"] == {"name": "test", "pixels_sha256": "ab" * 32} and raw["method"] == "tmms"
     assert raw["params"] == {"h_s": 3.0}
     back = LightSet.from_json(tmp_path / "l.json")
     assert torch.equal(back.labels, labels.to(torch.int32))  # the strata survive JSON, as they do NPZ
@@ -188,9 +188,9 @@ def test_a_version_1_file_is_still_read_and_a_future_one_is_refused(tmp_path):
     }
     (tmp_path / "v1.json").write_text(json.dumps(legacy))
     assert LightSet.from_json(tmp_path / "v1.json").method == "old"
-    (tmp_path / "v4.json").write_text(json.dumps({**legacy, "schema": "envstrata.lights", "version": 4}))
-    with pytest.raises(EnvstrataError, match="v4.json: lights schema version 4; this envstrata reads versions 1 to 3"):
-        LightSet.from_json(tmp_path / "v4.json")
+    (tmp_path / "v5.json").write_text(json.dumps({**legacy, "schema": "envstrata.lights", "version": 5}))
+    with pytest.raises(EnvstrataError, match="v5.json: lights schema version 5; this envstrata reads versions 1 to 4"):
+        LightSet.from_json(tmp_path / "v5.json")
     (tmp_path / "other.json").write_text(json.dumps({**legacy, "schema": "something.else", "version": 1}))
     with pytest.raises(EnvstrataError, match="not an envstrata lights file"):
         LightSet.from_json(tmp_path / "other.json")
@@ -208,3 +208,30 @@ def test_read_lights_takes_json_and_npz_by_content(tmp_path):
         assert torch.equal(back.power, lights.power) and torch.equal(back.labels, lights.labels)
     with pytest.raises(EnvstrataError, match="c.pbrt: an export for pbrt"):
         read_lights(tmp_path / "c.pbrt")
+
+
+def test_a_version_3_map_sha256_is_read_as_pixels_sha256(tmp_path):
+    """Schema 4 renamed map.sha256 (the pixels' hash, not the file's) to pixels_sha256; older files still read."""
+    import json
+
+    x, labels = _map_and_labels()
+    lights = lights_from_labels(x, labels, method="tmms")
+    lights.source = {"name": "test", "pixels_sha256": "cd" * 32}
+    raw = lights.to_dict()
+    raw.update(version=3, map={"name": "test", "sha256": "cd" * 32})
+    (tmp_path / "v3.json").write_text(json.dumps(raw))
+    assert LightSet.from_json(tmp_path / "v3.json").source == {"name": "test", "pixels_sha256": "cd" * 32}
+
+
+def test_print_of_a_light_set_is_one_line():
+    from pipeline.core.lobes import concentration
+
+    x, labels = _map_and_labels()
+    lights = lights_from_labels(x, labels, method="tmms")
+    lights.source = {"name": "grace", "pixels_sha256": "ab" * 32}
+    lights.sharpness = torch.tensor([2.0, float("inf"), 5.0, float(concentration(torch.tensor(0.5)))])
+    text = repr(lights)
+    total = ", ".join(f"{v:.4g}" for v in total_power(x).tolist())
+    assert "\n" not in text and len(text) < 200
+    assert text == f"LightSet(4 lights, power=({total}), map=grace, method=tmms, lobes: 3, strata 16x8)"
+    assert str(lights) == text
