@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q $(TORCH_PINS)
-	$(PY) -m pip install -q -e '.[test,validate]'
+	$(PY) -m pip install -q -e '.[test,validate,export]'
 	touch $(STAMP)
 
 # The main job on built-in synthetic data.

@@ -29,6 +29,7 @@ from pipeline.experiments.spec import RunSettings, compared_methods, merge_sampl
 
 from .common import (
     add_gt_resolution_argument,
+    add_method_argument,
     add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
@@ -49,10 +50,11 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "-n", "--n", dest="n", default="80,160,300,400", help="light counts, comma-separated (default 80,160,300,400)"
     )
-    p.add_argument(
-        "--methods",
-        help="comma-separated sampler names (default: every registered method but the ground truth and the "
+    add_method_argument(
+        p,
+        "comma-separated sampler names (default: every registered method but the ground truth and the "
         "temporal ones; see `envstrata methods`)",
+        many=True,
     )
     add_scene_argument(p, "girl", " (default girl)")
     add_param_argument(p)

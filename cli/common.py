@@ -211,9 +211,10 @@ DEVICE_HELP = "cpu or cuda (default: cuda when available)"
 SANITIZE_HELP = "set NaN/Inf/negative pixels to 0 instead of failing"
 
 
-def add_device_argument(parser) -> None:
-    """--device: where to compute (see :func:`resolve_device`)."""
-    parser.add_argument("--device", help=DEVICE_HELP)
+def add_device_argument(parser, default: str | None = None) -> None:
+    """--device: where to compute (see :func:`resolve_device`); ``default`` None: CUDA when available."""
+    help = DEVICE_HELP if default is None else f"cpu or cuda (default {default})"
+    parser.add_argument("--device", default=default, help=help)
 
 
 def add_cache_dir_argument(parser, help: str = CACHE_DIR_HELP) -> None:
@@ -234,11 +235,48 @@ def add_scene_argument(parser, default: str | None = None, default_help: str = "
     parser.add_argument("--scene", default=default, required=required, help=scene_help() + default_help)
 
 
-def add_material_arguments(parser, help: str) -> None:
-    """--material (``help`` says what it applies to), --ks and --ns."""
-    parser.add_argument("--material", default="diffuse", help=help)
-    parser.add_argument("--ks", type=float, help="phong specular coefficient")
-    parser.add_argument("--ns", type=float, help="phong shininess")
+def add_material_arguments(parser, help: str = "Table 1 material (default diffuse)") -> None:
+    """--material {diffuse,phong} (``help`` says what it applies to), --ks and --ns: one syntax for every command."""
+    parser.add_argument("--material", choices=("diffuse", "phong"), default="diffuse", help=help)
+    parser.add_argument("--ks", type=float, help="with --material phong: the specular coefficient (default 0.6)")
+    parser.add_argument("--ns", type=float, help="with --material phong: the shininess (default 10)")
+
+
+def add_method_argument(parser, help: str, default: str | None = None, many: bool = False) -> None:
+    """``--method`` and ``--methods``, aliases of one option on every command that samples: one name
+    (``many`` False, ``args.method``) or comma-separated names (``many``, ``args.methods``, read by
+    :func:`parse_methods`)."""
+    metavar = "NAME[,NAME...]" if many else "NAME"
+    parser.add_argument(
+        "--methods" if many else "--method",
+        "--method" if many else "--methods",
+        dest="methods" if many else "method",
+        metavar=metavar,
+        default=default,
+        help=help,
+    )
+
+
+def add_seed_argument(parser, help: str = "seed of the randomised samplers (default 0)") -> None:
+    """--seed (default 0); :func:`note_seed` notes one given to methods it does not change."""
+    parser.add_argument("--seed", type=int, default=None, help=help)
+
+
+def note_seed(args, methods: Sequence[str]) -> None:
+    """A ``--seed`` given when no method run uses one: a note on stderr (not an error); then 0 if unset."""
+    import logging
+
+    from pipeline.samplers import get as get_sampler
+
+    if args.seed is not None and not any(get_sampler(m).randomised for m in methods):
+        logging.getLogger("envstrata").warning(
+            "note: --seed %d changes nothing: %s %s deterministic",
+            args.seed,
+            ", ".join(methods),
+            "is" if len(methods) == 1 else "are all",
+        )
+    if args.seed is None:
+        args.seed = 0
 
 
 def add_light_model_argument(parser) -> None:

@@ -25,9 +25,10 @@ SUBCOMMANDS = {
     "bench": "sampling time against rendering error for every method and N",
     "paper": "the paper's Section 4: every table and figure, and the claims' verdicts",
     "report": "write DIR/report.html (plots, tables, renderings) from DIR/metrics.csv",
+    "score": "score a rendering (ours, Mitsuba's, ...) against a GT image or the exact GT of a scene",
 }
 #: Subcommands that run warp kernels: warp is initialised quietly before they start.
-WARP_COMMANDS = ("sample", "render", "sequence", "sweep", "bench", "paper")
+WARP_COMMANDS = ("sample", "render", "sequence", "sweep", "bench", "paper", "score")
 
 
 def version() -> str:
@@ -55,6 +56,7 @@ EXAMPLES = {
     "bench": "envstrata bench synthetic:sky:128 -n 80,160 --methods tmms,median_cut --out bench/",
     "paper": "envstrata paper --out paper/ --quick",
     "report": "envstrata report results/",
+    "score": "envstrata score mitsuba.exr --scene ball --envmap grace --no-ambient",
 }
 
 
@@ -69,6 +71,16 @@ class _Listed:
         return self.action.add_parser(name, **kwargs)
 
 
+def _add_verbosity(parser, default) -> None:
+    """-v/-q, on the top-level parser (``default`` False) and, not overriding it, after every
+    subcommand (``default`` SUPPRESS: an option not given there leaves the top-level value)."""
+    loud = parser.add_mutually_exclusive_group()
+    loud.add_argument("-v", "--verbose", action="store_true", default=default, help="print debug messages too")
+    loud.add_argument(
+        "-q", "--quiet", action="store_true", default=default, help="print only warnings and errors, no progress bars"
+    )
+
+
 def build_parser(full=None) -> argparse.ArgumentParser:
     """The parser; the subcommands in ``full`` (default: all) with their options, their modules
     imported; the others listed by name and help only."""
@@ -76,7 +88,7 @@ def build_parser(full=None) -> argparse.ArgumentParser:
         prog="envstrata",
         description="Environment maps to directional lights (tone-mapped mean-shift sampling and its baselines).",
     )
-    parser.add_argument("-v", "--verbose", action="store_true", help="print debug messages")
+    _add_verbosity(parser, False)
     parser.add_argument("--version", action="version", version=f"envstrata {version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     listed = _Listed(subparsers)
@@ -86,6 +98,7 @@ def build_parser(full=None) -> argparse.ArgumentParser:
         else:
             listed.add_parser(name)
         sub = subparsers.choices[name]
+        _add_verbosity(sub, argparse.SUPPRESS)
         sub.epilog = f"example:\n  {EXAMPLES[name]}"
         sub.formatter_class = argparse.RawDescriptionHelpFormatter  # keeps the example's line as it is
     return parser
@@ -102,9 +115,13 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser(full=[_command(argv)]).parse_args(argv)
     from pipeline.core.errors import EnvstrataError  # after parsing: --version and --help load no torch
 
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO, format="envstrata: %(message)s", stream=sys.stderr
-    )
+    if args.verbose and args.quiet:
+        print("envstrata: error: -v and -q contradict each other", file=sys.stderr)
+        return 2
+    level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
+    logging.basicConfig(level=level, format="envstrata: %(message)s", stream=sys.stderr)
+    if args.quiet and hasattr(args, "no_progress"):
+        args.no_progress = True
     if args.command in WARP_COMMANDS:
         from pipeline.core.quiet import quiet_libraries
 

@@ -4,12 +4,13 @@
     envstrata render --scene girl --ground-truth MAP --gt-resolution 256x128 --out gt.exr [--convergence]
 
 ``--out`` takes .exr (linear float) or an LDR name such as .png (written tone-mapped);
-``--png`` writes a tone-mapped PNG beside an EXR.
+``--png`` writes a tone-mapped PNG beside an EXR. ``--lights`` reads every lights file and export
+but ``.pbrt`` (``.json``, ``.npz``, ``.xml``, ``.usda``/``.usdc``, ``.gltf``/``.glb``). What was
+written is printed on stdout, one path a line; diagnostics go to stderr.
 """
 
 from __future__ import annotations
 
-import logging
 import math
 from pathlib import Path
 
@@ -24,6 +25,7 @@ from .common import (
     add_device_argument,
     add_gt_resolution_argument,
     add_light_model_argument,
+    add_material_arguments,
     add_render_size_arguments,
     add_scene_argument,
     check_image_size,
@@ -32,21 +34,21 @@ from .common import (
     resolve_device,
 )
 
-log = logging.getLogger("envstrata")
-
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("render")
     add_scene_argument(p, required=True)
     source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--lights", metavar="FILE", help="a lights file written by `envstrata sample` (.json or .npz)")
+    source.add_argument(
+        "--lights",
+        metavar="FILE",
+        help="lights written by `envstrata sample`: .json, .npz, .xml (Mitsuba 3), .usda/.usdc/.usd or .gltf/.glb",
+    )
     source.add_argument("--ground-truth", metavar="MAP", help="render lit by every pixel of MAP: " + INPUT_HELP)
     p.add_argument("--out", required=True, help="output image: .exr (linear) or .png (tone-mapped)")
     p.add_argument("--png", action="store_true", help="also write a tone-mapped PNG beside the EXR")
     add_render_size_arguments(p)
-    p.add_argument("--material", choices=("diffuse", "phong"), default="diffuse", help="Table 1 material")
-    p.add_argument("--ks", type=float, default=None, help="Phong specular coefficient (default 0.6)")
-    p.add_argument("--ns", type=float, default=None, help="Phong shininess (default 10)")
+    add_material_arguments(p)
     p.add_argument(
         "--view", type=int, default=0, help=f"0: the scene's camera; K from 1 to {MAX_ORBIT_VIEW}: the K-th orbit view"
     )
@@ -74,14 +76,17 @@ def _one_map(spec: str):
     return name, radiance
 
 
-def _write(image, out: Path, png: bool) -> None:
+def _write(image, out: Path, png: bool) -> list[Path]:
+    """Write the rendering (and its PNG); the paths written."""
     chw = image.permute(2, 0, 1).contiguous().cpu()
     if out.suffix.lower() in hdr_io.LDR_EXTENSIONS:
         hdr_io.save(out, tonemap.tone_map(chw))
-    else:
-        hdr_io.save(out, chw)
-        if png:
-            hdr_io.save(out.with_suffix(".png"), tonemap.tone_map(chw))
+        return [out]
+    hdr_io.save(out, chw)
+    if not png:
+        return [out]
+    hdr_io.save(out.with_suffix(".png"), tonemap.tone_map(chw))
+    return [out, out.with_suffix(".png")]
 
 
 def run(args) -> int:
@@ -118,9 +123,7 @@ def run(args) -> int:
         lights = read_lights(args.lights)
         envmap = _one_map(args.envmap)[1] if args.envmap else None
         image, mask = renderers.render(scene, lights.to(device), envmap=envmap, light_model=args.light_model, **common)
-        log.info(
-            "%s: %s lit by %d lights from %s, %dx%d", out, scene.name, len(lights), args.lights, args.width, args.height
-        )
+        what = f"{scene.name} lit by {len(lights)} lights from {args.lights}, {args.width}x{args.height}"
     else:
         name, radiance = _one_map(args.ground_truth)
         resolution = parse_gt_resolution(args.gt_resolution)
@@ -128,14 +131,8 @@ def run(args) -> int:
         if args.convergence:
             print(format_convergence(convergence_report(scene, radiance, **gt)))
         image, mask = renderers.ground_truth(scene, radiance, resolution=resolution, **gt)
-        log.info(
-            "%s: %s ground truth of %s at %s lights, %dx%d",
-            out,
-            scene.name,
-            name,
-            resolution_label(resolution, radiance.shape),
-            args.width,
-            args.height,
-        )
-    _write(image, out, args.png)
+        label = resolution_label(resolution, radiance.shape)
+        what = f"{scene.name} ground truth of {name} at {label} lights, {args.width}x{args.height}"
+    for path in _write(image, out, args.png):
+        print(f"{path}: {what}" if path == out else f"{path}: its tone-mapped PNG")
     return 0

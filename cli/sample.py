@@ -8,9 +8,9 @@ from pathlib import Path
 import torch
 
 from pipeline.core import envmap, hdr_io, tonemap
-from pipeline.core.atomic import write_text_atomic
 from pipeline.core.errors import EnvstrataError
-from pipeline.core.lights import LightSet, to_mitsuba_xml, to_pbrt, write_npz
+from pipeline.core.light_files import check_lights_output, write_lights
+from pipeline.core.lights import LightSet
 from pipeline.core.memory import check_memory_budget, parse_bytes
 from pipeline.experiments import target_error
 from pipeline.experiments.scene_aware import scene_receptance
@@ -18,15 +18,20 @@ from pipeline.samplers import methods, sample
 from renderers.scenes import scene_help
 
 from .common import (
+    add_device_argument,
     add_input_arguments,
+    add_method_argument,
     add_param_argument,
     add_render_size_arguments,
+    add_seed_argument,
     add_target_arguments,
     check_image_size,
     check_target_arguments,
     input_sizes,
     load_input,
+    note_seed,
     parse_params,
+    resolve_device,
 )
 
 
@@ -34,23 +39,24 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("sample")
     add_input_arguments(p)
     p.add_argument("-n", type=int, help="lights per frame (or --target-error)")
-    p.add_argument(
-        "--method",
+    add_method_argument(
+        p,
+        f"sampler: {', '.join(methods())} (default tmms, the paper's method; `envstrata methods` says what each is)",
         default="tmms",
-        help=f"sampler: {', '.join(methods())} (default tmms, the paper's method; "
-        "`envstrata methods` says what each is)",
     )
     p.add_argument(
         "--out",
         default="lights.json",
-        help="output: .json, .npz, .xml (Mitsuba 3) or .pbrt; a sequence writes NAME_<frame>.EXT",
+        help="output (default lights.json): .json or .npz (lights files), .xml (Mitsuba 3), .pbrt (pbrt-v4), "
+        ".usda/.usdc/.usd (UsdLux DistantLights) or .gltf/.glb (KHR_lights_punctual); a sequence writes "
+        "NAME_<frame>.EXT",
     )
     p.add_argument("--strata", metavar="PNG", help="write the strata over the tone-mapped map (paper Fig. 5)")
-    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    add_device_argument(p, default="cpu")
     add_param_argument(p)
     p.add_argument("--h-s", type=float, help="tmms spatial bandwidth sigma (pixels): --param h_s=VALUE")
     p.add_argument("--h-r", type=float, help="tmms range bandwidth sigma (tone-mapped units): --param h_r=VALUE")
-    p.add_argument("--seed", type=int, default=0, help="seed of randomised methods")
+    add_seed_argument(p, "seed of randomised methods (default 0; `envstrata methods` says which are)")
     p.add_argument(
         "--for-scene",
         metavar="SCENE",
@@ -95,15 +101,6 @@ def strata_image(radiance: torch.Tensor, lights: LightSet, seed: int = 0) -> tor
     return out.clamp(0, 1)
 
 
-#: What each --out extension is written by.
-WRITERS = {
-    ".json": lambda lights, path: lights.to_json(path),
-    ".npz": write_npz,
-    ".xml": lambda lights, path: write_text_atomic(path, to_mitsuba_xml(lights)),
-    ".pbrt": lambda lights, path: write_text_atomic(path, to_pbrt(lights)),
-}
-
-
 def _check_output(path: Path, what: str, suffixes) -> None:
     """Refuse, before any work, an output whose type is unknown or whose folder is missing."""
     if path.suffix.lower() not in suffixes:
@@ -137,16 +134,22 @@ def _check_scene(args):
 
 
 def run(args) -> int:
+    if "," in args.method:
+        raise EnvstrataError(
+            f"--method {args.method}: sample takes one method (sequence, sweep and bench take several)"
+        )
     if args.method not in methods():
         raise EnvstrataError(f"unknown method {args.method!r}; known methods: {', '.join(methods())}")
-    if args.device == "cuda" and not torch.cuda.is_available():
-        raise EnvstrataError("--device cuda: no CUDA device is available")
+    device = resolve_device(args.device)
+    note_seed(args, [args.method])
     aliases = [f"{key}={value!r}" for key, value in (("h_s", args.h_s), ("h_r", args.h_r)) if value is not None]
     params = parse_params(aliases + args.param, [args.method]).get(args.method, {})
     scene = _check_scene(args)
     check_target_arguments(args)
     out = Path(args.out)
-    _check_output(out, "output", tuple(WRITERS))
+    check_lights_output(out)
+    if not out.parent.is_dir():
+        raise EnvstrataError(f"{out}: output folder {out.parent} does not exist")
     if args.strata:
         _check_output(Path(args.strata), "--strata image", hdr_io.LDR_EXTENSIONS + (".exr",))
     if args.max_memory:
@@ -158,13 +161,14 @@ def run(args) -> int:
     if not frames:
         raise EnvstrataError(f"{args.input}: no frames")
     names = [name for name, _ in frames]
-    batch = envmap.EnvMapBatch([t for _, t in frames], names).to(args.device)
+    batch = envmap.EnvMapBatch([t for _, t in frames], names).to(device)
     receptance = None
     if scene is not None:
         receptance = scene_receptance(
             scene, args.view or 0, args.width, args.height, batch.height, batch.width, batch.device
         )
     found = {}
+    started = time.perf_counter()
     if args.target_error is None:
         results = sample(batch, args.n, method=args.method, seed=args.seed, receptance=receptance, **params)
     else:  # every frame's N first, so that a target missed on any frame writes nothing
@@ -175,12 +179,17 @@ def run(args) -> int:
             )
             found[name].lights.timing_s["total"] = time.perf_counter() - start  # the whole search
         results = [found[name].lights for name in names]
+    batch_s = time.perf_counter() - started
     many = len(results) > 1
+    # Frames sampled together share one time: it is printed once, not as each frame's own.
+    shared = many and args.target_error is None
     for name, radiance, lights in zip(names, batch.radiance, results):
         target = _numbered(out, name, many)
-        lights.source = {"name": name, "sha256": envmap.content_hash(radiance)}
-        WRITERS[out.suffix.lower()](lights, target)
-        line = f"{name}: {len(lights)} lights -> {target} ({lights.timing_s.get('total', 0.0):.2f} s)"
+        lights.source = {"name": name, "pixels_sha256": envmap.content_hash(radiance)}
+        write_lights(lights, target)
+        line = f"{name}: {len(lights)} lights -> {target}"
+        if not shared:
+            line += f" ({lights.timing_s.get('total', 0.0):.2f} s)"
         if name in found:
             line += f", lighting error {found[name].error:.6g} <= {args.target_error:g} (lobe {args.lobe})"
         if lights.power_dropped is not None:
@@ -191,4 +200,8 @@ def run(args) -> int:
             hdr_io.save(png, strata_image(radiance, lights, args.seed))
             line += f", strata -> {png}"
         print(line)
+    if shared:
+        print(
+            f"{len(results)} frames sampled together in {batch_s:.2f} s ({batch_s / len(results):.2f} s a frame, an equal share)"
+        )
     return 0

@@ -12,15 +12,18 @@ from .common import (
     INPUT_HELP,
     add_gt_resolution_argument,
     add_material_arguments,
+    add_method_argument,
     add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
     add_sanitize_argument,
     add_scene_argument,
+    add_seed_argument,
     add_target_arguments,
     check_target_arguments,
     executor_from_args,
     frame_sources,
+    note_seed,
     parse_gt_resolution,
     parse_methods,
     parse_params,
@@ -45,10 +48,11 @@ def add_parser(subparsers) -> None:
     )
     add_scene_argument(p, "girl", " (default girl)")
     p.add_argument("-n", type=int, help=f"lights per frame (default {DEFAULT_N}; or --target-error)")
-    p.add_argument(
-        "--methods",
-        help="comma-separated sampler names (default: every registered method but the ground truth, "
+    add_method_argument(
+        p,
+        "comma-separated sampler names (default: every registered method but the ground truth, "
         "tmms_temporal included; see `envstrata methods`)",
+        many=True,
     )
     p.add_argument("--out", required=True, help="output folder (created; a rerun resumes it)")
     add_param_argument(p)
@@ -59,7 +63,7 @@ def add_parser(subparsers) -> None:
     add_material_arguments(p, "diffuse or phong (default diffuse)")
     p.add_argument("--view", type=int, default=0, help="0: the scene's camera; k: the k-th orbit view")
     p.add_argument("--batch", type=int, default=4, help="frames sampled together (default 4)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the randomised samplers")
+    add_seed_argument(p)
     p.add_argument(
         "--unchanged-tolerance",
         type=float,
@@ -86,6 +90,7 @@ def run(args) -> int:
         raise EnvstrataError(f"-n must be at least 1, got {args.n}")
     executor = executor_from_args(args)
     methods = parse_methods(args.methods, compared_methods(temporal=True))
+    note_seed(args, methods)
     sampler_params = parse_params(args.param, methods)
     settings = RunSettings(
         scene=args.scene,

@@ -30,13 +30,16 @@ from .common import (
     INPUT_HELP,
     add_gt_resolution_argument,
     add_material_arguments,
+    add_method_argument,
     add_param_argument,
     add_render_size_arguments,
     add_run_arguments,
     add_sanitize_argument,
     add_scene_argument,
+    add_seed_argument,
     executor_from_args,
     load_maps,
+    note_seed,
     parse_gt_resolution,
     parse_methods,
     parse_params,
@@ -51,10 +54,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
     add_scene_argument(p, default_help=" (default: girl; ball for the materials sweep)")
     p.add_argument("-n", type=int, default=300, help="lights per map (default 300; the samples sweep varies it)")
-    p.add_argument(
-        "--methods",
-        help="comma-separated sampler names (default: every registered method but the ground truth and the "
+    add_method_argument(
+        p,
+        "comma-separated sampler names (default: every registered method but the ground truth and the "
         "temporal ones; see `envstrata methods`)",
+        many=True,
     )
     p.add_argument("--angles", type=int, default=36, help="rotation: angle count over [0, 360) (default 36)")
     p.add_argument("--views", type=int, default=20, help="viewpoint: number of random views (default 20)")
@@ -64,9 +68,7 @@ def add_parser(subparsers) -> None:
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)
     add_material_arguments(p, "material of the non-material sweeps (default diffuse)")
-    p.add_argument(
-        "--seed", type=int, default=0, help="seed of the randomised samplers (views are orbit_views(scene, K, seed=0))"
-    )
+    add_seed_argument(p, "seed of the randomised samplers (default 0; views are orbit_views(scene, K, seed=0))")
     add_sanitize_argument(p)
     add_run_arguments(p)
     p.set_defaults(func=run)
@@ -74,6 +76,7 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     methods = parse_methods(args.methods, compared_methods())
+    note_seed(args, methods)
     sampler_params = parse_params(args.param, methods)
     if args.runs < 1:
         raise EnvstrataError("--runs must be at least 1")

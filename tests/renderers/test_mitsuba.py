@@ -53,6 +53,32 @@ def _write_ply(path, vertices, faces, normals):
         fh.write(face.tobytes())
 
 
+def write_ball_scene(folder, lights_file: str, width: int, spp: int) -> None:
+    """``folder/scene.xml`` (and ``ball.ply``): the ball seen by its camera, diffuse reflectance 0.5, lit by
+    ``<include filename=lights_file/>``, for the path integrator with direct light only (``max_depth`` 2)."""
+    ball = get_scene("ball")
+    normals = np.zeros_like(ball.vertices)
+    for c in range(3):
+        normals[ball.faces[:, c]] = ball.corner_normals[:, c]
+    _write_ply(folder / "ball.ply", ball.vertices, ball.faces, normals)
+    cam = ball.camera
+    fmt = lambda v: ", ".join(repr(float(c)) for c in v)  # noqa: E731
+    (folder / "scene.xml").write_text(f"""<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="2"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="{cam.fov_deg!r}"/><string name="fov_axis" value="y"/>
+        <transform name="to_world"><lookat origin="{fmt(cam.eye)}" target="{fmt(cam.target)}" up="{fmt(cam.up)}"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="{spp}"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{width}"/>
+            <rfilter type="box"/><string name="pixel_format" value="rgb"/></film>
+    </sensor>
+    <shape type="ply"><string name="filename" value="ball.ply"/><boolean name="face_normals" value="false"/>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf></shape>
+    <include filename="{lights_file}"/>
+</scene>
+""")
+
+
 def _sensor(camera: Camera, width, height, spp):
     return {
         "type": "perspective",
@@ -216,27 +242,8 @@ def test_exported_lights_load_in_mitsuba_and_render_like_ours(variant, tmp_path)
     alone = mi.load_file(str(tmp_path / "lights.xml"))
     assert len(alone.emitters()) == 6
 
-    ball = get_scene("ball")
-    normals = np.zeros_like(ball.vertices)
-    for c in range(3):
-        normals[ball.faces[:, c]] = ball.corner_normals[:, c]
-    _write_ply(tmp_path / "ball.ply", ball.vertices, ball.faces, normals)
-    cam, w = ball.camera, 40
-    fmt = lambda v: ", ".join(repr(float(c)) for c in v)  # noqa: E731
-    (tmp_path / "scene.xml").write_text(f"""<scene version="3.0.0">
-    <integrator type="path"><integer name="max_depth" value="2"/></integrator>
-    <sensor type="perspective">
-        <float name="fov" value="{cam.fov_deg!r}"/><string name="fov_axis" value="y"/>
-        <transform name="to_world"><lookat origin="{fmt(cam.eye)}" target="{fmt(cam.target)}" up="{fmt(cam.up)}"/></transform>
-        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
-        <film type="hdrfilm"><integer name="width" value="{w}"/><integer name="height" value="{w}"/>
-            <rfilter type="box"/><string name="pixel_format" value="rgb"/></film>
-    </sensor>
-    <shape type="ply"><string name="filename" value="ball.ply"/><boolean name="face_normals" value="false"/>
-        <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf></shape>
-    <include filename="lights.xml"/>
-</scene>
-""")
+    ball, w = get_scene("ball"), 40
+    write_ball_scene(tmp_path, "lights.xml", w, 64)
     scene = mi.load_file(str(tmp_path / "scene.xml"))
     assert len(scene.emitters()) == 6
     runs = np.stack([np.array(mi.render(scene, seed=k)) for k in range(8)]).astype(np.float64)
