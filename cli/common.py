@@ -235,9 +235,10 @@ def add_scene_argument(parser, default: str | None = None, default_help: str = "
     parser.add_argument("--scene", default=default, required=required, help=scene_help() + default_help)
 
 
-def add_material_arguments(parser, help: str = "Table 1 material (default diffuse)") -> None:
-    """--material {diffuse,phong} (``help`` says what it applies to), --ks and --ns: one syntax for every command."""
-    parser.add_argument("--material", choices=("diffuse", "phong"), default="diffuse", help=help)
+def add_material_arguments(parser, help: str = "Table 1 material: diffuse or phong (default diffuse)") -> None:
+    """--material diffuse|phong (``help`` says what it applies to), --ks and --ns: one syntax for every
+    command, checked by ``renderers.material`` (an unknown name is one ``envstrata: error:`` line)."""
+    parser.add_argument("--material", metavar="diffuse|phong", default="diffuse", help=help)
     parser.add_argument("--ks", type=float, help="with --material phong: the specular coefficient (default 0.6)")
     parser.add_argument("--ns", type=float, help="with --material phong: the shininess (default 10)")
 

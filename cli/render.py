@@ -110,6 +110,7 @@ def run(args) -> int:
             f"--view must be 0 (the scene's camera) or an orbit view from 1 to {MAX_ORBIT_VIEW}, got {args.view}"
         )
     scene = renderers.get_scene(args.scene)
+    renderers.material(args.material, args.ks, args.ns)  # a bad material refused before any work
     common = dict(
         width=args.width,
         height=args.height,

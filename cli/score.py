@@ -54,7 +54,7 @@ def add_parser(subparsers) -> None:
     )
     for side in ("width", "height"):
         p.add_argument(f"--{side}", type=int, help=f"with --scene: the GT's {side} (default and only value: RENDER's)")
-    add_material_arguments(p, "with --scene: the GT's Table 1 material (default diffuse)")
+    add_material_arguments(p, "with --scene: the GT's Table 1 material, diffuse or phong (default diffuse)")
     p.add_argument(
         "--no-ambient",
         action="store_true",
@@ -80,7 +80,15 @@ def _check_scene_arguments(args) -> None:
     if args.scene is None:
         given = [
             f"--{name.replace('_', '-')}"
-            for name, default in (("envmap", None), ("view", 0), ("width", None), ("height", None), ("ks", None))
+            for name, default in (
+                ("envmap", None),
+                ("view", 0),
+                ("width", None),
+                ("height", None),
+                ("material", "diffuse"),
+                ("ks", None),
+                ("ns", None),
+            )
             if getattr(args, name) != default
         ]
         given += ["--no-ambient"] if args.no_ambient else []

@@ -60,7 +60,7 @@ def add_parser(subparsers) -> None:
     add_target_arguments(p, "each frame and method gets")
     p.add_argument("--frames", dest="max_frames", type=int, metavar="K", help="only the first K frames")
     add_gt_resolution_argument(p)
-    add_material_arguments(p, "diffuse or phong (default diffuse)")
+    add_material_arguments(p)
     p.add_argument("--view", type=int, default=0, help="0: the scene's camera; k: the k-th orbit view")
     p.add_argument("--batch", type=int, default=4, help="frames sampled together (default 4)")
     add_seed_argument(p)

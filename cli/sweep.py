@@ -67,7 +67,7 @@ def add_parser(subparsers) -> None:
     add_param_argument(p)
     add_render_size_arguments(p)
     add_gt_resolution_argument(p)
-    add_material_arguments(p, "material of the non-material sweeps (default diffuse)")
+    add_material_arguments(p, "material of the non-material sweeps: diffuse or phong (default diffuse)")
     add_seed_argument(p, "seed of the randomised samplers (default 0; views are orbit_views(scene, K, seed=0))")
     add_sanitize_argument(p)
     add_run_arguments(p)

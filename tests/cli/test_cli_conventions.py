@@ -69,14 +69,19 @@ def test_method_and_methods_are_aliases_on_every_command_that_samples(parser):
             assert getattr(args, dest) == "median_cut", (command, flag)
 
 
-def test_one_material_syntax(parser):
+def test_one_material_syntax(parser, capsys, tmp_path):
     seen = {}
     for name, sub in _subparsers(parser).items():
         for action in sub._actions:
             if "--material" in action.option_strings:
-                seen[name] = (tuple(action.choices), action.default)
+                seen[name] = (action.metavar, action.default, action.choices)
     assert {"render", "sequence", "sweep", "score"} <= set(seen)
-    assert set(seen.values()) == {(("diffuse", "phong"), "diffuse")}, seen
+    assert set(seen.values()) == {("diffuse|phong", "diffuse", None)}, seen
+    for command in (["render", "--lights", "l.json"], ["sequence", "synthetic:flame:8"]):
+        argv = [*command, "--scene", "ball", "--out", str(tmp_path / "o.exr"), "--material", "banana"]
+        assert main(argv) == 2
+        errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("envstrata: error:")]
+        assert len(errors) == 1 and "unknown material 'banana'; use diffuse or phong" in errors[0], command
 
 
 def test_a_seed_for_deterministic_methods_is_noted_not_refused(capsys, caplog, tmp_path):
