@@ -48,7 +48,12 @@ def add_parser(subparsers) -> None:
         "--scene", metavar="SCENE", help=f"render the ground truth of SCENE ({scene_help()}) lit by --envmap"
     )
     p.add_argument("--envmap", metavar="MAP", help="with --scene: the map lighting it: " + INPUT_HELP)
-    p.add_argument("--mask", metavar="IMAGE", help="the object's pixels (> 0 in any channel); default: see above")
+    p.add_argument(
+        "--mask",
+        metavar="IMAGE",
+        help="the pixels scored (> 0 in any channel; of RENDER's size); default: with --scene the scene's own "
+        "pixels, else the whole frame",
+    )
     p.add_argument(
         "--view", type=int, default=0, help="with --scene: 0 the scene's camera (default), K the K-th orbit view"
     )
@@ -88,6 +93,7 @@ def _check_scene_arguments(args) -> None:
                 ("material", "diffuse"),
                 ("ks", None),
                 ("ns", None),
+                ("rotation", 0.0),
             )
             if getattr(args, name) != default
         ]

@@ -498,7 +498,9 @@ def read_usd(path: str | os.PathLike) -> LightSet:
     try:
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as exc:
-        raise EnvstrataError(f"{path}: not a readable USD stage ({first_line(str(exc).strip())})") from None
+        # USD's message names the C++ function and source line first, then " : " and what is wrong
+        reason = first_line(str(exc).strip()).rsplit(" : ", 1)[-1].strip("'")
+        raise EnvstrataError(f"{path}: not a readable USD stage ({reason})") from None
     if stage is None:
         raise EnvstrataError(f"{path}: not a readable USD stage")
     z_up = UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z

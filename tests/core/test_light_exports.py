@@ -202,3 +202,16 @@ def test_an_export_without_its_package_is_refused_in_one_line(tmp_path, monkeypa
         assert not (tmp_path / name).exists()
     with pytest.raises(EnvstrataError, match="unknown output type '.txt'"):
         check_lights_output(tmp_path / "l.txt")
+
+
+@pytest.mark.parametrize("name, message", [
+    ("bad.usda", "not a readable USD stage (.*is not a valid usda layer)"),
+    ("bad.gltf", "not a readable glTF file"),
+    ("bad.glb", "not a readable glTF file"),
+    ("none.usda", "holds no UsdLux DistantLight"),
+])  # fmt: skip
+def test_a_damaged_or_empty_export_is_one_line_naming_it(tmp_path, name, message):
+    (tmp_path / name).write_text("#usda 1.0\n" if name == "none.usda" else "garbage")
+    with pytest.raises(EnvstrataError, match=f"{name}: {message}") as info:
+        read_lights(tmp_path / name)
+    assert "\n" not in str(info.value)
