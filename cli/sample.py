@@ -140,7 +140,7 @@ def run(args) -> int:
         )
     if args.method not in methods():
         raise EnvstrataError(f"unknown method {args.method!r}; known methods: {', '.join(methods())}")
-    device = resolve_device(args.device)
+    resolve_device(args.device)  # cuda without CUDA, or not a device: refused before any work
     note_seed(args, [args.method])
     aliases = [f"{key}={value!r}" for key, value in (("h_s", args.h_s), ("h_r", args.h_r)) if value is not None]
     params = parse_params(aliases + args.param, [args.method]).get(args.method, {})
@@ -161,7 +161,7 @@ def run(args) -> int:
     if not frames:
         raise EnvstrataError(f"{args.input}: no frames")
     names = [name for name, _ in frames]
-    batch = envmap.EnvMapBatch([t for _, t in frames], names).to(device)
+    batch = envmap.EnvMapBatch([t for _, t in frames], names).to(args.device)
     receptance = None
     if scene is not None:
         receptance = scene_receptance(
