@@ -120,19 +120,16 @@ def test_a_mitsuba_render_of_our_xml_scores_close_to_the_exact_ground_truth(caps
     silhouette Mitsuba's box filter mixes in its black background; ours shoots a ray per pixel centre)."""
     mi = pytest.importorskip("mitsuba", reason="needs Mitsuba 3 (the validate extra)")
     import renderers
+    from docs.mitsuba_scene import interior_mask, write_scene
     from pipeline.core.light_files import read_lights
-    from renderers.scenes import get_scene
-    from tests.renderers.test_mitsuba import write_ball_scene
 
     mi.set_variant("scalar_rgb")
     out = str(tmp_path / "l.xml")
     assert main(["sample", "synthetic:sky:16", "-n", "8", "--method", "median_cut", "--out", out]) == 0
-    ball, w = get_scene("ball"), 24
-    mask = renderers.render(ball, read_lights(out), w, w)[1].numpy()
-    for _ in range(2):
-        mask[1:-1, 1:-1] = mask[1:-1, 1:-1] & mask[:-2, 1:-1] & mask[2:, 1:-1] & mask[1:-1, :-2] & mask[1:-1, 2:]
+    w = 24
+    write_scene(tmp_path, "ball", "l.xml", w, w, 512)
+    mask = interior_mask("ball", w, w)
     hdr_io.save(tmp_path / "interior.exr", torch.from_numpy(mask).float().expand(3, w, w))
-    write_ball_scene(tmp_path, "l.xml", w, 512)
     image = np.array(mi.render(mi.load_file(str(tmp_path / "scene.xml")), seed=0), dtype=np.float32)
     hdr_io.save(tmp_path / "mitsuba.exr", torch.from_numpy(image).permute(2, 0, 1))
     capsys.readouterr()
@@ -143,7 +140,7 @@ def test_a_mitsuba_render_of_our_xml_scores_close_to_the_exact_ground_truth(caps
     assert code == 0
     # Our own render of the same lights with the same plain diffuse material, scored the same way: Mitsuba's
     # score differs from it by Mitsuba's noise only (512 spp, one of the 8 lights sampled per path).
-    ours = renderers.render(ball, read_lights(out), w, w, material=renderers.Material(ka=0.0, kd=0.5))[0]
+    ours = renderers.render("ball", read_lights(out), w, w, material=renderers.Material(ka=0.0, kd=0.5))[0]
     hdr_io.save(tmp_path / "ours.exr", ours.permute(2, 0, 1))
     code, mine, _ = _score(capsys, str(tmp_path / "ours.exr"), *argv[1:], "--json", "--no-jod", "--cache-dir", cache)
     assert code == 0 and 0 < mine["scores"]["rel_rmse"] < 0.2

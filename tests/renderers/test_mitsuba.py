@@ -19,6 +19,8 @@ import pytest
 import torch
 
 import renderers
+from docs.mitsuba_scene import write_ply as _write_ply
+from docs.mitsuba_scene import write_scene
 from pipeline.core import data, hdr_io
 from pipeline.core.envmap import directions
 from renderers.camera import Camera
@@ -35,48 +37,6 @@ RUNS = 16  # many runs, so the per-pixel standard error itself is well estimated
 def variant():
     mi.set_variant("scalar_rgb")
     return mi
-
-
-def _write_ply(path, vertices, faces, normals):
-    header = (
-        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(vertices)}\n"
-        "property float x\nproperty float y\nproperty float z\n"
-        "property float nx\nproperty float ny\nproperty float nz\n"
-        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
-    )
-    vert = np.concatenate([vertices, normals], axis=1).astype("<f4")
-    face = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
-    face["n"], face["i"] = 3, faces
-    with open(path, "wb") as fh:
-        fh.write(header.encode("ascii"))
-        fh.write(vert.tobytes())
-        fh.write(face.tobytes())
-
-
-def write_ball_scene(folder, lights_file: str, width: int, spp: int) -> None:
-    """``folder/scene.xml`` (and ``ball.ply``): the ball seen by its camera, diffuse reflectance 0.5, lit by
-    ``<include filename=lights_file/>``, for the path integrator with direct light only (``max_depth`` 2)."""
-    ball = get_scene("ball")
-    normals = np.zeros_like(ball.vertices)
-    for c in range(3):
-        normals[ball.faces[:, c]] = ball.corner_normals[:, c]
-    _write_ply(folder / "ball.ply", ball.vertices, ball.faces, normals)
-    cam = ball.camera
-    fmt = lambda v: ", ".join(repr(float(c)) for c in v)  # noqa: E731
-    (folder / "scene.xml").write_text(f"""<scene version="3.0.0">
-    <integrator type="path"><integer name="max_depth" value="2"/></integrator>
-    <sensor type="perspective">
-        <float name="fov" value="{cam.fov_deg!r}"/><string name="fov_axis" value="y"/>
-        <transform name="to_world"><lookat origin="{fmt(cam.eye)}" target="{fmt(cam.target)}" up="{fmt(cam.up)}"/></transform>
-        <sampler type="independent"><integer name="sample_count" value="{spp}"/></sampler>
-        <film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{width}"/>
-            <rfilter type="box"/><string name="pixel_format" value="rgb"/></film>
-    </sensor>
-    <shape type="ply"><string name="filename" value="ball.ply"/><boolean name="face_normals" value="false"/>
-        <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf></shape>
-    <include filename="{lights_file}"/>
-</scene>
-""")
 
 
 def _sensor(camera: Camera, width, height, spp):
@@ -243,7 +203,7 @@ def test_exported_lights_load_in_mitsuba_and_render_like_ours(variant, tmp_path)
     assert len(alone.emitters()) == 6
 
     ball, w = get_scene("ball"), 40
-    write_ball_scene(tmp_path, "lights.xml", w, 64)
+    write_scene(tmp_path, "ball", "lights.xml", w, w, 64)
     scene = mi.load_file(str(tmp_path / "scene.xml"))
     assert len(scene.emitters()) == 6
     runs = np.stack([np.array(mi.render(scene, seed=k)) for k in range(8)]).astype(np.float64)
