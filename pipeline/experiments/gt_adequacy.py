@@ -90,17 +90,21 @@ def best_method_error(folder: ResultFolder) -> tuple[str, float] | None:
     return method, sum(sums[method]) / len(sums[method])
 
 
-def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
+def record(out: Path, settings, frames: Sequence, device, cache_dir, progress: bool = False) -> dict:
     """Estimate the run's GT error on a few ``frames``, compare it with the best method, write
     ``gt_adequacy.json`` in the result folder ``out`` and warn when the GT is too coarse. Returns what
-    it wrote."""
+    it wrote. ``progress``: a bar over the frames (and the first exact GT at half resolution's own)."""
+    from .progress import gt_progress, phase_bar
+
     folder = ResultFolder(out)
     chosen = list(frames)
     if len(chosen) > SAMPLE_FRAMES:
         step = (len(chosen) - 1) / (SAMPLE_FRAMES - 1)
         chosen = [chosen[round(k * step)] for k in range(SAMPLE_FRAMES)]
     errors, map_size = {}, None
+    bar = phase_bar(len(chosen), "GT at half resolution", enabled=progress, unit="frame")
     for frame in chosen:
+        bar.update(1)
         try:
             radiance = frame.load()
         except Exception as exc:  # noqa: BLE001 — a frame that failed in the run is logged there
@@ -108,6 +112,7 @@ def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
             continue
         map_size = [int(radiance.shape[-1]), int(radiance.shape[-2])]
         look = {key: frame.setting(settings, key) for key in ("view", "material", "ks", "ns")}
+        look["progress"] = gt_progress("exact GT (half resolution), first of the view", enabled=progress)
         error = gt_error(
             settings.scene,
             radiance.to(device),
@@ -120,6 +125,7 @@ def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
         )
         if error is not None:
             errors[frame.name] = error
+    bar.close()
     resolution = settings.gt_resolution
     coarser = map_size is not None and resolution != "full" and int(resolution[0]) < map_size[0]
     best = best_method_error(folder)
@@ -160,31 +166,35 @@ def read(folder: Path) -> dict | None:
         return None
 
 
-def html_note(data: dict) -> str:
-    """The report's paragraph on the ground truth: resolution, estimated error, and the warning."""
-    import html
-
+def note_text(data: dict) -> str:
+    """The ground truth in one sentence: "exact: every map pixel a light" for a full GT, else its
+    lights; then its resolution sensitivity (the relative RMSE against the GT at half its
+    resolution — a measure of how much a coarser GT would change, not the exact GT's error)
+    beside the best method's mean relative RMSE."""
     res = _label(data.get("gt_resolution") or "?")
     error = data.get("gt_error")
     best = data.get("best_rel_rmse")
     size = f"{data['map'][0]}x{data['map'][1]}" if data.get("map") else ""
-    text = (
-        (
-            f"Ground truth: every pixel of the {size} map a light"
-            if res == "full"
-            else f"Ground truth: {html.escape(res)} lights" + (f" for a {size} map" if size else "")
-        )
-        + (
-            f"; its estimated error (relative RMSE against half its resolution) {error:.3g}"
-            if error is not None
-            else ""
-        )
-        + (f"; best method {html.escape(str(data.get('best_method')))}: {best:.3g}" if best is not None else "")
-        + "."
-    )
+    if res == "full":
+        text = "Ground truth: exact: every map pixel a light" + (f" ({size} map)" if size else "")
+    else:
+        text = f"Ground truth: {res} lights" + (f" for a {size} map" if size else "") + ", not exact"
+    if error is not None:
+        text += f"; resolution sensitivity (relative RMSE against the GT at half its resolution): {error:.3g}"
+    if best is not None:
+        text += f"; best method {data.get('best_method')}: relative RMSE {best:.3g}"
+    return text + "."
+
+
+def html_note(data: dict) -> str:
+    """The report's paragraph on the ground truth (:func:`note_text`), and the warning when a GT
+    coarser than the map is too coarse for the methods it scores."""
+    import html
+
+    text = html.escape(note_text(data))
     if data.get("warning"):
         return (
             f'<p class="warning" style="color:#a00;font-weight:bold">Warning: {html.escape(data["warning"])}.</p>'
-            f"<p>{text}</p>"
+            f'<p class="gt">{text}</p>'
         )
-    return f"<p>{text}</p>"
+    return f'<p class="gt">{text}</p>'

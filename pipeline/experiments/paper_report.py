@@ -20,7 +20,7 @@ from . import gt_adequacy
 from . import paper_tables as T
 from .paper import FIG6_MATERIAL, PAPER_MACHINE, SCENES3, paper_methods
 from .paper_direct import gather
-from .report import image_grid, load_renders, metric_plots
+from .report import STYLE, _colour, _scroll, image_grid, load_renders, metric_plots, verdict_html
 from .result_folder import ResultFolder
 from .spec import compared_methods
 
@@ -75,7 +75,7 @@ def html_table(rows: list[dict], skip=("sha256",)) -> str:
             cells.append(f"<td{cls or extra}>{text}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     head = "".join(f"<th>{html.escape(k)}</th>" for k in fields)
-    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+    return _scroll(f"<table><tr>{head}</tr>{''.join(body)}</table>")
 
 
 def _save_figure(img: str, path: Path) -> str:
@@ -123,21 +123,34 @@ def _fig7(table3: list[dict], path: Path) -> str:
 
     maps = list(dict.fromkeys(r["map"] for r in table3))
     methods = T.methods_of(table3)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
-    for ax, key in zip(axes, ("ssim", "rmse")):
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+    for ax, key, label in zip(axes, ("ssim", "rmse"), ("SSIM", "RMSE (radiance)")):
         for k, method in enumerate(methods):
             cells = [next(r for r in table3 if r["map"] == g and r["method"] == method) for g in maps]
             mean = [float(c[key]) if c.get(key) else np.nan for c in cells]
             sd = [float(c[f"{key}_var"]) ** 0.5 if c.get(f"{key}_var") else 0.0 for c in cells]
             ax.errorbar(
-                np.arange(len(maps)) + (k - len(methods) / 2) * 0.08, mean, yerr=sd, fmt="o", markersize=3, label=method
+                np.arange(len(maps)) + (k - len(methods) / 2) * 0.08,
+                mean,
+                yerr=sd,
+                fmt="o",
+                markersize=3,
+                color=_colour(method),
+                label=method,
             )
         ax.set_xticks(range(len(maps)), maps, rotation=45, ha="right", fontsize=7)
-        ax.set_ylabel(key.upper())
+        ax.set_xlabel("map")
+        ax.set_ylabel(label + " over the rotations")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=6, ncol=2)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5), title="method")
+    fig.tight_layout()
     img = f'<img alt="Fig. 7: mean and standard deviation over rotations" src="data:image/png;base64,{_png(fig)}">'
-    return _save_figure(img, path)
+    caption = (
+        "Fig. 7: per map (x) and method (colour), the mean of SSIM (left) and RMSE (right, radiance units) over "
+        "the map's rotations; bars: ± one standard deviation over the rotations. Higher SSIM, lower RMSE is better."
+    )
+    return f"<figure>{_save_figure(img, path)}<figcaption>{html.escape(caption)}</figcaption></figure>"
 
 
 def _link(name: str) -> str:
@@ -154,8 +167,14 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
     sources: dict[str, tuple[str, dict]] = {}
     noise: list[dict] = []
 
-    def section(title: str, names: list[str], body: list[str]) -> None:
-        parts = [f"<h2>{html.escape(title)}</h2>"]
+    toc: list[tuple[str, str]] = []
+
+    def section(title: str, names: list[str], body: list[str], rows: list[dict] | None = None) -> None:
+        key = f"s{len(toc) + 1}"
+        toc.append((key, title))
+        parts = [f'<h2 id="{key}">{html.escape(title)}</h2>']
+        if rows:
+            parts.append(verdict_html(rows, T.methods_of(rows)))
         for name in names:
             if name in tables:
                 write_csv(tables_dir / f"{name}.csv", tables[name])
@@ -179,7 +198,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
                 "<h3>Fig. 6: SSIM maps, Phong ks = 0.6, ns = 10</h3>"
                 + _save_figure(grid, figures_dir / "fig6_ssim_maps.png")
             )
-    section("Table 2, Fig. 6 — materials, no shadows (ball)", ["table2_materials"], body)
+    section("Table 2, Fig. 6 — materials, no shadows (ball)", ["table2_materials"], body, rows)
 
     # Table 3 / Fig. 7 / Fig. 8: rotations.
     rows = _rows(out / "rotation")
@@ -199,7 +218,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
             _link("fig8_rotation_curves"),
             *_figures(fig8, "angle", figures_dir / "fig8", f"Fig. 8, {chosen}"),
         ]
-    section("Table 3, Fig. 7, Fig. 8 — rotating the maps (girl)", ["table3_rotation", "table3_vs_paper"], body)
+    section("Table 3, Fig. 7, Fig. 8 — rotating the maps (girl)", ["table3_rotation", "table3_vs_paper"], body, rows)
     if "fig8_rotation_curves" in tables:
         write_csv(tables_dir / "fig8_rotation_curves.csv", tables["fig8_rotation_curves"])
 
@@ -210,7 +229,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         tables["table4_maps"] = t4 + T.average_rank_row(t4, "map")
         tables["table4_vs_paper"] = T.side_by_side(T.average_ranks(t4), T.paper_average_ranks_table4())
         sources["quality"] = ("table4_maps.csv: average rank over the maps", T.average_ranks(t4))
-    section("Table 4 — every map (tableset)", ["table4_maps", "table4_vs_paper"], [])
+    section("Table 4 — every map (tableset)", ["table4_maps", "table4_vs_paper"], [], rows)
 
     # Fig. 10 and Fig. 11: three scenes.
     for key, stem, x, title in (
@@ -227,7 +246,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
             sources[key] = (f"{stem}.csv: rank per (scene, {x}) averaged", T.cell_ranks(rows, ("scene", x)))
             if key == "viewpoint":
                 noise += T.noise(rows, ("scene", "view"), "viewpoint")
-        section(title, [stem], body)
+        section(title, [stem], body, rows)
 
     # Fig. 12 / 13: the sequence.
     rows = _rows(out / "sequence")
@@ -244,7 +263,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
                 "<h3>Fig. 13: three frames, renders and SSIM maps</h3>"
                 + _save_figure(grid, figures_dir / "fig13_sequence_frames.png")
             )
-    section("Fig. 12, Fig. 13 — the environment sequence (girl)", ["fig12_summary", "fig12_sequence"], body)
+    section("Fig. 12, Fig. 13 — the environment sequence (girl)", ["fig12_summary", "fig12_sequence"], body, rows)
 
     # Table 5 and the ablation (renderer-free).
     timing = gather(out / "timing", _map_names(out / "timing"))
@@ -279,9 +298,11 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
     ]
     sections.insert(
         0,
-        "<h2>Ground truth adequacy</h2>"
-        + (f"<table>{''.join(notes)}</table>" if notes else "<p><i>Not run yet.</i></p>"),
+        '<h2 id="gt">Ground truth adequacy</h2>'
+        + (_scroll(f"<table>{''.join(notes)}</table>") if notes else "<p><i>Not run yet.</i></p>"),
     )
+    entries = [("claims", "Claims"), ("gt", "Ground truth adequacy"), *toc]
+    contents = "".join(f'<li><a href="#{key}">{html.escape(name)}</a></li>' for key, name in entries)
     tables["claims"] = T.claims(sources)
     claims_html = _claims_html(tables["claims"], quick)
     write_csv(tables_dir / "claims.csv", tables["claims"])
@@ -294,13 +315,12 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
     )
     page = (
         "<!doctype html><html><head><meta charset='utf-8'><title>envstrata paper</title><style>"
-        "body{font-family:sans-serif;max-width:1200px;margin:2em auto;color:#222}"
-        "table{border-collapse:collapse;font-size:85%;margin:0.5em 0}td,th{border:1px solid #ccc;padding:3px 6px;"
-        "text-align:right}td.best{font-weight:bold;background:#e6f4e6}td.second{font-style:italic;"
-        "background:#f4f4e0}td.extra{color:#777}img{max-width:100%;display:block;margin:1em 0}"
-        ".note,.csv{color:#666;font-size:90%}.provisional{background:#fde;padding:0.6em;border:2px solid #c03}"
+        + STYLE
+        + "table{font-size:85%}td,th{padding:3px 6px}td.extra{color:#777}.csv{color:#666;font-size:90%}"
+        ".provisional{background:#fde;padding:0.6em;border:2px solid #c03}"
         "</style></head><body><h1>The paper's evaluation (Feng et al., Section 4)</h1>"
         + banner
+        + f'<nav id="toc"><b>Contents</b><ol>{contents}</ol></nav>'
         + f"<p>{html.escape(settings_note)}</p><p>Machine: {html.escape(machine)}.</p>"
         + '<p class="note">Ranks are among the paper\'s six methods (1 = best; bold: best, italics: second). '
         + html.escape(", ".join(m for m in compared_methods(temporal=True) if m not in paper_methods()))
@@ -324,7 +344,7 @@ def _claims_html(rows: list[dict], quick: bool) -> str:
         'partly if on some. "More robust" / "best" holds if tmms has the best average rank on every metric, '
         "partly if on some (or comparable on all).</p>"
     )
-    title = "<h2>Claims" + (" — provisional (--quick)" if quick else "") + "</h2>"
+    title = '<h2 id="claims">Claims' + (" — provisional (--quick)" if quick else "") + "</h2>"
     if not rows:
         return title + "<p><i>No experiment has finished yet.</i></p>"
     marked = [dict(r, verdict=("provisional: " if quick else "") + r["verdict"]) for r in rows]

@@ -96,6 +96,8 @@ class SamplerInfo:
     #: True for the reference the others are scored against (the ground truth): listed and
     #: sampled like any method, never one of the compared methods.
     is_reference: bool = False
+    #: The method's colour in every plot of every report (a matplotlib colour; default: :func:`colour_of`).
+    colour: str = ""
 
     @property
     def in_paper(self) -> bool:
@@ -177,6 +179,38 @@ def _type_name(kind: Any) -> str:
 
 _REGISTRY: dict[str, SamplerInfo] = {}
 
+#: The built-in methods' colours (tab10's, the paper's method red); a plug-in without a colour of
+#: its own gets one of :data:`PLUGIN_COLOURS` by a hash of its name, the same in every report.
+BUILT_IN_COLOURS = {
+    "tmms": "#d62728",
+    "tmms_temporal": "#ff7f0e",
+    "q2tree": "#1f77b4",
+    "median_cut": "#2ca02c",
+    "fhis": "#9467bd",
+    "structured": "#8c564b",
+    "lightcuts": "#e377c2",
+    "hsw": "#bcbd22",
+    "mcis": "#7f7f7f",
+    "ground_truth": "#000000",
+}
+PLUGIN_COLOURS = (
+    "#17becf", "#aec7e8", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94",
+    "#f7b6d2", "#dbdb8d", "#9edae5", "#393b79", "#637939", "#8c6d31",
+)  # fmt: skip
+
+
+def colour_of(name: str) -> str:
+    """The plotting colour of method ``name``: its registered colour, a built-in one, or one of
+    :data:`PLUGIN_COLOURS` chosen by the name's sha256 (stable across runs and processes)."""
+    info = _REGISTRY.get(name)
+    if info is not None and info.colour:
+        return info.colour
+    if name in BUILT_IN_COLOURS:
+        return BUILT_IN_COLOURS[name]
+    import hashlib
+
+    return PLUGIN_COLOURS[int(hashlib.sha256(name.encode()).hexdigest(), 16) % len(PLUGIN_COLOURS)]
+
 
 def register(
     name: str,
@@ -191,9 +225,10 @@ def register(
     temporal: bool = False,
     paper_column: int | None = None,
     is_reference: bool = False,
+    colour: str | None = None,
 ) -> None:
     """Add a sampler to the registry under ``name`` (one call at the end of its module; the fields
-    are :class:`SamplerInfo`'s)."""
+    are :class:`SamplerInfo`'s; ``colour`` None: :func:`colour_of`'s default for the name)."""
     if name in _REGISTRY:
         raise RuntimeError(f"sampler {name!r} registered twice")
     _REGISTRY[name] = SamplerInfo(
@@ -208,6 +243,7 @@ def register(
         temporal=temporal,
         paper_column=paper_column,
         is_reference=is_reference,
+        colour=colour or colour_of(name),
     )
 
 

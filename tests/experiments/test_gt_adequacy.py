@@ -70,4 +70,5 @@ def test_a_full_gt_records_its_error_without_warning(tmp_path):
     assert data["gt_resolution"] == "full" and not data["coarser_than_map"] and data["warning"] is None
     assert data["gt_error"] > 0 and data["best_method"] in ("median_cut", "fhis")
     report = (out / "report.html").read_text()
-    assert "Ground truth: every pixel of the 64x32 map a light" in report and "Warning:" not in report
+    assert "Ground truth: exact: every map pixel a light (64x32 map)" in report and "Warning:" not in report
+    assert "resolution sensitivity (relative RMSE against the GT at half its resolution)" in report

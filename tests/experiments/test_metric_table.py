@@ -62,7 +62,7 @@ def test_a_registered_metric_is_computed_written_and_reported(peak, tmp_path):
             expected = float(renders[methods.index(row["method"])].max())
             assert float(row["peak"]) == pytest.approx(expected, rel=1e-5)
     page = write_report(out).read_text()
-    assert "<th>brightest pixel</th>" in page
+    assert "<th>brightest pixel (radiance)</th>" in page
     assert "peak" in paper_tables.present(rows)
 
 

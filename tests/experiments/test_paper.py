@@ -1,6 +1,7 @@
 """``envstrata paper --quick``: every table and figure of the paper's Section 4, the report, the claims."""
 
 import csv
+import re
 import shutil
 import subprocess
 
@@ -123,7 +124,10 @@ def test_report_has_every_section_claims_and_provisional_marks(quick):
         "Ablation",
         "Noise",
     ):
-        assert f"<h2>{heading}" in page, heading
+        assert re.search(f"<h2[^>]*>{re.escape(heading)}", page), heading
+    assert '<nav id="toc">' in page and '<a href="#claims">Claims</a>' in page
+    assert "<figcaption>Fig. 7: per map (x) and method (colour)" in page
+    assert 'id="verdict"' in page and page.count('<div class="scroll"><table') >= 10  # no table widens the page
     assert "PROVISIONAL" in page and "Not run yet" not in page
     assert "(not in the paper)" in page
     claims = _csv(quick / "tables" / "claims.csv")

@@ -55,9 +55,11 @@ def result_folder(tmp_path_factory):
     return folder
 
 
-def test_report_holds_summary_table_plots_and_renderings(result_folder):
+def test_report_holds_verdict_toc_summary_table_plots_and_renderings(result_folder):
     page = write_report(result_folder).read_text()
-    assert '<table id="summary">' in page and 'class="best"' in page
+    assert '<table id="summary">' in page and '<p id="verdict" class="verdict">' in page
+    assert '<nav id="toc">' in page and '<a href="#summary">Summary</a>' in page
+    assert page.count('<div class="scroll"><table') == 2  # the tables scroll inside the page
     for alt in (
         "SSIM over frames",
         "RMSE over frames",
@@ -123,20 +125,46 @@ def test_summary_shows_mean_and_sample_standard_deviation_with_enough_digits():
     assert "±" not in cells[len(cells) // 2]  # one row: no spread to show
 
 
-def test_rankings_mark_one_best_cell_per_map():
+def test_rankings_bold_only_a_first_place_outside_the_noise():
     import re
 
     from pipeline.experiments.report import rankings_table
 
-    # a wins SSIM, b wins RMSE and JOD: b has the best mean rank.
+    # One row per method: no paired test can be significant, so nothing is bold.
     rows = [
         _row("a", "f", ssim=0.99, rmse=0.2, jod=9.0),
         _row("b", "f", ssim=0.98, rmse=0.1, jod=9.5),
         _row("c", "f", ssim=0.97, rmse=0.3, jod=8.0),
     ]
-    table = rankings_table(rows, ["a", "b", "c"])
+    cells = re.findall(r"<td([^>]*)>(.*?)</td>", rankings_table(rows, ["a", "b", "c"]))
+    assert [text for _, text in cells] == ["1 / 2 / 2", "2 / 1 / 1", "3 / 3 / 3"] and "<b>" not in str(cells)
+    # Twelve frames where b is better on RMSE every time and a, b tie on SSIM; with flicker ranked too.
+    rows = []
+    for k in range(12):
+        rows += [
+            _row("a", f"f{k}", ssim=0.99, rmse=0.2 + 0.01 * k, flicker=0.01),
+            _row("b", f"f{k}", ssim=0.99, rmse=0.1 + 0.01 * k, flicker=0.02 + 0.001 * k),
+        ]
+    table = rankings_table(rows, ["a", "b"])
+    assert "SSIM / RMSE / JOD / flicker" in table
     cells = re.findall(r"<td([^>]*)>(.*?)</td>", table)
-    assert [text for cls, text in cells if "best" in cls] == ["2 / 1 / 1"]
+    assert [text for _, text in cells] == ["1 / 2 / – / <b>1</b>", "2 / <b>1</b> / – / 2"]
+
+
+def test_summary_bolds_only_differences_outside_the_noise():
+    import re
+
+    from pipeline.experiments.report import summary_table
+
+    rows = []
+    for k in range(12):
+        rows += [
+            _row("a", f"f{k}", ssim=0.99, rmse=0.1 + 0.01 * k, rel_rmse=0.5),
+            _row("b", f"f{k}", ssim=0.99, rmse=0.2 + 0.01 * k, rel_rmse=0.5),
+        ]
+    cells = re.findall(r"<td([^>]*)>", summary_table(rows, ["a", "b"]))
+    # columns: SSIM, SSIM paper... only those present: ssim, rmse, rel_rmse (+ always-shown ones).
+    assert sum("best" in c for c in cells) == 1  # a's RMSE only: SSIM and relative RMSE tie
 
 
 def _folder(tmp_path, temporal: bool, x_column: str = "", identical: bool = False):
@@ -170,7 +198,7 @@ def _folder(tmp_path, temporal: bool, x_column: str = "", identical: bool = Fals
 
 
 def test_temporal_change_is_shown_for_time_sequences_only(tmp_path):
-    assert "<h2>Temporal change</h2>" in write_report(_folder(tmp_path / "seq", temporal=True)).read_text()
+    assert ">Temporal change</h2>" in write_report(_folder(tmp_path / "seq", temporal=True)).read_text()
     sweep = write_report(_folder(tmp_path / "sweep", temporal=False, x_column="material")).read_text()
     assert "Temporal change" not in sweep
 
@@ -203,4 +231,4 @@ def test_a_sequence_of_identical_frames_reports_without_warnings(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # matplotlib's "no positive values to log-scale" would fail here
         page = write_report(_folder(tmp_path, temporal=True, identical=True)).read_text()
-    assert "<h2>Temporal change</h2>" in page
+    assert ">Temporal change</h2>" in page
