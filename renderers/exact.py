@@ -103,6 +103,9 @@ def visibility_key(
     }
 
 
+#: Launches the first exact GT of a view casts its shadow rays in when it reports progress.
+PROGRESS_STEPS = 50
+
 #: Largest whole Phong shininess whose lobe open blocks sum as a polynomial (moments of
 #: degree ns + 1: (ns + 2)(ns + 3)/2 of them per block, and as many coefficients per point).
 MOMENT_SHININESS = 20
@@ -122,6 +125,7 @@ def exact_render(
     block: int = BLOCK,
     group: int = GROUP,
     lit: torch.Tensor | None = None,
+    progress=None,
 ) -> tuple[torch.Tensor, torch.Tensor, ExactStats]:
     """``scene`` lit by every pixel of ``light_map`` (3, H, W) as a directional light.
 
@@ -133,6 +137,9 @@ def exact_render(
         lit: for tests, a (P·H·W,) uint8 zero tensor on ``device`` (P: scene pixels, row-major):
             set to 1 for each (scene pixel, map pixel i·W + j) whose light is visible and
             above both horizons (slow: every light is visited).
+        progress: None, or ``progress(done, total, rays)`` called while the view's shadow rays are
+            cast (only then: not when its visibility is kept): scene pixels done of ``total``, rays
+            cast so far. The pixels are the same either way.
 
     Returns:
         image (height, width, 3) float32, mask (height, width) bool, and :class:`ExactStats`.
@@ -150,14 +157,14 @@ def exact_render(
     if idx.numel():
         pix = [t[idx].contiguous() for t in (pos, ns, ng, own)] + [(-dirs[idx]).contiguous()]
         radiance, stats = _shade(
-            scene, light_map.to(device), material, device, wdev, key, folder, block, group, lit, *pix
+            scene, light_map.to(device), material, device, wdev, key, folder, block, group, lit, progress, *pix
         )
         ka_ambient = material.ka * ambient.to(device=device, dtype=torch.float64)
         image[idx] = (radiance + ka_ambient).float()
     return image.reshape(height, width, 3), mask.reshape(height, width), stats
 
 
-def _shade(scene, light_map, material, device, wdev, key, folder, block, group, lit, pos, ns, ng, own, view):
+def _shade(scene, light_map, material, device, wdev, key, folder, block, group, lit, progress, pos, ns, ng, own, view):
     """(P, 3) float64 radiance of the shaded points without the ambient term, and the stats."""
     n_pix = pos.shape[0]
     _, map_h, map_w = light_map.shape
@@ -226,8 +233,9 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
             + [wp.from_torch(out, dtype=wp.vec3d), wp.from_torch(stored_lit)]
         )
 
-    def launch(job, row_first, bits):
-        launch_tiled(ek.walk, n_pix, [job] + shared + [wp.from_torch(row_first, dtype=wp.int64)], outputs(bits), wdev)
+    def launch(job, row_first, bits, start=0, end=n_pix):
+        before = [job] + shared + [wp.from_torch(row_first, dtype=wp.int64)]
+        launch_tiled(ek.walk, end, before, outputs(bits), wdev, start=start)
 
     vis, source = visibility_store.recall(key, folder, device, wdev)
     stats = ExactStats(0, 0, source)
@@ -237,7 +245,14 @@ def _shade(scene, light_map, material, device, wdev, key, folder, block, group, 
         rows = counts[0].clone()
         total = int(rows.long().sum())
         bits = wp.zeros(max(2, 2 * total), dtype=wp.uint32, device=wdev)
-        launch(ek.TRACE, _row_first(rows), bits)
+        if progress is None:
+            launch(ek.TRACE, _row_first(rows), bits)
+        else:  # in PROGRESS_STEPS launches over the points, each point's rays as in one launch
+            first = _row_first(rows)
+            for step in range(PROGRESS_STEPS):
+                start, end = n_pix * step // PROGRESS_STEPS, n_pix * (step + 1) // PROGRESS_STEPS
+                launch(ek.TRACE, first, bits, start, end)
+                progress(end, n_pix, int(counts[1][:end].long().sum()))
         stats = ExactStats(int(counts[1].long().sum()), int(counts[2].long().sum()), "traced")
         vis = visibility_store.Visibility(rows, bits)
         visibility_store.keep(key, vis, folder)

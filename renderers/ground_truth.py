@@ -84,6 +84,8 @@ def ground_truth(
         envmap: (3, H, W) linear radiance, full resolution (background and ambient use it).
         rotation: degrees about +Y applied to the map first (pipeline.core.envmap.rotate).
         cache: read and write the disk cache; ``cache_dir`` overrides its location.
+        progress: a full GT only: ``progress(done, total, rays)`` while the view's shadow rays
+            are cast (:func:`renderers.exact.exact_render`); None: silent.
         Other arguments as :func:`renderers.render`.
 
     Returns:
@@ -108,6 +110,7 @@ def ground_truth_entry(
     device=None,
     cache: bool = True,
     cache_dir: str | os.PathLike | None = None,
+    progress=None,
 ) -> tuple[torch.Tensor, torch.Tensor, GroundTruthStats]:
     """:func:`ground_truth` plus how it was made (:class:`GroundTruthStats`)."""
     if not isinstance(envmap, torch.Tensor) or envmap.dim() != 3:
@@ -154,6 +157,7 @@ def ground_truth_entry(
             radiance,
             device,
             folder if cache else None,
+            progress=progress,
         )
     else:
         lights = ground_truth_lights(radiance, resolution)

@@ -102,7 +102,7 @@ def launch_parts(kernel, parts: list[tuple[int | tuple, list, list]], device) ->
     wp.synchronize_device(wp_device)
 
 
-def launch_tiled(kernel, count: int, inputs_before: list, inputs_after: list, device) -> None:
+def launch_tiled(kernel, count: int, inputs_before: list, inputs_after: list, device, start: int = 0) -> None:
     """Launch ``kernel`` over ``count`` threads, cut into tiles on the CPU.
 
     The kernel's arguments are ``inputs_before + [start, count] + inputs_after``: a tile's
@@ -114,14 +114,17 @@ def launch_tiled(kernel, count: int, inputs_before: list, inputs_after: list, de
         inputs_before: the arguments before the tile's start and the count.
         inputs_after: the arguments after them (outputs included).
         device: a warp or torch device, or its name.
+        start: the first index (the launch covers ``start`` to ``count``; 0: all of them).
     """
-    if count <= 0:
+    if count - start <= 0:
         return
     wp_device = _warp_device(device)
-    tiles = 1 if wp_device.is_cuda else max(1, min(cpu_workers() * TILES_PER_CORE, count // MIN_TILE))
-    size = -(-count // tiles)
+    tiles = 1 if wp_device.is_cuda else max(1, min(cpu_workers() * TILES_PER_CORE, (count - start) // MIN_TILE))
+    size = -(-(count - start) // tiles)
     launch_parts(
-        kernel, [(size, inputs_before + [t * size, count] + inputs_after, []) for t in range(tiles)], wp_device
+        kernel,
+        [(size, inputs_before + [start + t * size, count] + inputs_after, []) for t in range(tiles)],
+        wp_device,
     )
 
 

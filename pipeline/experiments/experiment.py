@@ -79,6 +79,6 @@ class Job:
         """Every unfinished unit on ``executor``, then ``gt_adequacy.json`` and the report."""
         e, runner = self.experiment, self.runner
         metrics = runner.run(e.frames, batch_size=e.batch_size, progress=progress, executor=executor)
-        gt_adequacy.record(runner.out, e.settings, e.frames, runner.device, self.cache_dir)
-        report = write_report(runner.out, title=e.title) if e.title is not None else None
+        gt_adequacy.record(runner.out, e.settings, e.frames, runner.device, self.cache_dir, progress=progress)
+        report = write_report(runner.out, title=e.title, progress=progress) if e.title is not None else None
         return Outcome(e, metrics, report, runner.folder.errors_log, list(runner.failed))

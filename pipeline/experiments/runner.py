@@ -38,7 +38,7 @@ from pipeline.samplers import get as get_sampler
 
 from .executor import Executor, Handle, InProcess, Timings
 from .fingerprint import FrameRecords, run_inputs
-from .progress import NoBar, progress_bar
+from .progress import NoBar, inner_bars, progress_bar
 from .result_folder import ResultFolder, ensure_parent
 from .spec import Frame, RunSettings, unit_label
 from .target_error import check_target_run
@@ -175,23 +175,23 @@ class Runner:
         queue: deque[_Entry] = deque()
         more = True
         try:
-            while more or queue:
-                # Keep `capacity` chunks in flight (in-process: one), loading frames only as room frees.
-                while more and len({e.chunk for e in queue}) < executor.capacity():
-                    chunk = next(chunks, None)
-                    if chunk is None:
-                        more = False
-                    else:
-                        queue.extend(self._submit(chunk[1], chunk[0], spec, executor))
-                if queue:
-                    self._commit_ready(queue, spec, executor, names)
+            with inner_bars(progress and not executor.distributed):  # in-process: the first GT of a view shows a bar
+                while more or queue:
+                    # Keep `capacity` chunks in flight (in-process: one), loading frames only as room frees.
+                    while more and len({e.chunk for e in queue}) < executor.capacity():
+                        chunk = next(chunks, None)
+                        if chunk is None:
+                            more = False
+                        else:
+                            queue.extend(self._submit(chunk[1], chunk[0], spec, executor))
+                    if queue:
+                        self._commit_ready(queue, spec, executor, names)
         finally:
             bar.close()
         self.write_metrics(names)
         self.timings.write(self.folder.timing_json, executor.name)
-        if executor.distributed:
-            for line in self.timings.summary(executor.describe()):
-                log.info("%s", line)
+        for line in self.timings.summary(executor.describe()):  # in-process runs too
+            log.info("%s", line)
         return self.folder.metrics_csv
 
     def _spec(self, executor: Executor) -> UnitSpec:

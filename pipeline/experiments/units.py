@@ -27,6 +27,7 @@ from pipeline.samplers import sample
 
 from . import metric_table
 from .executor import prepare_worker
+from .progress import gt_progress
 from .scene_aware import dropped_fraction, run_receptance
 from .spec import Frame, RunSettings, unit_label
 from .target_error import sample_batch_to_target
@@ -232,6 +233,7 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         height=s.height,
         device=device,
         cache_dir=spec.cache_dir,
+        progress=gt_progress(),
         **look,
     )
     flat = [(m, r) for m in s.methods for r in range(len(lights[m]))]
