@@ -21,10 +21,13 @@ run: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-# A few minutes for newcomers: everything but the end-to-end runs (tests/experiments), the
-# stress corpus (tests/stress) and the command-line subprocess tests (tests/cli); stops at the first failure.
+# A few minutes for newcomers: the unit tests and a subset of the stress corpus (parsing and the
+# public API), without the end-to-end runs (tests/experiments), the rest of the stress corpus,
+# the command-line subprocess tests (tests/cli) and the tests marked slow; stops at the first failure.
+FAST_STRESS := tests/stress/test_parsing.py tests/stress/test_public_api.py
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -x --ignore=tests/experiments --ignore=tests/stress --ignore=tests/cli
+	$(PY) -m pytest -q -x -m "not slow" --ignore=tests/experiments --ignore=tests/stress --ignore=tests/cli
+	$(PY) -m pytest -q -x -m "not slow" $(FAST_STRESS)
 
 # Lint and formatting (ruff, configured in pyproject.toml); CI runs it before the tests.
 lint: $(STAMP)

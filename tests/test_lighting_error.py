@@ -52,6 +52,7 @@ def test_every_pixel_as_a_light_has_no_error_and_fewer_lights_some():
     assert min(lighting_error(one, x, normals=64).values()) > 0.05
 
 
+@pytest.mark.slow  # over ~10 s on a loaded 2-core machine: not in make test-fast
 def test_error_falls_as_lights_are_added():
     x = sky_with_sun(64)
     ref = lighting_reference(x)

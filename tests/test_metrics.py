@@ -82,6 +82,7 @@ def test_mismatched_sizes_are_a_clear_error():
         metrics.rmse(image[:, :10], image, mask)
 
 
+@pytest.mark.slow  # over ~10 s on a loaded 2-core machine: not in make test-fast
 def test_jod_of_identical_images_is_ten_and_drops_with_noise():
     pytest.importorskip("pycvvdp")
     image, mask = _scene(size=64)

@@ -52,6 +52,7 @@ def test_unknown_name():
         data.resolve("nowhere")
 
 
+@pytest.mark.slow  # over ~10 s on a loaded 2-core machine: not in make test-fast
 def test_a_wheel_carries_the_manifest_and_the_bvh_source(tmp_path):
     """Build the wheel from a copy of the sources, and read the manifest from the installed copy."""
     source = tmp_path / "source"

@@ -3,6 +3,8 @@ is filtered for library users as for the CLI (pipeline.core.warp_runtime starts 
 
 import os
 
+import pytest
+
 from tests.conftest import run_python
 
 SCRIPT = """
@@ -17,6 +19,7 @@ print(tuple(image.shape), int(mask.sum()) > 0)
 """
 
 
+@pytest.mark.slow  # over ~10 s on a loaded 2-core machine: not in make test-fast
 def test_import_sample_and_render_print_nothing_on_stderr():
     proc = run_python(SCRIPT)
     assert proc.returncode == 0, proc.stderr

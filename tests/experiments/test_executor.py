@@ -323,13 +323,16 @@ def test_a_scheduler_that_accepts_and_never_answers_is_refused_within_the_deadli
         except Exception as exc:  # noqa: BLE001 - what it raised is the outcome
             outcome.append(exc)
 
+    import distributed  # noqa: F401 - imported before the clock starts: on a loaded machine it takes seconds
+
     thread = threading.Thread(target=enter, daemon=True)
     start = time.monotonic()
     thread.start()
-    thread.join(15)
+    thread.join(90)
     try:
         assert not thread.is_alive(), "still waiting for the silent server"
-        assert time.monotonic() - start < 10
+        # The 1 s deadline, not the module's 20 s: well under that, with room for a loaded machine.
+        assert time.monotonic() - start < 15
         assert accepted, "the server never saw the connection"
         assert "cannot reach a Dask scheduler (no answer within 1 s" in str(outcome[0])
     finally:

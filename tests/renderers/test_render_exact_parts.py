@@ -51,6 +51,7 @@ def test_every_light_lies_in_its_block_and_superblock_cone(h, block, group):
     torch.testing.assert_close(b.super_sums(sums).sum(0), sums.sum(0), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow  # over ~10 s on a loaded 2-core machine: not in make test-fast
 @pytest.mark.parametrize("name", ["girl", "tableset", "tree"])
 def test_occluder_spheres_hold_their_triangles(name):
     scene = get_scene(name)

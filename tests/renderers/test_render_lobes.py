@@ -102,6 +102,7 @@ def test_lighting_error_scores_the_lobe():
         lighting_error(random_lights(3, seed=2), radiance, normals=16, light_model="lobe")
 
 
+@pytest.mark.slow  # over ~10 s on a loaded 2-core machine: not in make test-fast
 def test_render_cli_light_model(tmp_path):
     """`render --light-model lobe` shades a lobed lights file and refuses one without lobes in one line."""
     from tests.conftest import run_cli

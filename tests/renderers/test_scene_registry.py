@@ -66,6 +66,7 @@ def test_a_scene_module_in_a_folder_of_the_package_path_is_a_scene(tmp_path, mon
     np.testing.assert_allclose(crate.bounds()[0], (-0.5, 0.0, -0.5), atol=1e-6)
 
 
+@pytest.mark.slow  # over ~10 s on a loaded 2-core machine: not in make test-fast
 def test_a_scene_plugin_is_rendered_by_the_command_line(tmp_path):
     site = tmp_path / "site"
     site.mkdir()

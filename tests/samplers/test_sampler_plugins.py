@@ -93,6 +93,7 @@ def test_an_entry_point_of_an_installed_distribution_is_registered(tmp_path, mon
     _check_listed_and_usable()
 
 
+@pytest.mark.slow  # over ~10 s on a loaded 2-core machine: not in make test-fast
 def test_a_plugin_sampler_reaches_the_command_line_and_the_report(tmp_path):
     env = {"PYTHONPATH": os.pathsep.join((str(_entry_point_dist(tmp_path / "site")), str(REPO)))}
     listing = run_cli("methods", env=env)

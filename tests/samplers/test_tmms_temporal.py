@@ -103,6 +103,7 @@ def test_a_new_light_source_re_stratifies_near_it_and_nowhere_else():
     assert torch.allclose(second.directions[far], first.directions[far], rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow  # over ~10 s on a loaded 2-core machine: not in make test-fast
 def test_exact_n_and_power_on_every_frame_of_the_flame():
     frames = flame_sequence(frames=8, height=32)
     for n in (1, 30, 300):
@@ -121,6 +122,7 @@ def test_a_batch_is_the_same_as_frame_by_frame(resegment):
     assert all(torch.equal(a.directions, b.directions) for a, b in zip(tail, batched[2:]))
 
 
+@pytest.mark.slow  # over ~10 s on a loaded 2-core machine: not in make test-fast
 def test_flickers_less_than_tmms_on_the_flame_with_the_same_quality():
     import renderers
 

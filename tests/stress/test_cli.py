@@ -533,9 +533,9 @@ def test_a_far_orbit_view_is_computed_directly():
     ball = get_scene("ball")
     assert [orbit_view(ball, k) for k in range(5)] == orbit_views(ball, 5)
     assert view_camera(ball, 3) == orbit_views(ball, 3)[2]
-    start = time.perf_counter()
+    start = time.process_time()  # CPU seconds: a loaded machine stretches the wall clock, not the work
     far = view_camera(ball, MAX_ORBIT_VIEW)
-    assert time.perf_counter() - start < 0.5  # one view, not a million
+    assert time.process_time() - start < 0.5  # one view (under 1 ms), not a million
     assert far == orbit_view(ball, MAX_ORBIT_VIEW - 1)
 
 

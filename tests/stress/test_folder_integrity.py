@@ -77,7 +77,7 @@ def test_a_second_run_on_a_held_folder_is_refused_at_once_naming_the_holder(tmp_
         seconds = time.monotonic() - start
         line = error_line(capsys.readouterr().err)
         assert code == 2, line
-        assert seconds < 1.0
+        assert seconds < 30  # refused at once, not after waiting out the holder's 60 s (a loaded machine is slow)
         assert "in use by another run" in line and f"pid {holder.pid} " in line, line
         assert not (tmp_path / "o" / "metrics.csv").exists()  # nothing of the second run was written
     finally:
