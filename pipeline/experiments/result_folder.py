@@ -17,6 +17,7 @@ Layout of a result folder ``DIR``::
     DIR/lights/<method>/<frame>.npz   temporal methods in a time sequence: the lights with
                                       their strata, the state the next frame is sampled from
     DIR/images/<method>/<frame>.exr   renders, with --save-images (and .png)
+    DIR/images/gt/<frame>.exr         the ground truth they are scored against, with --save-images (and .png)
     DIR/errors.log                    frames that could not be processed, one line each
     DIR/timing.json                   seconds per unit and per worker of the last run
     DIR/gt_adequacy.json              the ground truth's estimated error (gt_adequacy)
@@ -122,6 +123,9 @@ class ResultFolder:
 
     def image_exr(self, method: str, frame: str) -> Path:
         return self.root / "images" / method / f"{frame}.exr"
+
+    def gt_image_exr(self, frame: str) -> Path:
+        return self.root / "images" / "gt" / f"{frame}.exr"
 
     # ------------------------------------------------------------------ settings
 

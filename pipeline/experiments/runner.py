@@ -350,10 +350,12 @@ class Runner:
         if s.save_images:
             reference, mask = result.gt.permute(2, 0, 1), result.mask
             exposure = metrics.display_exposure(reference[None], mask[None])[0]
+            saved = [(self.folder.gt_image_exr(result.name), reference)]  # the GT, at the methods' exposure
             for method in s.methods:
                 image = result.renders[result.flat.index((method, 0))].permute(2, 0, 1)
-                exr = ensure_parent(self.folder.image_exr(method, result.name))
-                save(exr, image)
+                saved.append((self.folder.image_exr(method, result.name), image))
+            for exr, image in saved:
+                save(ensure_parent(exr), image)
                 save(exr.with_suffix(".png"), metrics.display_image(image, exposure))
         self.folder.write_renders(result.name, result.npz)
         if s.temporal:

@@ -45,6 +45,7 @@ def result_folder(tmp_path_factory):
             "--methods",
             wanted,
             "--no-progress",
+            "--save-images",
             "--cache-dir",
             str(folder.parent / "gt"),
             "--out",
@@ -67,6 +68,24 @@ def test_report_holds_verdict_toc_summary_table_plots_and_renderings(result_fold
         "renderings and SSIM maps",
     ):
         assert f'alt="{alt}"' in page
+
+
+def test_save_images_writes_the_ground_truth_beside_every_method(result_folder):
+    import numpy as np
+    import OpenImageIO as oiio
+
+    from pipeline.experiments.result_folder import ResultFolder
+
+    folder = ResultFolder(result_folder)
+    frame = folder.read_metrics()[0]["frame"]
+    methods, renders, gt, _ = folder.read_renders(frame)
+    file = oiio.ImageInput.open(str(folder.gt_image_exr(frame)))
+    saved = file.read_image("float")[..., :3]
+    file.close()
+    np.testing.assert_array_equal(saved, gt)  # the GT the methods are scored against, as it is
+    assert folder.gt_image_exr(frame).with_suffix(".png").is_file()
+    for method in methods:
+        assert folder.image_exr(method, frame).is_file()
 
 
 def test_report_opens_in_headless_chromium(result_folder, tmp_path):
@@ -232,3 +251,37 @@ def test_a_sequence_of_identical_frames_reports_without_warnings(tmp_path):
         warnings.simplefilter("error")  # matplotlib's "no positive values to log-scale" would fail here
         page = write_report(_folder(tmp_path, temporal=True, identical=True)).read_text()
     assert ">Temporal change</h2>" in page
+
+
+def test_the_verdict_names_the_winner_of_a_constructed_folder(tmp_path):
+    import csv
+    import json
+    import re
+
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "run.json").write_text(json.dumps({"temporal": False, "x_column": ""}))
+    rows = []
+    for k in range(12):  # b wins RMSE on every frame; a and b tie on SSIM; c is worst on both
+        rows += [
+            _row("a", f"f{k}", ssim=0.99, rmse=0.2 + 0.01 * k, rel_rmse=0.2),
+            _row("b", f"f{k}", ssim=0.99, rmse=0.1 + 0.01 * k, rel_rmse=0.1),
+            _row("c", f"f{k}", ssim=0.90 - 0.001 * k, rmse=0.5 + 0.01 * k, rel_rmse=0.5),
+        ]
+    with open(folder / "metrics.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    page = write_report(folder).read_text()
+    verdict = re.search(r'<p id="verdict" class="verdict">(.*?)</p>', page).group(1)
+    assert verdict == "best: b on RMSE and relative RMSE; tied within noise on SSIM: a, b."
+    assert page.index('id="verdict"') < page.index('<nav id="toc">') < page.index('<h2 id="summary">')
+
+
+def test_every_method_keeps_its_colour_across_reports():
+    from pipeline.samplers.base import BUILT_IN_COLOURS, PLUGIN_COLOURS, colour_of
+
+    assert colour_of("tmms") == BUILT_IN_COLOURS["tmms"] and len(set(BUILT_IN_COLOURS.values())) == len(
+        BUILT_IN_COLOURS
+    )
+    assert colour_of("my_plugin") == colour_of("my_plugin") in PLUGIN_COLOURS  # by the name, not the order
