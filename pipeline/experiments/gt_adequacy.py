@@ -175,7 +175,7 @@ def note_text(data: dict) -> str:
     error = data.get("gt_error")
     best = data.get("best_rel_rmse")
     size = f"{data['map'][0]}x{data['map'][1]}" if data.get("map") else ""
-    if res == "full":
+    if res == "full" or (size and res == size):  # a WxH of the map's own size is every pixel too
         text = "Ground truth: exact: every map pixel a light" + (f" ({size} map)" if size else "")
     else:
         text = f"Ground truth: {res} lights" + (f" for a {size} map" if size else "") + ", not exact"

@@ -440,8 +440,9 @@ def write_report(folder: str | Path, title: str | None = None, progress: bool = 
         figures = [
             _figure(
                 img,
-                f"{html.escape(alt.split(' over')[0])} {over}, mean per x over the rows sharing it; "
-                "errors on a log scale, SSIM and JOD as their distance to 1 and 10.",
+                f"{html.escape(alt.split(' over')[0])} of each method {over}"
+                + (f" (mean over the rows of each {html.escape(x_column)})" if x_column else "")
+                + "; errors on a log scale, SSIM and JOD as their distance to 1 and 10 (lower is better).",
             )
             for img in metric_plots(rows, methods, frames, x_column)
             for alt in [img.split('alt="')[1].split('"')[0]]

@@ -141,8 +141,12 @@ def compare_all(rows: Sequence[dict], methods: Sequence[str], alpha: float = ALP
 
 
 def short_label(metric: str) -> str:
-    """A metric's label without its parenthesis: "JOD (ColorVideoVDP)" → "JOD"."""
-    return metric_table.get(metric).label.split(" (")[0]
+    """A metric's label without its parenthesis, "JOD (ColorVideoVDP)" → "JOD", unless another
+    metric's label starts alike ("SSIM (Wang 2004 on the 8-bit frame)" stays whole beside "SSIM")."""
+    label = metric_table.get(metric).label
+    short = label.split(" (")[0]
+    others = [m.label for m in metric_table.table() if m.name != metric]
+    return label if short != label and any(o.split(" (")[0] == short for o in others) else short
 
 
 def _and(items: Sequence[str]) -> str:
