@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 #: Subcommand modules under ``cli/`` and their one-line help, in the order ``--help`` lists them.
@@ -100,6 +101,10 @@ def _command(argv: list[str]) -> str | None:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(full=[_command(argv)]).parse_args(argv)
+    if os.environ.get("ENVSTRATA_TINY") == "1":  # the README's examples under test: every size capped
+        from .common import apply_tiny
+
+        apply_tiny(args)
     from pipeline.core.errors import EnvstrataError  # after parsing: --version and --help load no torch
 
     logging.basicConfig(
