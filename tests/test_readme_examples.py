@@ -23,6 +23,8 @@ from pipeline.core import data
 from tests.conftest import REPO
 
 README = REPO / "README.md"
+#: A subprocess per command: part of `make test`, not of `make test-fast`.
+pytestmark = pytest.mark.slow
 
 #: Commands that do not run here: (a test on the command's words, why).
 SKIPPED = [
