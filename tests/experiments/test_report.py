@@ -45,6 +45,7 @@ def result_folder(tmp_path_factory):
             "--methods",
             wanted,
             "--no-progress",
+            "--save-images",
             "--cache-dir",
             str(folder.parent / "gt"),
             "--out",
@@ -55,9 +56,11 @@ def result_folder(tmp_path_factory):
     return folder
 
 
-def test_report_holds_summary_table_plots_and_renderings(result_folder):
+def test_report_holds_verdict_toc_summary_table_plots_and_renderings(result_folder):
     page = write_report(result_folder).read_text()
-    assert '<table id="summary">' in page and 'class="best"' in page
+    assert '<table id="summary">' in page and '<p id="verdict" class="verdict">' in page
+    assert '<nav id="toc">' in page and '<a href="#summary">Summary</a>' in page
+    assert page.count('<div class="scroll"><table') == 2  # the tables scroll inside the page
     for alt in (
         "SSIM over frames",
         "RMSE over frames",
@@ -65,6 +68,24 @@ def test_report_holds_summary_table_plots_and_renderings(result_folder):
         "renderings and SSIM maps",
     ):
         assert f'alt="{alt}"' in page
+
+
+def test_save_images_writes_the_ground_truth_beside_every_method(result_folder):
+    import numpy as np
+    import OpenImageIO as oiio
+
+    from pipeline.experiments.result_folder import ResultFolder
+
+    folder = ResultFolder(result_folder)
+    frame = folder.read_metrics()[0]["frame"]
+    methods, renders, gt, _ = folder.read_renders(frame)
+    file = oiio.ImageInput.open(str(folder.gt_image_exr(frame)))
+    saved = file.read_image("float")[..., :3]
+    file.close()
+    np.testing.assert_array_equal(saved, gt)  # the GT the methods are scored against, as it is
+    assert folder.gt_image_exr(frame).with_suffix(".png").is_file()
+    for method in methods:
+        assert folder.image_exr(method, frame).is_file()
 
 
 def test_report_opens_in_headless_chromium(result_folder, tmp_path):
@@ -123,20 +144,46 @@ def test_summary_shows_mean_and_sample_standard_deviation_with_enough_digits():
     assert "±" not in cells[len(cells) // 2]  # one row: no spread to show
 
 
-def test_rankings_mark_one_best_cell_per_map():
+def test_rankings_bold_only_a_first_place_outside_the_noise():
     import re
 
     from pipeline.experiments.report import rankings_table
 
-    # a wins SSIM, b wins RMSE and JOD: b has the best mean rank.
+    # One row per method: no paired test can be significant, so nothing is bold.
     rows = [
         _row("a", "f", ssim=0.99, rmse=0.2, jod=9.0),
         _row("b", "f", ssim=0.98, rmse=0.1, jod=9.5),
         _row("c", "f", ssim=0.97, rmse=0.3, jod=8.0),
     ]
-    table = rankings_table(rows, ["a", "b", "c"])
+    cells = re.findall(r"<td([^>]*)>(.*?)</td>", rankings_table(rows, ["a", "b", "c"]))
+    assert [text for _, text in cells] == ["1 / 2 / 2", "2 / 1 / 1", "3 / 3 / 3"] and "<b>" not in str(cells)
+    # Twelve frames where b is better on RMSE every time and a, b tie on SSIM; with flicker ranked too.
+    rows = []
+    for k in range(12):
+        rows += [
+            _row("a", f"f{k}", ssim=0.99, rmse=0.2 + 0.01 * k, flicker=0.01),
+            _row("b", f"f{k}", ssim=0.99, rmse=0.1 + 0.01 * k, flicker=0.02 + 0.001 * k),
+        ]
+    table = rankings_table(rows, ["a", "b"])
+    assert "SSIM / RMSE / JOD / flicker" in table
     cells = re.findall(r"<td([^>]*)>(.*?)</td>", table)
-    assert [text for cls, text in cells if "best" in cls] == ["2 / 1 / 1"]
+    assert [text for _, text in cells] == ["1 / 2 / – / <b>1</b>", "2 / <b>1</b> / – / 2"]
+
+
+def test_summary_bolds_only_differences_outside_the_noise():
+    import re
+
+    from pipeline.experiments.report import summary_table
+
+    rows = []
+    for k in range(12):
+        rows += [
+            _row("a", f"f{k}", ssim=0.99, rmse=0.1 + 0.01 * k, rel_rmse=0.5),
+            _row("b", f"f{k}", ssim=0.99, rmse=0.2 + 0.01 * k, rel_rmse=0.5),
+        ]
+    cells = re.findall(r"<td([^>]*)>", summary_table(rows, ["a", "b"]))
+    # columns: SSIM, SSIM paper... only those present: ssim, rmse, rel_rmse (+ always-shown ones).
+    assert sum("best" in c for c in cells) == 1  # a's RMSE only: SSIM and relative RMSE tie
 
 
 def _folder(tmp_path, temporal: bool, x_column: str = "", identical: bool = False):
@@ -170,7 +217,7 @@ def _folder(tmp_path, temporal: bool, x_column: str = "", identical: bool = Fals
 
 
 def test_temporal_change_is_shown_for_time_sequences_only(tmp_path):
-    assert "<h2>Temporal change</h2>" in write_report(_folder(tmp_path / "seq", temporal=True)).read_text()
+    assert ">Temporal change</h2>" in write_report(_folder(tmp_path / "seq", temporal=True)).read_text()
     sweep = write_report(_folder(tmp_path / "sweep", temporal=False, x_column="material")).read_text()
     assert "Temporal change" not in sweep
 
@@ -203,4 +250,38 @@ def test_a_sequence_of_identical_frames_reports_without_warnings(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # matplotlib's "no positive values to log-scale" would fail here
         page = write_report(_folder(tmp_path, temporal=True, identical=True)).read_text()
-    assert "<h2>Temporal change</h2>" in page
+    assert ">Temporal change</h2>" in page
+
+
+def test_the_verdict_names_the_winner_of_a_constructed_folder(tmp_path):
+    import csv
+    import json
+    import re
+
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "run.json").write_text(json.dumps({"temporal": False, "x_column": ""}))
+    rows = []
+    for k in range(12):  # b wins RMSE on every frame; a and b tie on SSIM; c is worst on both
+        rows += [
+            _row("a", f"f{k}", ssim=0.99, rmse=0.2 + 0.01 * k, rel_rmse=0.2),
+            _row("b", f"f{k}", ssim=0.99, rmse=0.1 + 0.01 * k, rel_rmse=0.1),
+            _row("c", f"f{k}", ssim=0.90 - 0.001 * k, rmse=0.5 + 0.01 * k, rel_rmse=0.5),
+        ]
+    with open(folder / "metrics.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    page = write_report(folder).read_text()
+    verdict = re.search(r'<p id="verdict" class="verdict">(.*?)</p>', page).group(1)
+    assert verdict == "best: b on RMSE and relative RMSE; tied within noise on SSIM: a, b."
+    assert page.index('id="verdict"') < page.index('<nav id="toc">') < page.index('<h2 id="summary">')
+
+
+def test_every_method_keeps_its_colour_across_reports():
+    from pipeline.samplers.base import BUILT_IN_COLOURS, PLUGIN_COLOURS, colour_of
+
+    assert colour_of("tmms") == BUILT_IN_COLOURS["tmms"] and len(set(BUILT_IN_COLOURS.values())) == len(
+        BUILT_IN_COLOURS
+    )
+    assert colour_of("my_plugin") == colour_of("my_plugin") in PLUGIN_COLOURS  # by the name, not the order
