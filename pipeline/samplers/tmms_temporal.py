@@ -143,7 +143,13 @@ def follow(
     released = unbalanced(regions, params.a, params.b, float(params.hysteresis) * params.alpha)
     if n > before_lights.n:  # more lights: free the strata that split-to-count would split first
         gamma = regions.gamma(params.a, params.b)
-        released[np.lexsort((np.arange(len(gamma)), -gamma))[: n - before_lights.n]] = True
+        order = np.lexsort((np.arange(len(gamma)), -gamma))
+        released[order[: n - before_lights.n]] = True
+        # A small map may hold too few free pixels for n strata beside the kept ones: free more, in the same order.
+        for k in order[n - before_lights.n :]:
+            if int((~released).sum()) + int(released[old].sum()) >= n:
+                break
+            released[k] = True
     frozen = ~released[old]
     timing = {"carry": clock() - t0, "tonemap": 0.0, "meanshift": 0.0, "prune": 0.0, "split": 0.0, "merge": 0.0}
     if frozen.all() and n == before_lights.n:

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import pytest
+import torch
 
 from pipeline.core.errors import EnvstrataError
-from pipeline.core.synthetic import sky_with_sun
+from pipeline.core.synthetic import flame_sequence, sky_with_sun
 from pipeline.experiments.target_error import sample_to_target
 from pipeline.metrics import lighting_error, lighting_reference
 from pipeline.samplers import sample
@@ -51,3 +52,13 @@ def test_with_a_receptance_the_error_leaves_blocked_directions_out():
 def test_refusals(target, kwargs, words):
     with pytest.raises(EnvstrataError, match=words):
         sample_to_target(sky_with_sun(16), target, **kwargs)
+
+
+def test_tmms_temporal_follows_a_target_on_a_map_too_small_to_keep_its_strata():
+    # 512 pixels: frame 1's search asks for more strata than the kept ones leave free pixels for,
+    # so more of frame 0's strata must be released (this raised "cannot make 76 strata" before)
+    x = flame_sequence(2, height=16)
+    first = sample_to_target(x[0], 0.002, "tmms_temporal")
+    second = sample_to_target(x[1], 0.002, "tmms_temporal", previous=(x[0], first.lights))
+    assert second.error <= 0.002 and len(second.lights) == second.n
+    assert (second.lights.labels.unique() == torch.arange(second.n, dtype=second.lights.labels.dtype)).all()
