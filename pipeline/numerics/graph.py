@@ -50,11 +50,12 @@ def find_root(parent: wp.array(dtype=wp.int32), x: int):
 
 
 @wp.func
-def number_components(parent: wp.array(dtype=wp.int32), labels: wp.array(dtype=wp.int32)):
-    """Label every node by its component, numbered in order of each component's first node
-    (every root is its component's smallest node); returns the count."""
+def number_range(parent: wp.array(dtype=wp.int32), labels: wp.array(dtype=wp.int32), lo: int, hi: int):
+    """Label every node lo .. hi − 1 (a union-find closed on that range, each root its
+    component's smallest node) by its component, numbered 0, 1, … in order of each
+    component's first node; returns the count."""
     c = int(0)
-    for i in range(parent.shape[0]):
+    for i in range(lo, hi):
         r = find_root(parent, i)
         if r == i:
             labels[i] = c
@@ -62,6 +63,13 @@ def number_components(parent: wp.array(dtype=wp.int32), labels: wp.array(dtype=w
         else:
             labels[i] = labels[r]
     return c
+
+
+@wp.func
+def number_components(parent: wp.array(dtype=wp.int32), labels: wp.array(dtype=wp.int32)):
+    """Label every node by its component, numbered in order of each component's first node
+    (every root is its component's smallest node); returns the count."""
+    return number_range(parent, labels, 0, parent.shape[0])
 
 
 @wp.kernel

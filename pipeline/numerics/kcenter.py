@@ -22,11 +22,14 @@ round-trips. The kernel runs on the tensors' device (CPU or CUDA).
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import warp as wp
 
 from pipeline.core import warp_runtime
 from pipeline.core.errors import EnvstrataError
+
+from .graph import find_root, number_range
 
 #: Distances are compared on this grid so that float64 noise cannot pick a different point.
 _QUANTUM = 2.0**-32
@@ -53,29 +56,27 @@ def _azimuth_key(q: wp.vec3d, phi_ref: wp.float64) -> wp.float64:
     return _quantise(rel - two_pi * wp.floor(rel / two_pi) - wp.float64(3.141592653589793))
 
 
-@wp.kernel
-def _kcenter_kernel(
-    points: wp.array(dtype=wp.vec3d),  # (M,) unit vectors, sets stored one after another
-    weights: wp.array(dtype=wp.float64),  # (M,) weights of the mean direction
-    starts: wp.array(dtype=wp.int32),  # (S + 1,) first point of each set
-    ks: wp.array(dtype=wp.int32),  # (S,) centres per set
-    centre_starts: wp.array(dtype=wp.int32),  # (S + 1,) first output slot of each set's centres
+@wp.func
+def _kcenter_set(
+    points: wp.array(dtype=wp.vec3d),  # unit vectors, read as points[index[p]]
+    weights: wp.array(dtype=wp.float64),  # weights of the mean direction, read as weights[index[p]]
+    index: wp.array(dtype=wp.int32),  # (M,) each position's point
+    lo: int,  # the set's positions lo .. hi − 1
+    hi: int,
+    k: int,  # centres of the set
+    out: int,  # first output slot of the set's centres
     best: wp.array(dtype=wp.float64),  # (M,) scratch: quantised similarity to the nearest centre
-    centres: wp.array(dtype=wp.int32),  # (Σk,) out: chosen centres, local indices, in order
+    centres: wp.array(dtype=wp.int32),  # (Σk,) out: chosen centres, local positions, in order
     assignment: wp.array(dtype=wp.int32),  # (M,) out: index of the nearest centre, 0..k−1
 ):
-    s = wp.tid()
-    lo = starts[s]
-    hi = starts[s + 1]
-    k = ks[s]
-    out = centre_starts[s]
+    """Farthest-point k-centre of one set (the positions lo .. hi − 1)."""
     done = wp.float64(1e300)  # chosen centres: never chosen again nor reassigned
     # mean direction (weighted), the rotation-invariant reference of the first centre
     acc = wp.vec3d()
     wsum = wp.float64(0.0)
     for p in range(lo, hi):
-        acc += weights[p] * points[p]
-        wsum += weights[p]
+        acc += weights[index[p]] * points[index[p]]
+        wsum += weights[index[p]]
     acc = acc / wp.max(wsum, wp.float64(1e-300))
     norm = wp.length(acc)
     ref = wp.vec3d(wp.float64(0.0), wp.float64(1.0), wp.float64(0.0))
@@ -88,7 +89,7 @@ def _kcenter_kernel(
     top = done
     top_y = wp.float64(0.0)
     for p in range(lo, hi):  # first centre: the point least similar to the reference
-        q = points[p]
+        q = points[index[p]]
         sim = _quantise(wp.dot(q, ref))
         y = _quantise(q[1])
         if (
@@ -96,20 +97,20 @@ def _kcenter_kernel(
             or sim < top
             or (
                 sim == top
-                and (y > top_y or (y == top_y and _azimuth_key(q, phi_ref) > _azimuth_key(points[nxt], phi_ref)))
+                and (y > top_y or (y == top_y and _azimuth_key(q, phi_ref) > _azimuth_key(points[index[nxt]], phi_ref)))
             )
         ):
             nxt = p
             top = sim
             top_y = y
     for c in range(k):
-        centre = points[nxt]
+        centre = points[index[nxt]]
         chosen = nxt
         centres[out + c] = chosen - lo
         top = done
         # one fused pass: points closer to the new centre join it; find the next farthest
         for p in range(lo, hi):
-            q = points[p]
+            q = points[index[p]]
             sim = _quantise(wp.dot(q, centre))
             if p == chosen:
                 sim = done  # a centre coincident with an earlier one still owns itself
@@ -126,11 +127,152 @@ def _kcenter_kernel(
                     p == lo
                     or sim < top
                     or y > top_y
-                    or (y == top_y and _azimuth_key(q, phi_ref) > _azimuth_key(points[nxt], phi_ref))
+                    or (y == top_y and _azimuth_key(q, phi_ref) > _azimuth_key(points[index[nxt]], phi_ref))
                 ):
                     nxt = p
                     top = sim
                     top_y = y
+
+
+@wp.kernel
+def _kcenter_kernel(
+    points: wp.array(dtype=wp.vec3d),  # (M,) unit vectors, sets stored one after another
+    weights: wp.array(dtype=wp.float64),  # (M,) weights of the mean direction
+    index: wp.array(dtype=wp.int32),  # (M,) 0 .. M − 1: the sets' points in place
+    starts: wp.array(dtype=wp.int32),  # (S + 1,) first point of each set
+    ks: wp.array(dtype=wp.int32),  # (S,) centres per set
+    centre_starts: wp.array(dtype=wp.int32),  # (S + 1,) first output slot of each set's centres
+    best: wp.array(dtype=wp.float64),  # (M,) scratch
+    centres: wp.array(dtype=wp.int32),  # (Σk,) out: chosen centres, local indices, in order
+    assignment: wp.array(dtype=wp.int32),  # (M,) out: index of the nearest centre, 0..k−1
+):
+    s = wp.tid()
+    _kcenter_set(points, weights, index, starts[s], starts[s + 1], ks[s], centre_starts[s], best, centres, assignment)
+
+
+@wp.kernel
+def _cells_kernel(
+    points: wp.array(dtype=wp.vec3d),  # (H·W,) every pixel's direction
+    weights: wp.array(dtype=wp.float64),  # (H·W,) every pixel's weight (solid angle)
+    index: wp.array(dtype=wp.int32),  # (M,) the sets' flat pixel indices, one set after another
+    first: int,  # the launch's first set
+    starts: wp.array(dtype=wp.int32),  # (S + 1,) first position of each set
+    ks: wp.array(dtype=wp.int32),  # (S,) cells per set
+    centre_starts: wp.array(dtype=wp.int32),  # (S + 1,) first output slot of each set's centres
+    best: wp.array(dtype=wp.float64),  # (M,) scratch
+    centres: wp.array(dtype=wp.int32),  # (Σk,) scratch: the centres
+    assignment: wp.array(dtype=wp.int32),  # (M,) out: each position's cell in its set
+    local: wp.array(dtype=wp.int32),  # (H·W,) scratch, all −1 between launches: pixel → position
+    parent: wp.array(dtype=wp.int32),  # (M,) scratch: union-find of the positions
+    width: int,
+    height: int,
+    piece: wp.array(dtype=wp.int32),  # (M,) out: each position's piece, 0 .. within its set
+    pieces: wp.array(dtype=wp.int32),  # (S,) out: pieces per set
+):
+    s = first + wp.tid()
+    lo = starts[s]
+    hi = starts[s + 1]
+    _kcenter_set(points, weights, index, lo, hi, ks[s], centre_starts[s], best, centres, assignment)
+    for p in range(lo, hi):
+        local[index[p]] = p
+        parent[p] = p
+    # 4-neighbours (columns wrap, rows stop at the poles) in the same cell are one piece;
+    # positions of other sets (written concurrently) fall outside lo .. hi − 1
+    for p in range(lo, hi):
+        px = index[p]
+        row = px // width
+        col = px - row * width
+        for side in range(2):
+            nb = row * width + (col + 1) % width
+            if side == 1:
+                nb = px + width
+            if side == 0 or row + 1 < height:
+                q = local[nb]
+                if q >= lo and q < hi and assignment[q] == assignment[p]:
+                    ra = find_root(parent, p)
+                    rb = find_root(parent, q)
+                    if ra < rb:
+                        parent[rb] = ra
+                    elif rb < ra:
+                        parent[ra] = rb
+    # roots are each piece's first position: number the pieces in that order
+    pieces[s] = number_range(parent, piece, lo, hi)
+    for p in range(lo, hi):
+        local[index[p]] = -1
+
+
+def _work_bounds(ks: np.ndarray, sizes: np.ndarray, workers: int) -> list[int]:
+    """Cut the sets into ``workers`` runs of about equal work Σ k·M: the runs' first sets and the set count."""
+    work = np.cumsum(ks.astype(np.float64) * sizes.astype(np.float64))
+    cuts = np.searchsorted(work, work[-1] * np.arange(1, workers, dtype=np.float64) / workers)
+    return sorted(set([0, len(ks)] + [int(c) + 1 for c in cuts if 0 < int(c) + 1 < len(ks)]))
+
+
+class PixelGrid:
+    """A map's pixel directions and solid angles as warp arrays (CPU), and the scratch of
+    :func:`kcenter_pieces` on it, made once so that a split of a small region costs little more
+    than its pixels.
+
+    Args:
+        dirs: (H·W, 3) float64 unit vectors, row-major; omega: (H·W,) float64 weights.
+    """
+
+    def __init__(self, dirs: np.ndarray, omega: np.ndarray, height: int, width: int):
+        warp_runtime.init()
+        self.height, self.width = int(height), int(width)
+        n = self.height * self.width
+        dirs, omega = np.ascontiguousarray(dirs, np.float64), np.ascontiguousarray(omega, np.float64)
+        cpu = dict(device="cpu")
+        self.arrays = {
+            "points": wp.array(dirs, dtype=wp.vec3d, **cpu),
+            "weights": wp.array(omega, dtype=wp.float64, **cpu),
+            "index": wp.zeros(n, dtype=wp.int32, **cpu),
+            "starts": wp.zeros(n + 1, dtype=wp.int32, **cpu),
+            "ks": wp.zeros(n, dtype=wp.int32, **cpu),
+            "centre_starts": wp.zeros(n + 1, dtype=wp.int32, **cpu),
+            "best": wp.zeros(n, dtype=wp.float64, **cpu),
+            "centres": wp.zeros(n, dtype=wp.int32, **cpu),
+            "assignment": wp.zeros(n, dtype=wp.int32, **cpu),
+            "local": wp.array(np.full(n, -1, np.int32), dtype=wp.int32, **cpu),
+            "parent": wp.zeros(n, dtype=wp.int32, **cpu),
+            "piece": wp.zeros(n, dtype=wp.int32, **cpu),
+            "pieces": wp.zeros(n, dtype=wp.int32, **cpu),
+        }
+        self.views = {k: a.numpy() for k, a in self.arrays.items()}  # numpy views of the same memory
+
+
+def kcenter_pieces(
+    grid: PixelGrid, pixels: np.ndarray, starts: np.ndarray, ks: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Farthest-point k-centre cells of pixel sets, cut into 4-connected pieces (one launch).
+
+    Set s is the flat pixel indices ``pixels[starts[s]:starts[s + 1]]`` of ``grid`` (the sets
+    disjoint); its cells are :func:`kcenter_sets`' (weights: the grid's solid angles), and a
+    piece is a 4-connected part of a cell (columns wrap across the seam, rows stop at the poles).
+
+    Returns:
+        piece: (M,) int64, each pixel's piece within its set, numbered in order of each
+            piece's first pixel in ``pixels``.
+        pieces: (S,) int64, the pieces of each set.
+    """
+    m, sets = len(pixels), len(ks)
+    sizes = np.diff(starts)
+    if sets == 0 or int(starts[0]) != 0 or int(starts[-1]) != m or (ks < 1).any() or (ks > sizes).any():
+        raise EnvstrataError("k-centre sets need starts 0 .. M (one more than ks) and 1 <= k <= set size")
+    view, arr = grid.views, grid.arrays
+    view["index"][:m] = pixels
+    view["starts"][: sets + 1] = starts
+    view["ks"][:sets] = ks
+    np.cumsum(ks, out=view["centre_starts"][1 : sets + 1])
+    inputs = [arr["points"], arr["weights"], arr["index"], 0] + [
+        arr[k] for k in ("starts", "ks", "centre_starts", "best", "centres", "assignment", "local", "parent")
+    ]
+    inputs += [grid.width, grid.height]
+    outputs = [arr["piece"], arr["pieces"]]
+    bounds = _work_bounds(ks, sizes, warp_runtime.cpu_workers("cpu")) if sets > 1 else [0, 1]
+    parts = [(hi - lo, inputs[:3] + [lo] + inputs[4:], outputs) for lo, hi in zip(bounds[:-1], bounds[1:])]
+    warp_runtime.launch_parts(_cells_kernel, parts, "cpu")
+    return view["piece"][:m].astype(np.int64), view["pieces"][:sets].astype(np.int64)
 
 
 def kcenter_sets(
@@ -181,12 +323,10 @@ def kcenter_sets(
     best = torch.empty(m, dtype=torch.float64, device=device)
     warp_runtime.init()
     wp_device = wp.device_from_torch(device)
-    # parts of about equal work Σ k·M (one part on CUDA, where every set is a GPU thread)
-    work = torch.cumsum(ks.double() * sizes.double(), 0)
-    workers = warp_runtime.cpu_workers(wp_device)
-    cuts = torch.searchsorted(work, work[-1] * torch.arange(1, workers, dtype=torch.float64, device=device) / workers)
-    bounds = sorted(set([0, len(ks)] + [int(c) + 1 for c in cuts.cpu() if 0 < int(c) + 1 < len(ks)]))
+    bounds = _work_bounds(ks.cpu().numpy(), sizes.cpu().numpy(), warp_runtime.cpu_workers(wp_device))
+    index = torch.arange(m, dtype=torch.int32, device=device)
     pts_wp, w_wp, best_wp = wp.from_torch(pts, dtype=wp.vec3d), wp.from_torch(w), wp.from_torch(best)
+    index_wp = wp.from_torch(index)
     centres_wp, assignment_wp = wp.from_torch(centres), wp.from_torch(assignment)
     parts = [
         (
@@ -194,6 +334,7 @@ def kcenter_sets(
             [
                 pts_wp,
                 w_wp,
+                index_wp,
                 wp.from_torch(starts[lo : hi + 1]),
                 wp.from_torch(ks[lo:hi]),
                 wp.from_torch(centre_starts[lo : hi + 1]),

@@ -18,7 +18,7 @@ importance Γ_k = L_k^a Δω_k^b (Eq. 5; a = 1, b = 1/4).
   dense R × R matrix; the loop is a single-threaded warp kernel.
 
 Speed: a split round costs O(pixels split) (one batched k-centre launch over all its
-regions, :func:`pipeline.numerics.kcenter.kcenter_sets`), pruning scans the pixel grid once, and
+regions, :func:`pipeline.numerics.kcenter.kcenter_pieces`), pruning scans the pixel grid once, and
 connected components use a union-find kernel (:func:`pipeline.numerics.graph.components`).
 
 Adjacency is 4-neighbour on the sphere: columns wrap across the seam and each pole row is

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from .graph import connected_labels, grid_edges
+from .kcenter import PixelGrid
 
 DEFAULT_A = 1.0
 DEFAULT_B = 0.25
@@ -46,14 +47,15 @@ class PixelData:
     dirs: np.ndarray
     height: int
     width: int
-    #: (H·W,) int64 all −1 between uses: a pixel → local index table, kept so that each
-    #: split of a small region costs O(its pixels), not O(map) (see :func:`_pieces`).
-    _local: np.ndarray | None = field(default=None, repr=False, compare=False)
+    #: ``dirs`` and ``omega`` as warp arrays with the splits' scratch, made on first use
+    #: (:meth:`grid`), so that each split of a small region costs O(its pixels), not O(map).
+    _grid: PixelGrid | None = field(default=None, repr=False, compare=False)
 
-    def local_index(self) -> np.ndarray:
-        if self._local is None:
-            self._local = np.full(self.height * self.width, -1, np.int64)
-        return self._local
+    def grid(self) -> PixelGrid:
+        """The pixel grid of the k-centre splits (:func:`pipeline.numerics.kcenter.kcenter_pieces`)."""
+        if self._grid is None:
+            self._grid = PixelGrid(self.dirs, self.omega, self.height, self.width)
+        return self._grid
 
     @classmethod
     def from_radiance(cls, radiance: torch.Tensor) -> "PixelData":

@@ -4,7 +4,8 @@
   parts with farthest-point k-centre on the pixel directions, until Γ_a changes by less
   than ε (relative); a part that is not 4-connected becomes several regions, so every
   region stays connected. A round costs O(pixels split): one batched k-centre launch over
-  all its regions (:func:`pipeline.numerics.kcenter.kcenter_sets`).
+  all its regions that also cuts the cells into 4-connected pieces
+  (:func:`pipeline.numerics.kcenter.kcenter_pieces`).
 - :func:`split_to_count` splits the region of largest Γ in two until there are at least N.
 
 Label maps are (H, W) numpy int arrays, 0..R−1 (:mod:`pipeline.numerics.strata_regions`); frozen
@@ -14,12 +15,10 @@ regions are never split (:mod:`pipeline.numerics.strata`).
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from pipeline.core.errors import EnvstrataError
 
-from .graph import components
-from .kcenter import kcenter_sets
+from .kcenter import kcenter_pieces
 from .strata_regions import (
     DEFAULT_A,
     DEFAULT_ALPHA,
@@ -57,54 +56,24 @@ def _pixels_by_label(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return _pixels_of(flat, np.arange(count), count)
 
 
-def _kcenter_cells(pixels: np.ndarray, starts: np.ndarray, parts: np.ndarray, pix: PixelData) -> np.ndarray:
-    """Farthest-point k-centre cells of several regions at once (one kernel launch).
+def _split_cells(pixels: np.ndarray, starts: np.ndarray, parts: np.ndarray, pix: PixelData) -> np.ndarray:
+    """Split several regions at once into farthest-point k-centre cells, then into 4-connected
+    (seam-aware) pieces (one kernel launch, :func:`pipeline.numerics.kcenter.kcenter_pieces`).
 
     ``pixels`` holds the regions' flat pixel indices one region after another (region g is
     ``pixels[starts[g]:starts[g + 1]]``), ``parts`` (G,) int64 the number of cells of each.
-    Returns each pixel's cell, numbered globally: region g's cells are
-    sum(parts[:g]) .. sum(parts[:g + 1]) − 1.
+    Returns a piece id 0..P−1 per pixel, in order of each piece's first pixel in ``pixels``.
     """
-    _, local = kcenter_sets(
-        torch.from_numpy(pix.dirs[pixels]),
-        torch.from_numpy(starts),
-        torch.from_numpy(parts),
-        torch.from_numpy(pix.omega[pixels]),
-    )
-    first_cell = np.concatenate([[0], np.cumsum(parts)[:-1]]).astype(np.int64)
-    return local.numpy() + np.repeat(first_cell, np.diff(starts))
-
-
-def _pieces(pixels: np.ndarray, cell: np.ndarray, pix: PixelData) -> np.ndarray:
-    """4-connected (seam-aware) pieces of cells: ``pixels`` flat indices, ``cell`` the cell
-    id of each. Returns a piece id 0..P−1 per pixel, in order of each piece's first
-    pixel in ``pixels``."""
-    h, w = pix.height, pix.width
-    local = pix.local_index()
-    local[pixels] = np.arange(len(pixels))
-    try:
-        row, col = pixels // w, pixels % w
-        right = row * w + (col + 1) % w
-        down = np.where(row + 1 < h, pixels + w, -1)
-        src, dst = [], []
-        for nb in (right, down):
-            ok = nb >= 0
-            ln = np.where(ok, local[np.where(ok, nb, 0)], -1)
-            ok &= ln >= 0
-            ok[ok] = cell[ok] == cell[ln[ok]]
-            src.append(np.nonzero(ok)[0])
-            dst.append(ln[ok])
-    finally:
-        local[pixels] = -1
-    _, comp = components(np.concatenate(src), np.concatenate(dst), len(pixels))
-    return comp.astype(np.int64)
+    piece, pieces = kcenter_pieces(pix.grid(), pixels, starts, parts)
+    first_piece = np.concatenate([[0], np.cumsum(pieces)[:-1]]).astype(np.int64)
+    return piece + np.repeat(first_piece, np.diff(starts))
 
 
 def _split_region(pixels: np.ndarray, parts: int, pix: PixelData) -> np.ndarray:
     """Split one region (flat pixel indices) into ``parts`` k-centre cells, then into
     4-connected pieces. Returns a local label 0..P−1 per pixel (P ≥ parts)."""
-    starts = np.array([0, len(pixels)], np.int64)
-    return _pieces(pixels, _kcenter_cells(pixels, starts, np.array([parts], np.int64), pix), pix)
+    piece, _ = kcenter_pieces(pix.grid(), pixels, np.array([0, len(pixels)], np.int64), np.array([parts], np.int64))
+    return piece
 
 
 def adaptive_split(
@@ -141,7 +110,7 @@ def adaptive_split(
         if len(todo) == 0:
             break
         pixels, starts = _pixels_of(flat, todo, count)
-        piece = _pieces(pixels, _kcenter_cells(pixels, starts, parts[todo].astype(np.int64), pix), pix)
+        piece = _split_cells(pixels, starts, parts[todo].astype(np.int64), pix)
         pieces = int(piece.max()) + 1
         # the split regions die; their pieces get the new labels count .. count + pieces − 1
         flat[pixels] = count + piece
