@@ -68,6 +68,7 @@ def main() -> int:
     ap.add_argument("--maps", type=int, default=8, help="how many of the 1k maps")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--threads", type=int, default=None, help="torch (and warp CPU launch) threads")
+    ap.add_argument("--no-scaling", action="store_true", help="skip the resolution scaling (its 2048x1024 is slow)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -87,7 +88,7 @@ def main() -> int:
         f"{'map':28s}" + "".join(f"{s:>10s}" for s in STAGES) + f"{'total':>10s}{'cpu':>10s}{'opencv':>10s}"
         f"{'segments':>10s}"
     )
-    totals = []
+    totals, cpus = [], []
     for name in names:
         x = hdr_io.load(data.resolve(name))
         t = best_of(x, args.n, args.repeat)
@@ -95,6 +96,7 @@ def main() -> int:
         cv = opencv_peer(x, sp=3 * DEFAULT_H_S, sr=3 * DEFAULT_H_R * 255, repeat=args.repeat)
         segments = int(mean_shift_segments(tone_map(x))[0].max()) + 1  # before pruning (untimed)
         totals.append(t["total"])
+        cpus.append(t["cpu"])
         print(
             f"{name:28s}"
             + "".join(f"{t[s]:10.3f}" for s in STAGES)
@@ -103,9 +105,12 @@ def main() -> int:
             + f"{segments:10d}"
         )
     print(
-        f"median total {statistics.median(totals):.3f} s, max {max(totals):.3f} s (target <= 0.8 s, goal 0.5 s); "
+        f"median total {statistics.median(totals):.3f} s, max {max(totals):.3f} s wall, median "
+        f"{statistics.median(cpus):.3f} s CPU per frame (target <= 0.3 s idle); "
         f"load average now {os.getloadavg()[0]:.2f} (other processes inflate wall times)"
     )
+    if args.no_scaling:
+        return 0
 
     print(f"\nscaling on {names[0]} (N = {args.n})")
     x = hdr_io.load(data.resolve(names[0]))

@@ -43,6 +43,9 @@ class Bench:
     quick: tuple[str, ...]
     what: str
     device_flag: bool = False  # takes --device cpu|cuda
+    headline: tuple[str, ...] = (
+        "",
+    )  # the headline: the last line holding each of these, joined (default: the last line)
 
 
 BENCHES = (
@@ -50,8 +53,9 @@ BENCHES = (
         "tmms",
         "bench_tmms.py",
         ("--repeat", "3"),
-        ("--maps", "2"),
-        "tmms per 1024×512 frame, N = 300, per stage, 8 maps (quick: 2)",
+        ("--maps", "2", "--no-scaling"),
+        "tmms per 1024×512 frame, N = 300, per stage, 8 maps, and its scaling with resolution (quick: 2 maps)",
+        headline=("median total",),
     ),
     Bench(
         "baselines",
@@ -60,6 +64,7 @@ BENCHES = (
         ("--map", "adams_place_bridge", "--repeats", "1"),
         "every other sampler, adams_place_bridge 1024×512, N = 300",
         device_flag=True,
+        headline=tuple(f"{m} " for m in ("median_cut", "structured", "q2tree", "hsw", "lightcuts", "fhis", "mcis")),
     ),
     Bench(
         "temporal",
@@ -131,6 +136,8 @@ def run_one(bench: Bench, quick: bool, device: str | None, log: Path, timeout: f
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     log.write_text(" ".join(cmd) + "\n\n" + out)
     lines = [line.strip() for line in out.splitlines() if line.strip()]
+    picked = [[line for line in lines if key in line][-1:] for key in bench.headline]
+    headline = "; ".join(" ".join(p[0].split()) for p in picked if p)
     return dict(
         benchmark=bench.name,
         device=device or "cpu",
@@ -140,7 +147,7 @@ def run_one(bench: Bench, quick: bool, device: str | None, log: Path, timeout: f
         load_before=round(load0, 2),
         load_after=round(os.getloadavg()[0], 2),
         status=status,
-        headline=lines[-1][:300] if lines else "",
+        headline=headline[:400],
         what=bench.what,
     )
 
@@ -199,6 +206,18 @@ def rewrite_readme(readme: Path, block: str) -> None:
     readme.write_text(text[:lo] + "\n" + block + text[hi:])
 
 
+def write(rows: list[dict], out: Path, quick: bool, cuda: bool, readme: str | None) -> None:
+    """The table (OUT/run_all.md, and the README block with ``readme``) and OUT/run_all.csv of ``rows``."""
+    block = table(rows, quick, cuda)
+    (out / "run_all.md").write_text(block)
+    with open(out / "run_all.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    if readme:
+        rewrite_readme(Path(readme), block)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
@@ -226,14 +245,7 @@ def main() -> int:
                 f"{row['load_after']:.1f}  status {row['status']}  | {row['headline'][:100]}",
                 flush=True,
             )
-    block = table(rows, args.quick, cuda)
-    (out / "run_all.md").write_text(block)
-    with open(out / "run_all.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    if args.readme:
-        rewrite_readme(Path(args.readme), block)
+            write(rows, out, args.quick, cuda, args.readme)  # after each benchmark: a stopped run keeps what finished
     print(f"{len(rows)} runs -> {out / 'run_all.md'}, {out / 'run_all.csv'}")
     return 0 if all(r["status"] == 0 for r in rows) else 1
 
