@@ -1,7 +1,7 @@
 """What a batch of frames gains per frame: the samplers on (B, 3, H, W) batches, B = 1, 4, 16.
 
-The same F frames (a 1024×512 Poly Haven map turning by whole pixels, as ``sequence`` gets a
-turning probe) are sampled in batches of B: F / B calls of ``pipeline.samplers.sample``, a
+The same F frames (a 1024×512 Poly Haven map turning by whole pixels and flickering a few per
+cent, so that no frame is another's at its canonical seam) are sampled in batches of B: F / B calls of ``pipeline.samplers.sample``, a
 temporal method handed the last frame of the batch before (``previous=``), as ``sequence``
 does. Printed per method and B: CPU seconds per frame (process time, all threads) and wall
 seconds per frame, the throughput against B = 1, the machine and the load average (a busy
@@ -31,8 +31,13 @@ METHODS = ("tmms", "tmms_temporal", "median_cut", "q2tree")
 
 
 def frames_of(radiance: torch.Tensor, count: int, pixels_per_frame: int) -> torch.Tensor:
-    """(count, 3, H, W): the map turned by ``pixels_per_frame`` whole pixels a frame."""
-    return torch.stack([torch.roll(radiance, i * pixels_per_frame, dims=-1) for i in range(count)])
+    """(count, 3, H, W): the map turned by ``pixels_per_frame`` whole pixels a frame, its
+    brightness flickering by a few per cent (a turn alone would give tmms the same frame at its
+    canonical seam, and its segmentation cache would answer every frame after the first)."""
+    gain = 1.0 + 0.05 * torch.sin(torch.arange(count, dtype=torch.float64))
+    return torch.stack(
+        [torch.roll(radiance, i * pixels_per_frame, dims=-1) * float(gain[i]) for i in range(count)]
+    ).contiguous()
 
 
 def run(frames: torch.Tensor, method: str, batch: int, n: int) -> tuple[float, float]:
