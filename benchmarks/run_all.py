@@ -72,6 +72,7 @@ BENCHES = (
         ("cost",),
         ("cost", "--frames", "4"),
         "tmms_temporal against tmms per frame, 1024×512, 16 frames (quick: 4)",
+        headline=("flame ", "turning "),
     ),
     Bench(
         "batch",
@@ -79,6 +80,7 @@ BENCHES = (
         (),
         ("--frames", "4", "--batches", "1,4", "--height", "128"),
         "per-frame time in batches B = 1, 4, 16 of 1024×512 frames (quick: 4 frames of 256×128, B = 1, 4)",
+        headline=tuple(f"{m} B={b} " for m in ("tmms", "tmms_temporal") for b in (4, 16)),
     ),
     Bench(
         "render",
@@ -88,6 +90,7 @@ BENCHES = (
         "girl 256² under 300 lights, GT levels, the exact full GT of a 1024×512 map "
         "(quick: 64², the full GT of a 128×64 map)",
         device_flag=True,
+        headline=("diffuse: render", "diffuse, first of the view", "diffuse, another map", "peak resident"),
     ),
     Bench(
         "memory",
@@ -102,6 +105,7 @@ BENCHES = (
         (),
         ("--size", "64"),
         "lobe against delta render time, 256² (quick: 64²)",
+        headline=("ball diffuse", "ball phong", "girl diffuse", "girl phong"),
     ),
 )
 
@@ -135,9 +139,6 @@ def run_one(bench: Bench, quick: bool, device: str | None, log: Path, timeout: f
     wall = time.perf_counter() - wall
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     log.write_text(" ".join(cmd) + "\n\n" + out)
-    lines = [line.strip() for line in out.splitlines() if line.strip()]
-    picked = [[line for line in lines if key in line][-1:] for key in bench.headline]
-    headline = "; ".join(" ".join(p[0].split()) for p in picked if p)
     return dict(
         benchmark=bench.name,
         device=device or "cpu",
@@ -147,9 +148,31 @@ def run_one(bench: Bench, quick: bool, device: str | None, log: Path, timeout: f
         load_before=round(load0, 2),
         load_after=round(os.getloadavg()[0], 2),
         status=status,
-        headline=headline[:400],
+        headline=headline(bench, out),
         what=bench.what,
     )
+
+
+def headline(bench: Bench, output: str) -> str:
+    """The benchmark's headline: the last line of ``output`` holding each of its keys, joined."""
+    lines = [line.strip() for line in output.splitlines() if line.strip()]
+    picked = [[line for line in lines if key in line][-1:] for key in bench.headline]
+    return "; ".join(" ".join(p[0].split()) for p in picked if p)[:400]
+
+
+def retable(out: Path) -> list[dict]:
+    """The rows of an earlier run (OUT/run_all.csv), each headline taken again from its log."""
+    with open(out / "run_all.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    benches = {b.name: b for b in BENCHES}
+    for r in rows:
+        for key in ("wall_s", "cpu_s", "load_before", "load_after"):
+            r[key] = float(r[key])
+        r["status"] = int(r["status"]) if r["status"].lstrip("-").isdigit() else r["status"]
+        tag = r["benchmark"] + ("" if r["device"] == "cpu" else f"_{r['device']}")
+        log = (out / f"{tag}.log").read_text()
+        r["headline"], r["what"] = headline(benches[r["benchmark"]], log), benches[r["benchmark"]].what
+    return rows
 
 
 def machine() -> str:
@@ -162,12 +185,13 @@ def machine() -> str:
     )
 
 
-def table(rows: list[dict], quick: bool, cuda: bool) -> str:
-    """The markdown block: machine, date, size, and one row per benchmark."""
+def table(rows: list[dict], quick: bool, cuda: bool, when: datetime.datetime | None = None) -> str:
+    """The markdown block: machine, date (``when``, default now), size, and one row per benchmark."""
+    when = when or datetime.datetime.now(datetime.timezone.utc)
     gpu = {r["benchmark"]: r for r in rows if r["device"] == "cuda"}
     head = [
         f"`python benchmarks/run_all.py{' --quick' if quick else ''}` on "
-        f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {machine()}"
+        f"{when:%Y-%m-%d %H:%M} UTC, {machine()}"
         + ("" if not quick else "; --quick sizes (a smoke run, not the README sizes)"),
         "",
         "Wall and CPU seconds are the whole benchmark's (CPU: the child's user + system time, all threads); "
@@ -206,9 +230,9 @@ def rewrite_readme(readme: Path, block: str) -> None:
     readme.write_text(text[:lo] + "\n" + block + text[hi:])
 
 
-def write(rows: list[dict], out: Path, quick: bool, cuda: bool, readme: str | None) -> None:
+def write(rows: list[dict], out: Path, quick: bool, cuda: bool, readme: str | None, when=None) -> None:
     """The table (OUT/run_all.md, and the README block with ``readme``) and OUT/run_all.csv of ``rows``."""
-    block = table(rows, quick, cuda)
+    block = table(rows, quick, cuda, when)
     (out / "run_all.md").write_text(block)
     with open(out / "run_all.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -225,7 +249,14 @@ def main() -> int:
     ap.add_argument("--only", default="", help="comma-separated benchmark names: " + ",".join(b.name for b in BENCHES))
     ap.add_argument("--readme", default=None, help="rewrite this README's run_all block")
     ap.add_argument("--timeout", type=float, default=7200.0, help="seconds per benchmark")
+    ap.add_argument("--retable", action="store_true", help="run nothing: the table again from OUT's CSV and logs")
     args = ap.parse_args()
+    if args.retable:
+        rows, out = retable(Path(args.out)), Path(args.out)
+        logs = [out / f"{r['benchmark']}{'' if r['device'] == 'cpu' else '_' + r['device']}.log" for r in rows]
+        when = datetime.datetime.fromtimestamp(max(p.stat().st_mtime for p in logs), datetime.timezone.utc)
+        write(rows, out, args.quick, any(r["device"] == "cuda" for r in rows), args.readme, when)
+        return 0
     chosen = [b for b in BENCHES if not args.only or b.name in args.only.split(",")]
     unknown = set(filter(None, args.only.split(","))) - {b.name for b in BENCHES}
     if unknown:
