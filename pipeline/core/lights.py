@@ -68,6 +68,9 @@ class LightSet:
             light's power about its direction; directions and power do not depend on it.
         power_dropped: (3,) float64 power of the map's directions the scene cannot receive
             (scene-aware sampling, :func:`pipeline.samplers.sample`'s ``receptance``), else None.
+        stats: the sampler's own account of how it made the lights (a small dataclass, e.g.
+            tmms's :class:`pipeline.samplers.tmms.StageStats`: each stage's region count and
+            seconds), or None. In memory only: lights files do not carry it.
     """
 
     directions: torch.Tensor
@@ -82,6 +85,7 @@ class LightSet:
     source: dict[str, str] = field(default_factory=dict)
     sharpness: torch.Tensor | None = None
     power_dropped: torch.Tensor | None = None
+    stats: Any = None
 
     def __post_init__(self):
         self.directions = torch.as_tensor(self.directions, dtype=torch.float64)
@@ -146,6 +150,7 @@ class LightSet:
             dict(self.source),
             sharpness,
             None if self.power_dropped is None else self.power_dropped.to(device),
+            self.stats,
         )
 
     # ------------------------------------------------------------------ JSON

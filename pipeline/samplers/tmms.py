@@ -8,8 +8,19 @@ Section 3. Per frame:
 2. mean-shift segmentation (Eq. 2–3, :mod:`pipeline.numerics.meanshift`), all frames of the
    batch in one kernel launch;
 3. pruning, adaptive split (Alg. 1), split to at least N, adaptive merge (Alg. 2) to
-   exactly N strata (:mod:`pipeline.numerics.strata`);
+   exactly N strata (:mod:`pipeline.numerics.strata`). The split to at least N
+   (:func:`pipeline.numerics.strata.split_to_count`: bisect the region of largest Γ while
+   there are fewer than N) is NOT in the paper: the paper over-segments, so Algorithm 1
+   leaves more regions than N and Algorithm 2 merges them down. At tmms's tuned h_r = 0.2
+   the mean-shift gives few segments and this extra split makes most strata on most maps;
+   ``tmms_paper`` (:mod:`pipeline.samplers.tmms_paper`) is the pipeline as the paper
+   states it, where Algorithm 2 does;
 4. one light per stratum (:func:`pipeline.core.lights.lights_from_labels`).
+
+Every LightSet records how its strata were made (:class:`StageStats` in ``lights.stats``):
+the region count after each stage of step 3 and each stage's seconds (also in
+``timing_s``). The switches ``meanshift``, ``split``, ``extra_split`` and ``merge`` turn a
+stage off, for ablations and for the tests that each stage matters.
 
 Seam independence: before step 2 each frame is rolled so that its seam sits at a
 content-defined column (the start of the lexicographically largest rotation of the
@@ -56,6 +67,12 @@ Parameters (:class:`TmmsParams`; ``seed`` is not used, the method is determinist
     placement      str   "energy"     light direction, "energy" or "centre" (above)
     prune          str   "boundary"   a fragment joins the neighbour of longest shared boundary
                                       ("boundary") or of closest mean colour ("colour")
+    meanshift      bool  True         segment by mean-shift; False: the whole map is one segment
+    split          bool  True         run Algorithm 1; False: skip it
+    extra_split    bool  True         split to at least N where fewer regions are left (not in
+                                      the paper); False: skip it (then fewer than N lights may come)
+    merge          bool  True         run Algorithm 2; False: skip it (the light count is then
+                                      the regions the earlier stages left, not N)
     ============== ===== ============ ==========================================================
 """
 
@@ -112,6 +129,37 @@ class Segmentation:
     rho: float
     canonical_seam: bool
     fusion: str
+    meanshift: bool = True
+
+
+@dataclass
+class StageStats:
+    """How one frame's strata were made: the region count after each stage of step 3, and
+    each stage's seconds (``lights.stats`` of every tmms / tmms_paper LightSet).
+
+    ``segments``: 4-connected mean-shift segments (each segment's pieces apart);
+    ``pruned``: regions after pruning (ζ); ``split``: after Algorithm 1; ``extra_split``:
+    regions the split to at least N added (not in the paper; 0 when Algorithm 1 left ≥ N);
+    ``merged``: merges Algorithm 2 made; ``strata``: the strata (lights) left.
+    ``seconds``: "tonemap", "meanshift" (0 when the segmentation was cached), "prune",
+    "split", "extra_split", "merge", "lights".
+    """
+
+    segments: int
+    pruned: int
+    split: int
+    extra_split: int
+    merged: int
+    strata: int
+    seconds: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    @property
+    def merged_to_n(self) -> bool:
+        """True when the paper's order held: no extra split, Algorithm 2 merged down to the count."""
+        return self.extra_split == 0 and self.merged > 0
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
@@ -139,6 +187,10 @@ class TmmsParams:
     cache: bool = True
     placement: str = "energy"
     prune: str = "boundary"
+    meanshift: bool = True
+    split: bool = True
+    extra_split: bool = True
+    merge: bool = True
 
     def __post_init__(self):
         for name in ("h_s", "h_r", "truncation", "tolerance", "a", "alpha", "epsilon"):
@@ -172,6 +224,7 @@ class TmmsParams:
             float(self.rho),
             bool(self.canonical_seam),
             str(self.fusion),
+            bool(self.meanshift),
         )
 
     def record(self) -> dict:
@@ -217,18 +270,26 @@ def segment(canon: torch.Tensor, params: TmmsParams) -> tuple[list[np.ndarray], 
     if todo:
         clock = time.perf_counter
         t0 = clock()
-        feats = tone_map(canon[todo], rho=params.rho) if params.tonemap else canon[todo]
+        if not seg.meanshift:  # the ablation: one segment, no tone mapping needed
+            feats = None
+        elif params.tonemap:
+            feats = tone_map(canon[todo], rho=params.rho)
+        else:
+            feats = canon[todo]
         t1 = clock()
-        labels, _ = meanshift.mean_shift_segments(
-            feats,
-            h_s=seg.h_s,
-            h_r=seg.h_r,
-            truncation=seg.truncation,
-            tolerance=seg.tolerance,
-            max_iter=seg.max_iter,
-            grid=seg.grid,
-            fusion=params.fusion,
-        )
+        if feats is None:
+            labels = torch.zeros((len(todo), *canon.shape[-2:]), dtype=torch.int64)
+        else:
+            labels, _ = meanshift.mean_shift_segments(
+                feats,
+                h_s=seg.h_s,
+                h_r=seg.h_r,
+                truncation=seg.truncation,
+                tolerance=seg.tolerance,
+                max_iter=seg.max_iter,
+                grid=seg.grid,
+                fusion=params.fusion,
+            )
         t2 = clock()
         timing = {"tonemap": (t1 - t0) / len(todo), "meanshift": (t2 - t1) / len(todo)}
         for slot, i in enumerate(todo):
@@ -257,23 +318,55 @@ def segment_in_place(frame: torch.Tensor, params: TmmsParams, shift: int | None 
 
 
 def stratify(
-    segments: np.ndarray, pix: strata.PixelData, n: int, params: TmmsParams, frame: torch.Tensor, timing: dict, **frozen
+    segments: np.ndarray,
+    pix: strata.PixelData,
+    n: int,
+    params: TmmsParams,
+    frame: torch.Tensor,
+    timing: dict,
+    stats: list | None = None,
+    frozen: np.ndarray | None = None,
+    merge_frozen: bool = False,
 ) -> np.ndarray:
-    """Step 3 with ``params``' pruning, Eq. 5 and Alg. 1 settings (:func:`strata.build_strata`;
-    ``frozen`` passes its ``frozen`` / ``merge_frozen`` on)."""
-    return strata.build_strata(
-        segments,
-        pix,
-        n,
-        a=params.a,
-        b=params.b,
-        zeta=params.zeta,
-        alpha=params.alpha,
-        epsilon=params.epsilon,
-        timing=timing,
-        prune_colour=prune_features(frame, params),
-        **frozen,
-    )
+    """Step 3, stage by stage, with ``params``' pruning, Eq. 5 and Alg. 1 settings and stage
+    switches: split disconnected segments, prune, Algorithm 1, split to at least ``n``,
+    Algorithm 2 (:mod:`pipeline.numerics.strata`; with every stage on, the same calls as
+    :func:`strata.build_strata`). ``timing`` receives each stage's seconds; ``stats``, when
+    given, gets one :class:`StageStats` appended (its ``seconds`` that of ``timing``).
+    ``frozen`` / ``merge_frozen``: as :func:`strata.build_strata` (the temporal sampler)."""
+    clock, p = time.perf_counter, params
+    count = lambda lab: int(lab.max()) + 1  # noqa: E731 (labels are compact 0..R−1)
+    t0 = clock()
+    labels = strata.split_disconnected(segments)
+    pieces = count(labels)
+    labels = strata.prune(labels, pix, p.zeta, frozen=frozen, colour=prune_features(frame, p))
+    pruned = count(labels)
+    t1 = clock()
+    if p.split:
+        labels = strata.adaptive_split(labels, pix, p.a, p.b, p.alpha, p.epsilon, frozen=frozen)
+    after_split = count(labels)
+    t2 = clock()
+    if p.extra_split:
+        labels = strata.split_to_count(labels, pix, n, p.a, p.b, frozen=frozen)
+    before_merge = count(labels)
+    t3 = clock()
+    if p.merge and before_merge >= n:  # fewer only with extra_split off: nothing to merge
+        labels = strata.adaptive_merge(labels, pix, n, p.a, p.b, frozen=None if merge_frozen else frozen)
+    t4 = clock()
+    timing.update(prune=t1 - t0, split=t2 - t1, extra_split=t3 - t2, merge=t4 - t3)
+    if stats is not None:
+        stats.append(
+            StageStats(
+                pieces,
+                pruned,
+                after_split,
+                before_merge - after_split,
+                before_merge - count(labels),
+                count(labels),
+                timing,
+            )
+        )
+    return labels
 
 
 def sample_tmms(batch: EnvMapBatch, n: int, *, seed: int = 0, params: TmmsParams = TmmsParams()) -> list[LightSet]:
@@ -287,12 +380,14 @@ def sample_tmms(batch: EnvMapBatch, n: int, *, seed: int = 0, params: TmmsParams
     for i, frame in enumerate(canon):
         timing = dict(timings[i])
         pix = strata.PixelData.from_radiance(frame)
-        labels = stratify(segments[i], pix, n, params, frame, timing)
+        stats: list[StageStats] = []
+        labels = stratify(segments[i], pix, n, params, frame, timing, stats)
         t0 = clock()
-        lights = lights_at_seam(frame, labels, shifts[i], "tmms", params.placement)
+        lights = lights_at_seam(frame, labels, shifts[i], params.METHOD, params.placement)
         timing["lights"] = clock() - t0
         lights.params = params.record()
         lights.timing_s = timing
+        lights.stats = stats[0]
         results.append(lights)
     return results
 
@@ -314,13 +409,23 @@ class MergeLadder:
         self.shift = canonical_shift(frame) if params.canonical_seam else 0
         self.canon = torch.roll(frame, -self.shift, dims=-1)
         segments, timings = segment(self.canon[None], params)
+        self.segments = segments[0]
         self.timing = dict(timings[0])
         self.pix = strata.PixelData.from_radiance(self.canon)
         p = params
-        labels = strata.prune(
-            strata.split_disconnected(segments[0]), self.pix, p.zeta, colour=prune_features(self.canon, p)
-        )
+        # a stage switched off: every N is stratified afresh (:func:`stratify`)
+        self.staged = not (p.split and p.extra_split and p.merge)
+        if self.staged:
+            return
+        clock = time.perf_counter
+        t0 = clock()
+        labels = strata.split_disconnected(self.segments)
+        self.pieces = int(labels.max()) + 1
+        labels = strata.prune(labels, self.pix, p.zeta, colour=prune_features(self.canon, p))
+        self.pruned = int(labels.max()) + 1
+        t1 = clock()
         self.base = strata.adaptive_split(labels, self.pix, p.a, p.b, p.alpha, p.epsilon)
+        self.timing.update(prune=t1 - t0, split=clock() - t1)
         self.count = int(self.base.max()) + 1
         reg = strata.Regions(self.base, self.pix)
         u, v, _ = strata.region_adjacency(self.base)
@@ -331,18 +436,31 @@ class MergeLadder:
         """Exactly ``n`` lights, as :func:`sample_tmms` gives them for this frame."""
         p, clock = self.params, time.perf_counter
         timing = dict(self.timing)
-        t0 = clock()
-        if self.count - len(self.order) <= n <= self.count:
-            labels = strata.apply_merges(self.base, self.order[: self.count - n], self.count)
-        else:  # more strata than Algorithm 1 made (or a merge order cut short: let Algorithm 2 say why)
-            if self.splits is None:
-                self.splits = strata.SplitLadder(self.base, self.pix, p.a, p.b)
-            labels = strata.adaptive_merge(self.splits.labels(n), self.pix, n, p.a, p.b)
-        t1 = clock()
-        lights = lights_at_seam(self.canon, labels, self.shift, "tmms", p.placement)
-        timing.update(merge=t1 - t0, lights=clock() - t1)
+        if self.staged:
+            stats: list[StageStats] = []
+            labels = stratify(self.segments, self.pix, n, p, self.canon, timing, stats)
+            t1 = clock()
+        else:
+            t0 = clock()
+            if self.count - len(self.order) <= n <= self.count:
+                labels = strata.apply_merges(self.base, self.order[: self.count - n], self.count)
+                extra = 0
+            else:  # more strata than Algorithm 1 made (or a merge order cut short: let Algorithm 2 say why)
+                if self.splits is None:
+                    self.splits = strata.SplitLadder(self.base, self.pix, p.a, p.b)
+                more = self.splits.labels(n)
+                extra = int(more.max()) + 1 - self.count
+                labels = strata.adaptive_merge(more, self.pix, n, p.a, p.b)
+            t1 = clock()
+            timing.update(extra_split=0.0, merge=t1 - t0)
+            strata_left = int(labels.max()) + 1
+            merged = self.count + extra - strata_left
+            stats = [StageStats(self.pieces, self.pruned, self.count, extra, merged, strata_left, timing)]
+        lights = lights_at_seam(self.canon, labels, self.shift, p.METHOD, p.placement)
+        timing["lights"] = clock() - t1
         lights.params = p.record()
         lights.timing_s = timing
+        lights.stats = stats[0]
         return lights
 
 

@@ -73,8 +73,9 @@ def _parameter_table(doc: str) -> dict[str, tuple[str, str]]:
 def test_every_parameter_is_in_its_module_table_with_its_type_and_default(name):
     info = methods()[name]
     for field in dataclasses.fields(info.params):
-        # a field is documented by the module of the first class that declares it
-        owner = next(c for c in reversed(info.params.__mro__) if field.name in getattr(c, "__dataclass_fields__", {}))
+        # a field is documented by the module of the class that last declares it (a subclass
+        # that changes a default documents the new default)
+        owner = next(c for c in info.params.__mro__ if field.name in c.__dict__.get("__annotations__", {}))
         table = _parameter_table(sys.modules[owner.__module__].__doc__)
         assert field.name in table, f"{name}: {field.name} is not in {owner.__module__}'s table"
         kind, default = table[field.name]
@@ -99,7 +100,7 @@ def test_dict_overrides_become_the_frozen_parameters():
 
 
 def test_the_segment_cache_key_holds_every_parameter_of_the_segmentation():
-    steps_3_4 = {"a", "b", "zeta", "alpha", "epsilon", "cache", "placement", "prune"}
+    steps_3_4 = {"a", "b", "zeta", "alpha", "epsilon", "cache", "placement", "prune", "split", "extra_split", "merge"}
     keyed = {f.name for f in dataclasses.fields(Segmentation)}
     assert keyed | steps_3_4 == {f.name for f in dataclasses.fields(TmmsParams)} and not keyed & steps_3_4
     other = {
@@ -113,6 +114,7 @@ def test_the_segment_cache_key_holds_every_parameter_of_the_segmentation():
         "rho": -1.0,
         "canonical_seam": False,
         "fusion": "bounded",
+        "meanshift": False,
     }
     for name, value in other.items():
         assert TmmsParams(**{name: value}).segmentation() != TmmsParams().segmentation(), name
