@@ -8,11 +8,19 @@ ground truth) against the same integrals from the N lights. Printed per method: 
 relative error over the maps, the mean rank among the rows (1 = best) and the median
 sampling time. Then tmms's ablations, each changing one thing from the default:
 placement, mean-shift grid, fusion rule, pruning rule, tone mapping, range bandwidth.
-Then the mean-shift segment counts before pruning at grid 1 and 2 and their agreement
-(adjusted Rand index).
+Then, per map and N, how tmms and tmms_paper made their strata (``lights.stats``, a
+:class:`pipeline.samplers.tmms.StageStats`): mean-shift segments, regions after pruning,
+after Algorithm 1, made by the extra split (not in the paper), merged by Algorithm 2, and
+the seconds of each stage. Then the mean-shift segment counts before pruning at grid 1 and 2
+and their agreement (adjusted Rand index).
+
+``--synthetic`` scores a family of maps the tuning never saw instead: the built-in sky (sun
+at a seeded elevation and azimuth, seeded clouds) and studio (3–5 seeded soft boxes) at
+1024×512, ``--seeds`` of each.
 
 Run:  ENVSTRATA_DATA=../shared/data python benchmarks/bench_accuracy.py [--n 80,160,300,400]
-          [--downsample 2] [--no-ablations] [--no-segments] [--csv out.csv]
+          [--downsample 2] [--no-ablations] [--no-segments] [--no-stages] [--csv out.csv]
+      python benchmarks/bench_accuracy.py --synthetic [--seeds 4] [--height 512]
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline.core import data, hdr_io  # noqa: E402
+from pipeline.core import data, hdr_io, synthetic  # noqa: E402
 from pipeline.core.envmap import downsample  # noqa: E402
 from pipeline.core.tonemap import tone_map  # noqa: E402
 from pipeline.experiments.spec import compared_methods  # noqa: E402
@@ -57,6 +65,14 @@ ABLATIONS = {
     "h_r=10 (one segment)": {"h_r": 10.0},
 }
 
+#: tmms_paper variants: its light placement.
+PAPER_ABLATIONS = {
+    "tmms_paper placement=energy": {"placement": "energy"},
+}
+
+#: The samplers whose LightSets carry a StageStats.
+STAGED = ("tmms", "tmms_paper")
+
 
 def machine() -> str:
     return (
@@ -75,8 +91,24 @@ def load_maps(factor: int) -> list[tuple[str, torch.Tensor]]:
     return maps
 
 
-def score(rows: dict, maps, counts, variants: dict) -> None:
-    """rows[(label, n)] = list of (errors per lobe, seconds), one per map."""
+def synthetic_maps(seeds: int, height: int) -> list[tuple[str, torch.Tensor]]:
+    """The built-in sky and studio, ``seeds`` of each: maps no parameter was chosen on."""
+    maps = []
+    for seed in range(seeds):
+        g = torch.Generator().manual_seed(1000 + seed)
+        elevation, azimuth = 5.0 + 60.0 * float(torch.rand((), generator=g)), 360.0 * float(torch.rand((), generator=g))
+        sky = synthetic.sky_with_sun(height, sun_elevation=elevation, sun_azimuth=azimuth, seed=seed)
+        maps.append((f"sky seed {seed} (sun {elevation:.0f}° / {azimuth:.0f}°)", sky))
+    for seed in range(seeds):
+        maps.append(
+            (f"studio seed {seed} ({3 + seed % 3} boxes)", synthetic.studio(height, boxes=3 + seed % 3, seed=seed))
+        )
+    return maps
+
+
+def score(rows: dict, maps, counts, variants: dict, stages: dict | None = None) -> None:
+    """rows[(label, n)] = list of (errors per lobe, seconds, map), one per map; stages[(label, n,
+    map)] = the StageStats of a tmms / tmms_paper row."""
     for name, x in maps:
         reference = lighting_reference(x, lobes=LOBES)
         for n in counts:
@@ -87,6 +119,8 @@ def score(rows: dict, maps, counts, variants: dict) -> None:
                 seconds = time.perf_counter() - start
                 errors = lighting_error(lights, x, lobes=LOBES, reference=reference)
                 rows.setdefault((label, n), []).append(([errors[e] for e in LOBES], seconds, name))
+                if stages is not None and label in STAGED:
+                    stages[label, n, name] = lights.stats
         print(f"  {name} done ({machine()})", flush=True)
 
 
@@ -109,6 +143,37 @@ def table(rows: dict, labels: list[str], n: int, title: str) -> list[str]:
         lines.append(
             f"| {label:<26} | {e[0]:.5f} | {e[1]:.5f} | {e[2]:.5f} | {r[0]:.2f} / {r[1]:.2f} / {r[2]:.2f} | {t:.3f} |"
         )
+    return lines
+
+
+def stage_table(stages: dict, maps, n: int) -> list[str]:
+    """Per map, what each stage of tmms and tmms_paper made at N = n (counts, then seconds)."""
+    lines = [
+        f"strata per stage, N = {n}: mean-shift segments → after pruning → after Algorithm 1, + made by the extra "
+        "split (not in the paper), − merged by Algorithm 2; seconds tone map + mean-shift / prune / Alg. 1 / extra / Alg. 2",
+        "| map | method | segments | pruned | Alg. 1 | extra split | Alg. 2 merged | s: ms / prune / Alg. 1 / extra / Alg. 2 |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, _ in maps:
+        for label in STAGED:
+            st = stages.get((label, n, name))
+            if st is None:
+                continue
+            t = st.seconds
+            lines.append(
+                f"| {name} | {label} | {st.segments} | {st.pruned} | {st.split} | {st.extra_split} | {st.merged} | "
+                f"{t['tonemap'] + t['meanshift']:.2f} / {t['prune']:.2f} / {t['split']:.2f} / {t['extra_split']:.2f} / "
+                f"{t['merge']:.2f} |"
+            )
+    for label in STAGED:
+        got = [stages[label, n, name] for name, _ in maps if (label, n, name) in stages]
+        if got:
+            merged = sum(st.merged_to_n for st in got)
+            made = sum(st.extra_split for st in got) / max(sum(st.strata for st in got), 1)
+            lines.append(
+                f"{label}: Algorithm 2 merged down to N (no extra split) on {merged} of {len(got)} maps; "
+                f"the extra split made {made:.0%} of all strata"
+            )
     return lines
 
 
@@ -152,23 +217,41 @@ def main() -> None:
     ap.add_argument("--n", default="300", help="light counts, comma-separated (default 300)")
     ap.add_argument("--downsample", type=int, default=1, help="downsample the 1k maps by this factor first")
     ap.add_argument("--no-ablations", action="store_true")
+    ap.add_argument("--paper-ablations", action="store_true", help="with --no-ablations: still tmms_paper's variants")
     ap.add_argument("--no-segments", action="store_true")
+    ap.add_argument("--no-stages", action="store_true", help="leave out the per-stage strata table")
+    ap.add_argument("--synthetic", action="store_true", help="the built-in sky and studio family instead")
+    ap.add_argument("--seeds", type=int, default=4, help="--synthetic: maps of each kind")
+    ap.add_argument("--height", type=int, default=512, help="--synthetic: map height (width twice that)")
+    ap.add_argument("--maps", help="only these shared maps, comma-separated")
     ap.add_argument("--csv", help="write every (variant, N, map) score here")
     args = ap.parse_args()
     counts = [int(v) for v in args.n.split(",")]
     print(machine())
-    maps = load_maps(args.downsample)
+    if args.synthetic:
+        maps = synthetic_maps(args.seeds, args.height)
+    else:
+        maps = load_maps(args.downsample)
+        if args.maps:
+            maps = [(name, x) for name, x in maps if name in args.maps.split(",")]
     variants = {m: (m, {}) for m in compared_methods()}
     if not args.no_ablations:
         variants.update({label: ("tmms", params) for label, params in ABLATIONS.items() if label != "tmms"})
+    if not args.no_ablations or args.paper_ablations:
+        variants.update({label: ("tmms_paper", params) for label, params in PAPER_ABLATIONS.items()})
     rows: dict = {}
+    stages: dict = {}
     start = time.perf_counter()
-    score(rows, maps, counts, variants)
+    score(rows, maps, counts, variants, stages)
     print(f"scored in {time.perf_counter() - start:.0f} s; {machine()}\n")
     for n in counts:
         print("\n".join(table(rows, list(compared_methods()), n, "methods")) + "\n")
-        if not args.no_ablations:
-            print("\n".join(table(rows, ["tmms", *[k for k in ABLATIONS if k != "tmms"]], n, "tmms ablations")) + "\n")
+        if not args.no_ablations or args.paper_ablations:
+            tuned = [k for k in ABLATIONS if k != "tmms"] if not args.no_ablations else []
+            labels = ["tmms", *tuned, "tmms_paper", *PAPER_ABLATIONS]
+            print("\n".join(table(rows, labels, n, "tmms and tmms_paper ablations")) + "\n")
+        if not args.no_stages:
+            print("\n".join(stage_table(stages, maps, n)) + "\n")
     if len(counts) > 1:
         print("mean diffuse error against N:")
         for label in variants:

@@ -44,12 +44,43 @@ def test_lobe_integrals_match_a_brute_force_loop():
             assert np.allclose(got[slot, k].numpy(), want, rtol=1e-12, atol=1e-300)
 
 
-def test_every_pixel_as_a_light_has_no_error_and_fewer_lights_some():
+def _brute_force_pixels(x: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    """Every pixel of a (3, H, W) map as a light, from the README's conventions alone (not
+    the code under test): θ = π(i + ½)/H, φ = 2π(j + ½)/W, direction (sin θ sin φ, cos θ,
+    −sin θ cos φ), power = radiance × (2π/W)(cos θ_top − cos θ_bottom)."""
+    _, h, w = x.shape
+    theta = np.pi * (np.arange(h) + 0.5) / h
+    phi = 2 * np.pi * (np.arange(w) + 0.5) / w
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    dirs = np.stack([np.sin(t) * np.sin(p), np.cos(t), -np.sin(t) * np.cos(p)], -1).reshape(-1, 3)
+    edges = np.pi * np.arange(h + 1) / h
+    omega = np.repeat((2 * np.pi / w) * (np.cos(edges[:-1]) - np.cos(edges[1:])), w)
+    return dirs, x.double().numpy().reshape(3, -1).T * omega[:, None]
+
+
+def _brute_force_error(dirs, power, ref_dirs, ref_power, normals, e) -> float:
+    """‖I_lights − I_map‖ / ‖I_map‖ over the normals and channels, I = Σ P max(0, n·d)^e."""
+    ours = (np.clip(normals @ dirs.T, 0, None) ** e) @ power
+    theirs = (np.clip(normals @ ref_dirs.T, 0, None) ** e) @ ref_power
+    return float(np.linalg.norm(ours - theirs) / np.linalg.norm(theirs))
+
+
+def test_every_pixel_as_a_light_has_no_error_and_fewer_lights_match_a_brute_force():
     x = sky_with_sun(32)
-    errors = lighting_error(pixel_lights(x), x, normals=64)
-    assert set(errors) == {1, 20, 100} and max(errors.values()) < 1e-12
-    one = LightSet(torch.tensor([[0.0, 1.0, 0.0]]), pixel_lights(x).power.sum(0, keepdim=True))
-    assert min(lighting_error(one, x, normals=64).values()) > 0.05
+    dirs, power = _brute_force_pixels(x)
+    every = LightSet(torch.from_numpy(dirs), torch.from_numpy(power))
+    errors = lighting_error(every, x, normals=64)
+    assert set(errors) == {1, 20, 100} and max(errors.values()) < 1e-9
+    normals = fibonacci_sphere(64).numpy()
+    for lights in (
+        LightSet(torch.tensor([[0.0, 1.0, 0.0]]), torch.from_numpy(power.sum(0, keepdims=True))),
+        sample(x, 20, method="median_cut")[0],
+    ):
+        got = lighting_error(lights, x, normals=64)
+        for e in (1, 20, 100):
+            want = _brute_force_error(lights.directions.numpy(), lights.power.numpy(), dirs, power, normals, e)
+            assert got[e] == pytest.approx(want, rel=1e-9), e
+            assert want > 1e-3
 
 
 def test_error_falls_as_lights_are_added():

@@ -1,6 +1,5 @@
-"""Eq. 4 against an independent float64 numpy evaluation, plus its edge cases."""
+"""Eq. 4 against values worked out by hand on a map of known statistics, plus its edge cases."""
 
-import numpy as np
 import pytest
 import torch
 
@@ -10,31 +9,51 @@ from pipeline.core.tonemap import tone_map, tone_map_curve, tone_map_params
 from tests.conftest import real_map_names, require_data
 
 
-def reference_tone_map(image: np.ndarray, rho: float = -2.0) -> np.ndarray:
-    """Eq. 4 written from the paper and Ferradans et al., channel by channel, in numpy."""
-    out = np.empty(image.shape, dtype=np.float64)
-    for c, eta in enumerate((100 / 1.85, 100 / 1.85, 100 / 8.7)):
-        i = np.maximum(image[c].astype(np.float64), 0) + 1e-6
-        mu = np.sqrt(np.mean(i) * np.median(i))
-        z = -0.37 * (np.log10(mu) + 4 - rho) + 1.9
-        i_s = mu * 10**z
-        i_m = 100 * i_s
-        m = i_s / 10**1.2
-        n = 0.74
-        s0 = i_m**n / (i_m**n + i_s**n) - eta * np.log10(i_m + m)
-        y = np.where(i <= i_m, eta * np.log10(i + m) + s0, i**n / (i**n + i_s**n))
-        span = y.max() - y.min()
-        out[c] = (y - y.min()) / span if span > 0 else 0.0
-    return out
+def _constructed(dtype=torch.float64) -> torch.Tensor:
+    """(3, 4, 8): every channel holds 17 pixels of I = 1, 14 of I = 20 and one of I = 2903
+    (I = x + 1e-6, as Eq. 4's definition offsets it), so its median is 1 and its mean
+    (17 + 14·20 + 2903) / 32 = 100 exactly: μ = √(mean · median) = 10."""
+    values = torch.tensor([1.0] * 17 + [20.0] * 14 + [2903.0], dtype=torch.float64) - 1e-6
+    return values.reshape(4, 8).expand(3, 4, 8).to(dtype).clone()
 
 
-def test_matches_numpy_reference_on_synthetic_maps():
-    for x in (sky_with_sun(32), studio(32, seed=2)):
-        ours = tone_map(x).double().numpy()
-        assert np.abs(ours - reference_tone_map(x.numpy())).max() < 1e-6
+def _analytic(rho: float) -> dict:
+    """Eq. 4 by hand for :func:`_constructed`: log10 μ = 1, so z = −0.37 (5 − ρ) + 1.9 and
+    Is = 10^(1 + z); I_M = 100 Is, m = 10^−1.2 Is; the output of I = 1 (the minimum, on the
+    Weber–Fechner branch) normalises to 0, that of I = 2903 (the maximum, on the Naka–Rushton
+    branch when 2903 > I_M) to 1, and that of I = 20 to
+    η log10((20 + m)/(1 + m)) / (NR(2903) − η log10(1 + m) − s0), where
+    s0 = NR(I_M) − η log10(I_M + m) and NR(I_M) = 100^n / (100^n + 1)."""
+    import math
+
+    n = 0.74
+    i_s = 10 ** (1 + (-0.37 * (5 - rho) + 1.9))
+    i_m, m = 100 * i_s, i_s * 10**-1.2
+    assert 20 < i_m < 2903
+    middle = []
+    for eta in (100 / 1.85, 100 / 1.85, 100 / 8.7):
+        s0 = 100**n / (100**n + 1) - eta * math.log10(i_m + m)
+        low = eta * math.log10(1 + m) + s0
+        high = 2903**n / (2903**n + i_s**n)
+        middle.append(eta * math.log10((20 + m) / (1 + m)) / (high - low))
+    return {"Is": i_s, "middle": middle}
 
 
-def test_matches_numpy_reference_on_real_maps():
+@pytest.mark.parametrize("rho", [-2.0, 0.0])
+def test_matches_eq_4_by_hand_on_a_constructed_map(rho):
+    x = _constructed()
+    params = tone_map_params(x[None], rho=rho)
+    want = _analytic(rho)
+    assert torch.allclose(params.mu, torch.full((1, 3), 10.0, dtype=torch.float64), rtol=1e-9)
+    assert torch.allclose(params.semisaturation, torch.full((1, 3), want["Is"], dtype=torch.float64), rtol=1e-9)
+    y = tone_map(x, rho=rho).double()
+    flat = y.reshape(3, -1)
+    assert (flat[:, :17].abs() < 1e-6).all() and ((flat[:, 31] - 1).abs() < 1e-6).all()
+    for c in range(3):
+        assert abs(float(flat[c, 17]) - want["middle"][c]) < 1e-6, (c, float(flat[c, 17]), want["middle"][c])
+
+
+def test_real_maps_keep_each_channels_order_and_span_zero_to_one():
     require_data()
     from pipeline.core import data
 
@@ -42,14 +61,11 @@ def test_matches_numpy_reference_on_real_maps():
         x = hdr_io.load(data.resolve(name))
         if x.shape[1] > 128:
             x = x[:, ::4, ::4].contiguous()  # keep the test fast; the formula is pointwise + global stats
-        err = np.abs(tone_map(x).double().numpy() - reference_tone_map(x.numpy())).max()
-        assert err < 1e-6, name
-
-
-def test_rho_changes_the_curve_as_in_the_reference():
-    x = sky_with_sun(16)
-    for rho in (-3.0, 0.0, 1.5):
-        assert np.abs(tone_map(x, rho=rho).double().numpy() - reference_tone_map(x.numpy(), rho)).max() < 1e-6
+        y = tone_map(x).double().reshape(3, -1)
+        for c in range(3):
+            order = torch.argsort(x[c].reshape(-1).double(), stable=True)
+            assert (torch.diff(y[c][order]) >= -1e-12).all(), name  # a monotone map of the radiance
+            assert abs(float(y[c].min())) < 1e-12 and abs(float(y[c].max()) - 1) < 1e-12, name
 
 
 def test_curve_is_continuous_at_the_knee_and_monotonic():

@@ -9,7 +9,7 @@ import pytest
 
 from cli.main import main
 from pipeline.experiments import paper_tables as T
-from pipeline.experiments.paper import paper_methods
+from pipeline.experiments.paper import PAPER_TABLE3, PAPER_TABLE4_AVERAGE_RANK, PAPER_TABLE5_S, paper_methods
 from pipeline.experiments.paper_report import TABLES
 from tests.experiments.test_report import CHROMIUM_FLAGS
 
@@ -90,15 +90,79 @@ def test_table4_ranks_and_average_rank_row_follow_the_per_map_values(quick):
 
 
 def test_paper_numbers_beside_ours(quick):
+    """The tables carry the paper's constants (checked against the paper's own text below)."""
     timing = {r["method"]: r for r in _csv(quick / "tables" / "table5_timing.csv")}
-    assert float(timing["tmms"]["paper_s"]) == pytest.approx(10.359 + 2.324)
-    assert float(timing["lightcuts"]["paper_s"]) == pytest.approx(52.916)
+    for method, seconds in PAPER_TABLE5_S.items():
+        assert float(timing[method]["paper_s"]) == pytest.approx(seconds, abs=5e-4)
     assert timing["mcis"]["paper_s"] == "" and timing["mcis"]["in_paper"] == "no"
     assert all(float(r["median_s"]) > 0 and "CPU cores" in r["machine"] for r in timing.values())
     t4 = {r["method"]: r for r in _csv(quick / "tables" / "table4_vs_paper.csv")}
-    assert (t4["hsw"]["paper_ssim"], t4["q2tree"]["paper_rmse"], t4["tmms"]["paper_mos"]) == ("2.45", "2.05", "2.9")
+    for method, row in PAPER_TABLE4_AVERAGE_RANK.items():
+        got = tuple(float(t4[method][f"paper_{k}"]) for k in ("ssim", "rmse", "mos"))
+        assert got == pytest.approx(row, abs=5e-3), method
     t3 = {r["method"]: r for r in _csv(quick / "tables" / "table3_vs_paper.csv")}
-    assert float(t3["tmms"]["paper_ssim"]) == pytest.approx(np.mean([3, 1, 2, 1, 2, 5, 1]), abs=5e-3)
+    for method in PAPER_TABLE4_AVERAGE_RANK:
+        want = np.mean([PAPER_TABLE3[m][method][0] for m in PAPER_TABLE3])
+        assert float(t3[method]["paper_ssim"]) == pytest.approx(want, abs=5e-3), method
+
+
+def _paper_text() -> str:
+    """The paper as plain text, beside the shared data (``$ENVSTRATA_DATA/../paper/``)."""
+    import os
+    from pathlib import Path
+
+    root = os.environ.get("ENVSTRATA_DATA")
+    found = sorted((Path(root).resolve().parent / "paper").glob("*.txt")) if root else []
+    if not found:
+        pytest.skip("the paper's text is not beside ENVSTRATA_DATA")
+    return found[0].read_text(encoding="utf-8")
+
+
+#: The paper's column order in Tables 3–5 (Structured, HSW, Q²-tree, Lightcuts, FHIS, Our).
+PAPER_COLUMNS = ("structured", "hsw", "q2tree", "lightcuts", "fhis", "tmms")
+
+
+def test_the_papers_constants_are_those_of_its_text():
+    """PAPER_TABLE3 / 4 / 5 against the numbers in the paper's text (not against a copy)."""
+    import re
+
+    text = _paper_text()
+    lines = text.splitlines()
+    # Table 5: "Structured [2] (M)\t5.303" ... "Our (C)\t10.359+2.324"
+    table5 = text[text.index("TABLE 5") :]
+    for label, method in zip(("Structured", "HSW", "Q^2 -tree", "Lightcuts", "FHIS", "Our"), PAPER_COLUMNS):
+        line = next(line for line in table5.splitlines() if line.startswith(label))
+        seconds = sum(float(v) for v in re.findall(r"\d+\.\d+", line))
+        assert PAPER_TABLE5_S[method] == pytest.approx(seconds, abs=1e-9), method
+    # Table 4's last three rows: the average ranks of SSIM, RMSE and MOS, one column per method
+    at = next(i for i, line in enumerate(lines) if line.startswith("Average"))
+    rows = [[float(v) for v in re.findall(r"\d+(?:\.\d+)?", lines[i])] for i in (at - 1, at, at + 1)]
+    for k, method in enumerate(PAPER_COLUMNS):
+        assert PAPER_TABLE4_AVERAGE_RANK[method] == tuple(row[k] for row in rows), method
+    # Table 3: per map, 18 ranks (three per method); the row's last 18 whole numbers
+    table3 = text[text.index("TABLE 3") : text.index("Towards different environment maps")]
+    for name, ranks in PAPER_TABLE3.items():
+        line = next(line for line in table3.splitlines() if name in line or name.split("_")[0] + "_" in line)
+        numbers = [int(v) for v in re.findall(r"\b[1-6]\b", line)][-18:]
+        for k, method in enumerate(PAPER_COLUMNS):
+            assert ranks[method] == tuple(numbers[3 * k : 3 * k + 3]), (name, method)
+
+
+def _verdict_from_numbers(numbers: str, need_best: bool) -> str:
+    """A claim's verdict re-derived from its own ``numbers`` ("k: tmms X vs best other Y (…)";
+    the rule of the README: within 0.5 rank is comparable)."""
+    import re
+
+    standing = []
+    for mine, other in re.findall(r"tmms (\d+\.\d+) vs best other (\d+\.\d+)", numbers):
+        mine, other = float(mine), float(other)
+        standing.append("best" if mine <= other else "comparable" if mine <= other + 0.5 else "behind")
+    best, fine = standing.count("best"), len(standing) - standing.count("behind")
+    if need_best:
+        return (
+            "holds" if best == len(standing) else "holds partly" if best or fine == len(standing) else "does not hold"
+        )
+    return "holds" if fine == len(standing) else "holds partly" if fine else "does not hold"
 
 
 def test_report_has_every_section_claims_and_provisional_marks(quick):
@@ -129,6 +193,8 @@ def test_report_has_every_section_claims_and_provisional_marks(quick):
     claims = _csv(quick / "tables" / "claims.csv")
     assert len(claims) == 10  # five claims x (image metrics, lighting error)
     assert {c["verdict"] for c in claims} <= VERDICTS
+    for c in claims:  # each verdict follows from the ranks it states
+        assert c["verdict"] == _verdict_from_numbers(c["numbers"], need_best=not c["claim"].startswith("Comparable")), c
     assert page.count("provisional: ") == len(claims)
     for name in TABLES:
         assert f'href="tables/{name}.csv"' in page

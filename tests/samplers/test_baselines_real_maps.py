@@ -45,7 +45,12 @@ def _check(radiance: torch.Tensor, method: str, n: int) -> None:
         assert torch.allclose(lights.total_power(), truth, rtol=1e-9, atol=0), method
     else:  # unbiased estimators: luminance exact, colour within a loose bound
         lum = torch.tensor([0.2126, 0.7152, 0.0722], dtype=torch.float64)
-        assert torch.isclose(lights.total_power() @ lum, truth @ lum, rtol=1e-9)
+        got = lights.total_power()
+        assert torch.isclose(got @ lum, truth @ lum, rtol=1e-9)
+        if n >= 80:  # chromaticity (power / its luminance) per channel within 10 %: on the shared maps
+            # HSW and MCIS stay within 4.6 % / 5.1 % at N = 80 and 1.1 % / 4.3 % at N = 300–400
+            want, chroma = truth / (truth @ lum), got / (got @ lum)
+            assert ((chroma - want).abs() <= 0.1 * want).all(), (method, n, chroma, want)
 
 
 @pytest.fixture(scope="module")

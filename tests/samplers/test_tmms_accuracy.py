@@ -6,6 +6,9 @@ Real-data tests (skipped without ENVSTRATA_DATA): the 13 shared maps at N = 300,
 ``benchmarks/bench_accuracy.py``'s, in the README). The error is
 :func:`pipeline.metrics.lighting_error`: diffuse and cos^20 lobe integrals for 256 normals
 from every pixel of the map against the same from the lights.
+
+These are properties, not tuned outcomes: tmms's parameters were chosen on these very maps,
+so "tmms has the lowest error" and its rank are the benchmark's to report, not a test's.
 """
 
 from __future__ import annotations
@@ -66,17 +69,21 @@ def probe_scores(shared_maps):
     return _score([(name, x) for name, x in shared_maps if x.shape[-1] == 256], COUNTS)
 
 
-def test_tmms_has_the_lowest_mean_error_of_all_methods_at_300(scores):
-    ours = scores["tmms", 300].mean(0)
-    for method in compared_methods()[1:]:
-        theirs = scores[method, 300].mean(0)
-        assert (ours <= theirs).all(), (method, ours, theirs)
+def test_every_stratifying_method_beats_one_light_per_random_pixel_at_300(scores):
+    """MCIS (independent samples) is the unstratified baseline: every method that stratifies
+    must do better on average at 300 lights."""
+    floor = scores["mcis", 300].mean(0)
+    for method in compared_methods():
+        if get(method).conserves_power:
+            assert (scores[method, 300].mean(0) < floor).all(), (method, scores[method, 300].mean(0), floor)
 
 
-def test_tmms_mean_rank_is_at_most_two(scores):
-    stacked = np.stack([scores[m, 300] for m in compared_methods()])  # (methods, maps, lobes)
-    ranks = stacked.argsort(0).argsort(0) + 1
-    assert (ranks[0].mean(0) <= 2.0).all(), ranks[0].mean(0)
+def test_tmms_paper_reaches_300_by_algorithm_2_on_every_shared_map(shared_maps):
+    """The paper's order: the mean-shift over-segments, Algorithm 1 leaves more than N regions,
+    and Algorithm 2 (not tmms's extra split) merges them down to N."""
+    for name, x in shared_maps:
+        stats = sample(x, 300, method="tmms_paper")[0].stats
+        assert stats.split > 300 and stats.extra_split == 0 and stats.merged == stats.split - 300, (name, stats)
 
 
 @pytest.mark.parametrize("method", compared_methods())
@@ -91,8 +98,13 @@ def test_the_block_grid_segments_and_matches_the_pixel_grids_accuracy(shared_map
         h, w = x.shape[-2:]
         blocks = (h // 2) * (w // 2)
         labels, _ = mean_shift_segments(tone_map(x), grid=2)
+        labels = labels.numpy()
         # the first version's grid 2 left 48–91 % of the blocks segments of their own
         assert int(labels.max()) + 1 <= 0.02 * blocks, name
+        # and it does segment (3–60 segments per map at 512×256; one segment fails here).
+        # (Chained fusion joins the brightest 0.1 % and the darkest 10 % of the pixels into one
+        # segment on 6 of these 8 maps, so "bright and dark apart" is not a property it has.)
+        assert int(labels.max()) + 1 >= 3, name
     errors = {grid: [] for grid in (1, 2)}
     for _, x in shared_maps[:3] + shared_maps[8:]:  # three 1k maps and the probes: grid 1 is the slow part
         reference = lighting_reference(x, lobes=LOBES)

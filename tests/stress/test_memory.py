@@ -87,16 +87,19 @@ def _bench_module():
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the child's VmHWM from /proc")
-def test_estimate_bounds_a_measured_peak(tmp_path):
-    """Sample a 512x256 map with tmms in a child process; its own peak RSS (VmHWM — the
-    parent's size cannot inflate it) must not exceed the estimate the budget check uses."""
+@pytest.mark.parametrize("height", [256, 512])
+def test_estimate_bounds_a_measured_peak(tmp_path, height):
+    """Sample a 512x256 and a 1024x512 map with tmms in a child process; its own peak RSS
+    (VmHWM — the parent's size cannot inflate it) must not exceed the estimate the budget
+    check uses. (2048x1024 and 4096x2048, which the README also bounds, are
+    ``benchmarks/bench_memory.py``'s: too slow for a test on two cores.)"""
     CASES[LABEL] += 1
     path = tmp_path / "map.npy"
-    np.save(path, large_map(256).numpy(), allow_pickle=False)
-    result = _bench_module().measure(path, "tmms", 300, True, timeout=300)
+    np.save(path, large_map(height).numpy(), allow_pickle=False)
+    result = _bench_module().measure(path, "tmms", 300, True, timeout=600)
     assert result["exit"] == 0, result
     measured, model = result["vmhwm_bytes"], result["model_bytes"]
-    assert model == estimate_peak_bytes(256, 512)
+    assert model == estimate_peak_bytes(height, 2 * height)
     assert measured <= model, (
-        f"tmms at 512x256 peaked at {measured / MIB:.0f} MiB, over the {model / MIB:.0f} MiB estimate"
+        f"tmms at {2 * height}x{height} peaked at {measured / MIB:.0f} MiB, over the {model / MIB:.0f} MiB estimate"
     )
