@@ -16,7 +16,14 @@ from pathlib import Path
 from pipeline.core import data
 from pipeline.core.errors import EnvstrataError
 from pipeline.experiments.experiment import Experiment
-from pipeline.experiments.paper import ABLATIONS, PaperConfig, default_maps, experiments, sweep_methods
+from pipeline.experiments.paper import (
+    ABLATIONS,
+    PaperConfig,
+    default_maps,
+    experiments,
+    record_provenance,
+    sweep_methods,
+)
 from pipeline.experiments.paper_direct import (
     ablation_settings,
     check,
@@ -151,6 +158,7 @@ def run(args) -> int:
         check(out / "timing", timing_settings(sweep_methods(), config.n, device, config.sampler_params))
     if "ablation" in only:
         check(out / "ablation", ablation_settings(ABLATIONS, config.n, config.seed, device, tmms_params))
+    record_provenance(out, machine())  # the commit this run is made at
     with executor:
         for experiment, job in jobs:
             log.info("%s (%s): %d unit(s)", experiment.name, experiment.paper, len(experiment.frames))

@@ -19,10 +19,17 @@ Maps. The paper's maps are not ours; the stand-ins (``default_maps``):
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import torch
 
+from pipeline.core.atomic import write_text_atomic
 from pipeline.samplers import methods as registered_methods
 
 from .spec import Frame, RunSettings, compared_methods
@@ -44,6 +51,45 @@ def sweep_methods() -> tuple[str, ...]:
 
 
 SCENES3 = ("girl", "tableset", "tree")
+
+#: The repository this package runs from (a git checkout, or not).
+_REPO = Path(__file__).resolve().parents[2]
+
+
+def git_commit(root: Path = _REPO) -> dict | None:
+    """The commit the code runs at, ``{"commit": sha, "dirty": bool}``, or None when ``root``
+    is not a git checkout (an installed package) or git is missing."""
+    try:
+        sha = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": sha, "dirty": bool(status.strip())} if sha else None
+
+
+def record_provenance(out: Path, machine: str) -> dict:
+    """Append this invocation of ``envstrata paper`` to ``out/provenance.json``: the commit (None
+    outside a git checkout), the command line, the machine, the load average and the time. A resumed
+    run appends a second entry, so a folder built by two versions says so."""
+    entry = {
+        "commit": git_commit(),
+        "argv": sys.argv[1:],
+        "machine": machine,
+        "load_average": [round(v, 2) for v in os.getloadavg()],
+        "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    path = out / "provenance.json"
+    runs = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else []
+    write_text_atomic(path, json.dumps([*runs, entry], indent=1))
+    return entry
 
 #: Table 3: the paper's ranks (SSIM, RMSE, MOS) per map and method, 1 = best.
 PAPER_TABLE3 = {
@@ -132,6 +178,9 @@ ABLATIONS = {
         for key, value in (("placement", "centre"), ("grid", 1), ("fusion", "bounded"), ("prune", "colour"))
     },
     "tonemap=False h_r=1": {"tonemap": False, "h_r": 1.0},
+    # tmms_paper's lights (the paper's pipeline as stated: pipeline/samplers/tmms_paper.py)
+    "tmms_paper (h_r=0.03 placement=centre)": {"h_r": 0.03, "placement": "centre"},
+    "extra_split=False": {"extra_split": False},
 }
 
 #: Fig. 6's material: Phong ks = 0.6, ns = 10.

@@ -102,6 +102,40 @@ def gather(folder: Path, names: list[str]) -> list[dict]:
     return rows
 
 
+def _time_map(name: str, radiance: torch.Tensor, methods: list[str], n: int, device: str, params: dict) -> list[dict]:
+    """One map's Table 5 rows (runs in a fresh process: see :func:`run_timing`)."""
+    x = radiance.to(device)
+    warm_up(x, n, methods, params, device)
+    rows = []
+    for method in methods:
+        seconds, cpu, stages = [], [], []
+        for _ in range(TIMING_REPEATS):
+            start, start_cpu = time.perf_counter(), time.process_time()
+            lights = sample(x, n, method=method, **params.get(method, {}))[0]
+            seconds.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
+            if lights.stats is not None and hasattr(lights.stats, "seconds"):
+                stages.append(lights.stats.seconds)
+        keep = seconds.index(statistics.median(seconds))  # the median run's own stage times
+        stage_s = ""
+        if stages:
+            stage_s = " ".join(f"{k}={v:.3f}" for k, v in stages[keep].items() if k != "total")
+        rows.append(
+            {
+                "map": name,
+                "method": method,
+                "size": f"{x.shape[-1]}x{x.shape[-2]}",
+                "sample_s": f"{statistics.median(seconds):.4f}",
+                "cpu_s": f"{statistics.median(cpu):.4f}",
+                "threads": str(torch.get_num_threads()),
+                "stage_s": stage_s,
+                "sha256": content_hash(radiance),
+                "load_average": f"{os.getloadavg()[0]:.2f}",
+            }
+        )
+    return rows
+
+
 def run_timing(
     folder: Path,
     maps: list[tuple[str, torch.Tensor]],
@@ -112,32 +146,24 @@ def run_timing(
 ) -> list[dict]:
     """Table 5: seconds per method to sample ``n`` lights from each map, after one untimed warm-up
     (the median of :data:`TIMING_REPEATS`; tmms without its segmentation cache, unless
-    ``sampler_params``, ``{method: {key: value}}``, says otherwise)."""
-    timed = {"tmms": {"cache": False}, "tmms_temporal": {"cache": False}}
+    ``sampler_params``, ``{method: {key: value}}``, says otherwise).
+
+    Each map is timed in a fresh process (spawned; torch's default threads), so nothing the long
+    run did before — its renders' threads and memory, warm caches — weighs on the timings. Each row
+    records the wall and process CPU seconds (all threads; CPU / wall above 1 is parallel work),
+    the thread count, the machine's load average and, for samplers that account for their stages
+    (tmms, tmms_paper: ``lights.stats``), each stage's seconds in the median run."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    timed = {"tmms": {"cache": False}, "tmms_paper": {"cache": False}, "tmms_temporal": {"cache": False}}
     params = merge_sampler_params(timed, sampler_params or {})
     folder = _open(folder, timing_settings(methods, n, device, sampler_params))
     for name, radiance in maps:
         if _done(folder, name, radiance):
             continue
-        x = radiance.to(device)
-        warm_up(x, n, methods, params, str(device))
-        rows = []
-        for method in methods:
-            seconds = []
-            for _ in range(TIMING_REPEATS):
-                start = time.perf_counter()
-                sample(x, n, method=method, **params.get(method, {}))
-                seconds.append(time.perf_counter() - start)
-            rows.append(
-                {
-                    "map": name,
-                    "method": method,
-                    "size": f"{x.shape[-1]}x{x.shape[-2]}",
-                    "sample_s": f"{statistics.median(seconds):.4f}",
-                    "sha256": content_hash(radiance),
-                    "load_average": f"{os.getloadavg()[0]:.2f}",
-                }
-            )
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as fresh:
+            rows = fresh.submit(_time_map, name, radiance.cpu(), list(methods), n, str(device), params).result()
         _commit(folder, name, rows)
     return gather(folder, [name for name, _ in maps])
 

@@ -160,9 +160,12 @@ def curves(rows: list[dict], columns: tuple[str, ...], extra: dict | None = None
 
 def timing_table(rows: list[dict], machine: str) -> list[dict]:
     """Table 5: median (and max) seconds per method over the maps, beside the paper's."""
-    per = defaultdict(list)
+    per, cpu, threads = defaultdict(list), defaultdict(list), defaultdict(set)
     for r in rows:
         per[r["method"]].append(float(r["sample_s"]))
+        if r.get("cpu_s"):  # rows of a run before the fresh-process timing have none
+            cpu[r["method"]].append(float(r["cpu_s"]))
+            threads[r["method"]].add(r["threads"])
     loads = [float(r["load_average"]) for r in rows if r.get("load_average")]
     return [
         {
@@ -171,6 +174,8 @@ def timing_table(rows: list[dict], machine: str) -> list[dict]:
             "maps": str(len(per[m])),
             "median_s": f"{statistics.median(per[m]):.4f}",
             "max_s": f"{max(per[m]):.4f}",
+            "median_cpu_s": f"{statistics.median(cpu[m]):.4f}" if cpu[m] else "",
+            "threads": "/".join(sorted(threads[m])),
             "paper_s": f"{PAPER_TABLE5_S[m]:.3f}" if m in PAPER_TABLE5_S else "",
             "machine": machine,
             "load_average": f"{min(loads):.2f}-{max(loads):.2f}" if loads else "",
