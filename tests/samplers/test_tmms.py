@@ -144,3 +144,19 @@ def test_bad_n_is_a_clear_error(n):
 def test_black_map_still_gives_exactly_n():
     x = torch.zeros(3, 16, 32)
     _check(sample(x, 9)[0], x, 9)
+
+
+@pytest.mark.parametrize("method", ["tmms", "tmms_paper"])
+def test_every_result_accounts_for_its_stages(method):
+    """lights.stats: the count after each stage chains to the light count, and the stages'
+    seconds are those of timing_s (the stage tests are tests/samplers/test_tmms_stages.py)."""
+    x = studio(32) + 0.1 * sky_with_sun(32)
+    for n in (8, 300):
+        lights = sample(x, n, method=method)[0]
+        st = lights.stats
+        assert st.pruned <= st.segments and st.split >= st.pruned
+        assert st.strata == st.split + st.extra_split - st.merged == len(lights) == n
+        assert (st.extra_split == 0) or (st.merged == 0 and st.split < n)  # the extra split only tops up
+        for stage in ("tonemap", "meanshift", "prune", "split", "extra_split", "merge", "lights"):
+            assert st.seconds[stage] == lights.timing_s[stage] >= 0
+        assert lights.to("cpu").stats is st

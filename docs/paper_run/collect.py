@@ -1,0 +1,51 @@
+"""Copy a finished ``envstrata paper`` folder's checkable outputs into docs/paper_run/.
+
+    python docs/paper_run/collect.py RUN_DIR [--dest docs/paper_run] [--protocol "reduced: --quick"]
+
+Copies ``RUN_DIR/tables/*.csv`` to ``DEST/tables/``, ``tables/claims.csv`` to ``DEST/claims.csv``,
+and writes ``DEST/timing.json``: every experiment's ``timing.json``, the run's
+``provenance.json`` (commit, command line, machine, load average per invocation) and the
+protocol label. Prints the README's verdict table (markdown), made from claims.csv, which
+``tests/experiments/test_paper_run_docs.py`` checks against the committed claims.csv.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+from pathlib import Path
+
+
+def verdict_table(claims: Path) -> str:
+    with open(claims, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    lines = ["| claim | axis | verdict | numbers |", "| --- | --- | --- | --- |"]
+    lines += [f"| {r['claim']} | {r['axis']} | {r['verdict']} | {r['numbers']} |" for r in rows]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--dest", type=Path, default=Path(__file__).resolve().parent)
+    ap.add_argument("--protocol", default="reduced: envstrata paper --quick")
+    args = ap.parse_args()
+    (args.dest / "tables").mkdir(parents=True, exist_ok=True)
+    for table in sorted((args.run / "tables").glob("*.csv")):
+        shutil.copyfile(table, args.dest / "tables" / table.name)
+    shutil.copyfile(args.run / "tables" / "claims.csv", args.dest / "claims.csv")
+    timing = {
+        "protocol": args.protocol,
+        "provenance": json.loads((args.run / "provenance.json").read_text(encoding="utf-8")),
+        "experiments": {
+            p.parent.name: json.loads(p.read_text(encoding="utf-8")) for p in sorted(args.run.glob("*/timing.json"))
+        },
+    }
+    (args.dest / "timing.json").write_text(json.dumps(timing, indent=1) + "\n", encoding="utf-8")
+    print(verdict_table(args.dest / "claims.csv"))
+
+
+if __name__ == "__main__":
+    main()
