@@ -8,7 +8,7 @@ reached". The same code as :mod:`pipeline.samplers.tmms` (its steps, stage switc
 :class:`~pipeline.samplers.tmms.StageStats`), with these defaults:
 
 - ``h_r = 0.03`` (tmms: 0.2, tuned on the 13 shared maps). 0.03 over-segments: 681–31,464
-  mean-shift segments per shared map, 952–16,553 regions after Algorithm 1, so Algorithm 2,
+  mean-shift segments per shared map, 1,344–16,553 regions after Algorithm 1, so Algorithm 2,
   not tmms's extra split to N (not in the paper), brings every shared map to N = 100 and
   N = 300 (README, "The paper's method as stated"). The paper gives no h_r for the adaptive
   clustering (only (h_s, h_r) = (7, 6) for the classical one of its Fig. 1).
@@ -24,9 +24,10 @@ pixel), h_s = 1.5 px, the Gaussian kernel truncated at 3σ, chained mode fusion 
 pixels (as EDISON fuses regions), ζ = 0.0004 sr with the fragment joining the neighbour of
 longest shared boundary, α = 2, ε = 1 % relative change of Γ_a, Hochbaum–Shmoys k-centre on
 pixel directions for the split, Eq. 4's exposure ρ = −2, 4-connected regions on the sphere.
-Where Algorithm 1 leaves fewer regions than N (never on the shared maps at N ≤ 300; small
-maps, large N), the paper says nothing: the extra split to N runs as a fallback, and
-``lights.stats.extra_split`` says how many regions it made.
+Where Algorithm 1 leaves fewer regions than N (never on the shared maps at N ≤ 300; but on
+smooth or flat maps such as the built-in sky and studio, on small maps and at large N), the
+paper says nothing: the extra split to N runs as a fallback, and ``lights.stats.extra_split``
+says how many regions it made.
 
 Parameters: those of :class:`~pipeline.samplers.tmms.TmmsParams` (the table of
 :mod:`pipeline.samplers.tmms`), with these defaults changed:
