@@ -9,11 +9,11 @@ import pytest
 
 from cli.main import main
 from pipeline.experiments import paper_tables as T
-from pipeline.experiments.paper import PAPER_TABLE3, PAPER_TABLE4_AVERAGE_RANK, PAPER_TABLE5_S, paper_methods
+from pipeline.experiments.paper import ABLATIONS, PAPER_TABLE3, PAPER_TABLE4_AVERAGE_RANK, PAPER_TABLE5_S, paper_methods
 from pipeline.experiments.paper_report import TABLES
 from tests.experiments.test_report import CHROMIUM_FLAGS
 
-SWEEP_METHODS = 8  # the paper's six, median cut, MCIS
+SWEEP_METHODS = 9  # the paper's six, tmms_paper, median cut, MCIS
 VERDICTS = {"holds", "holds partly", "does not hold"}
 
 
@@ -42,6 +42,7 @@ def test_every_table_is_written_with_the_rows_of_the_quick_protocol(quick):
     }
     assert len(tables["fig12_sequence"]) == 6 * (SWEEP_METHODS + 1)  # + tmms_temporal
     assert {r["method"] for r in tables["fig12_sequence"] if r["in_paper"] == "no"} == {
+        "tmms_paper",
         "median_cut",
         "mcis",
         "tmms_temporal",
@@ -57,8 +58,10 @@ def test_every_table_is_written_with_the_rows_of_the_quick_protocol(quick):
         "fusion=bounded",
         "prune=colour",
         "tonemap=False h_r=1",
+        "tmms_paper (h_r=0.03 placement=centre)",
+        "extra_split=False",
     ]
-    assert len(tables["ablation_tmms_per_map"]) == 6 * maps
+    assert len(tables["ablation_tmms_per_map"]) == len(ABLATIONS) * maps
     for name in ("table2_materials", "table3_rotation", "table4_maps", "fig10_viewpoints", "fig12_sequence"):
         assert all(
             r["lighting_diffuse"] and r["lighting_cos20"]
