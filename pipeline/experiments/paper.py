@@ -91,6 +91,7 @@ def record_provenance(out: Path, machine: str) -> dict:
     write_text_atomic(path, json.dumps([*runs, entry], indent=1))
     return entry
 
+
 #: Table 3: the paper's ranks (SSIM, RMSE, MOS) per map and method, 1 = best.
 PAPER_TABLE3 = {
     "campus": {
