@@ -413,6 +413,7 @@ class MergeLadder:
         self.segments = segments[0]
         self.timing = dict(timings[0])
         self.pix = strata.PixelData.from_radiance(self.canon)
+        self.terms = PixelTerms(self.canon)  # the placement's per-pixel terms, shared by every N
         p = params
         # a stage switched off: every N is stratified afresh (:func:`stratify`)
         self.staged = not (p.split and p.extra_split and p.merge)
@@ -432,7 +433,6 @@ class MergeLadder:
         u, v, _ = strata.region_adjacency(self.base)
         self.order = strata.merge_order(reg.lum, reg.omega, (u, v), 1, p.a, p.b)
         self.splits: strata.SplitLadder | None = None  # split-to-count's splits, made as larger N ask
-        self.terms = PixelTerms(self.canon)  # the placement's per-pixel terms, shared by every N
 
     def lights(self, n: int) -> LightSet:
         """Exactly ``n`` lights, as :func:`sample_tmms` gives them for this frame."""
