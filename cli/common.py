@@ -9,7 +9,7 @@ from typing import Iterator, Sequence
 
 import torch
 
-from pipeline.core import data, hdr_io, synthetic
+from pipeline.core import data, hdr_io, sunsky, synthetic
 from pipeline.core.errors import EnvstrataError
 from pipeline.experiments.spec import Frame
 
@@ -17,7 +17,8 @@ from pipeline.experiments.spec import Frame
 DEFAULT_SYNTHETIC_HEIGHT = 128
 INPUT_HELP = (
     "an image file, a sequence (folder, glob or printf pattern such as frame_%%04d.exr), "
-    "a name from data_manifest.yaml (e.g. grace), or a built-in map synthetic:sky|studio|flame[:HEIGHT]"
+    "a name from data_manifest.yaml (e.g. grace), a built-in map synthetic:sky|studio|flame[:HEIGHT], "
+    "or a day of Mitsuba's sun and sky sunsky:LAT,LON,DATE[,STEP_MINUTES[,TURBIDITY]][:HEIGHT][:albedo=A][:tz=HOURS]"
 )
 
 
@@ -25,6 +26,8 @@ def frame_sources(spec: str, sanitize: bool = False, layer: str | None = None) -
     """The frames of any INPUT the CLI accepts (see INPUT_HELP), in order, not yet loaded."""
     if spec.startswith("synthetic:"):
         return _synthetic(spec)
+    if spec.startswith(sunsky.PREFIX):
+        return _sunsky(spec)
     files = _input_files(spec)
     if len(files) == 1:
         name = spec if spec in data.manifest() and not Path(spec).exists() else files[0].stem
@@ -67,6 +70,9 @@ def input_sizes(spec: str) -> list[tuple[int, int]]:
     if spec.startswith("synthetic:"):
         name, height = _synthetic_name(spec)
         return [(height, 2 * height)] * (synthetic.FLAME_FRAMES if name == "flame" else 1)
+    if spec.startswith(sunsky.PREFIX):
+        day = sunsky.parse_spec(spec)
+        return [(day.height, 2 * day.height)] * len(sunsky.frames(day))
     return [hdr_io.image_size(path)[::-1] for path in _input_files(spec)]
 
 
@@ -95,6 +101,13 @@ def _synthetic(spec: str) -> list[Frame]:
             Frame(f"flame_{k:04d}", lambda k=k: synthetic.flame_frame(height, k / (count - 1))) for k in range(count)
         ]
     return [Frame(name, lambda: synthetic.SYNTHETIC[name](height))]
+
+
+def _sunsky(spec: str) -> list[Frame]:
+    """The frames of a ``sunsky:`` day, named by local time; each map computed when loaded."""
+    day = sunsky.parse_spec(spec)
+    sunsky.require_mitsuba()  # refused now, not at the first frame of a long run
+    return [Frame(f.name, lambda f=f: sunsky.render_frame(day, f).radiance) for f in sunsky.frames(day)]
 
 
 def parse_size(text: str, what: str = "size") -> tuple[int, int]:

@@ -25,6 +25,7 @@ SUBCOMMANDS = {
     "bench": "sampling time against rendering error for every method and N",
     "paper": "the paper's Section 4: every table and figure, and the claims' verdicts",
     "report": "write DIR/report.html (plots, tables, renderings) from DIR/metrics.csv",
+    "sky": "a day of Mitsuba's Hosek-Wilkie sun and sky as EXR frames (needs envstrata[sky])",
 }
 #: Subcommands that run warp kernels: warp is initialised quietly before they start.
 WARP_COMMANDS = ("sample", "render", "sequence", "sweep", "bench", "paper")
@@ -55,6 +56,7 @@ EXAMPLES = {
     "bench": "envstrata bench synthetic:sky:128 -n 80,160 --methods tmms,median_cut --out bench/",
     "paper": "envstrata paper --out paper/ --quick",
     "report": "envstrata report results/",
+    "sky": "envstrata sky sunsky:48.14,11.58,2026-06-21,10:tz=2 --out munich/ --height 256",
 }
 
 

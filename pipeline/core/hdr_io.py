@@ -380,14 +380,20 @@ def check_same_size(path: Path, radiance: torch.Tensor, first_size: list, spec) 
 # --------------------------------------------------------------------------- writing
 
 
-def save(path: str | os.PathLike, image: torch.Tensor, half: bool = False) -> None:
+def save(path: str | os.PathLike, image: torch.Tensor, half: bool = False, attributes: dict | None = None) -> None:
     """Write a (3, H, W) image atomically.
 
-    ``.exr``: linear float32 (or float16 with ``half``) via OpenEXR, ZIP compressed.
-    LDR formats (``.png``, ``.jpg``, ...): values in [0, 1] are clamped and stored as
+    ``.exr``: linear float32 (or float16 with ``half``) via OpenEXR, ZIP compressed, with
+    ``attributes`` (name → str, int, float or a float32 array of 2 or 3: V2f/V3f) added to its
+    header. LDR formats (``.png``, ``.jpg``, ...): values in [0, 1] are clamped and stored as
     8-bit, as given (apply a display mapping first). Other formats via OpenImageIO as float.
     """
     path = Path(path)
+    if attributes and path.suffix.lower() != ".exr":
+        raise EnvstrataError(f"{path}: header attributes are written to .exr files only")
+    reserved = {"channels", "compression", "type", "dataWindow", "displayWindow"} & set(attributes or ())
+    if reserved:
+        raise EnvstrataError(f"{path}: header attribute(s) {sorted(reserved)} are set by the writer")
     if not isinstance(image, torch.Tensor) or image.dtype.is_complex:
         raise EnvstrataError(f"{path}: expected a real (3, H, W) torch.Tensor to write, got {type(image).__name__}")
     if image.dim() != 3 or image.shape[0] not in (1, 3, 4):
@@ -399,11 +405,21 @@ def save(path: str | os.PathLike, image: torch.Tensor, half: bool = False) -> No
             data = pixels.astype(np.float16 if half else np.float32)
             names = "RGBA"[: data.shape[-1]] if data.shape[-1] > 1 else "Y"
             channels = {name: np.ascontiguousarray(data[..., k]) for k, name in enumerate(names)}
-            header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+            header = {**(attributes or {}), "compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
             with OpenEXR.File(header, channels) as exr:
                 exr.write(tmp)
         else:
             _write_oiio(tmp, path, pixels, ldr=suffix in LDR_EXTENSIONS)
+
+
+def read_attributes(path: str | os.PathLike) -> dict:
+    """The header of an OpenEXR file (its first part) as a dict, no pixel read: the
+    attributes :func:`save` wrote beside OpenEXR's own (``dataWindow``, ``channels``, …)."""
+    path = _readable(Path(path))
+    try:
+        return dict(OpenEXR.File(str(path), header_only=True).parts[0].header)
+    except Exception as exc:
+        raise InputFileError(f"{path}: not a readable OpenEXR file ({first_line(exc)})") from None
 
 
 def _write_oiio(tmp: str, path: Path, pixels: np.ndarray, ldr: bool) -> None:
