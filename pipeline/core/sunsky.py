@@ -138,9 +138,13 @@ class SkySpec:
 
     def text(self) -> str:
         """The spec written out in full (every default spelled), as :func:`parse_spec` reads it."""
+
+        def num(x) -> str:  # the shortest text that reads back as the same float
+            return repr(float(x)).removesuffix(".0")
+
         return (
-            f"{PREFIX}{self.latitude:g},{self.longitude:g},{self.date.isoformat()},{self.step_minutes:g},"
-            f"{self.turbidity:g}:{self.height}:albedo={self.albedo:g}:tz={self.utc_offset:g}"
+            f"{PREFIX}{num(self.latitude)},{num(self.longitude)},{self.date.isoformat()},{num(self.step_minutes)},"
+            f"{num(self.turbidity)}:{self.height}:albedo={num(self.albedo)}:tz={num(self.utc_offset)}"
         )
 
 
