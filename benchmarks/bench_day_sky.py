@@ -118,13 +118,13 @@ def summarise(spec: str, folder: ResultFolder, frames: list, jod: bool) -> str:
         f"{spec}: {len(frames)} frames; {folder.report_html}",
         f"{'method':<15}{'flicker':>10}{'rel RMSE':>10}{'SSIM':>9}"
         + (f"{'JOD':>7}" if jod else "")
-        + f"{'sample s':>10}{'lights<' + format(radius, '.3g') + 'deg':>13}{'sun in 1':>10}",
+        + f"{'sample s':>10}{'lights<' + format(radius, '.3g') + 'deg':>16}{'sun in 1':>10}",
     ]
     for method, v in sorted(mean.items(), key=lambda kv: kv[1].get("flicker", 0.0)):
         lines.append(
             f"{method:<15}{v.get('flicker', math.nan):>10.5f}{v['rel_rmse']:>10.5f}{v['ssim']:>9.5f}"
             + (f"{v.get('jod', math.nan):>7.3f}" if jod else "")
-            + f"{v['sample_s']:>10.4f}{v['near']:>13.2f}{v['share']:>10.3f}"
+            + f"{v['sample_s']:>10.4f}{v['near']:>16.2f}{v['share']:>10.3f}"
         )
     if "tmms" in mean and "tmms_temporal" in mean:
         a, b = mean["tmms"], mean["tmms_temporal"]
