@@ -27,6 +27,7 @@ SUBCOMMANDS = {
     "paper": "the paper's Section 4: every table and figure, and the claims' verdicts",
     "report": "write DIR/report.html (plots, tables, renderings) from DIR/metrics.csv",
     "score": "score a rendering (ours, Mitsuba's, ...) against a GT image or the exact GT of a scene",
+    "sky": "a day of Mitsuba's Hosek-Wilkie sun and sky as EXR frames (needs envstrata[sky])",
 }
 #: Subcommands that run warp kernels: warp is initialised quietly before they start.
 WARP_COMMANDS = ("sample", "render", "sequence", "sweep", "bench", "paper", "score")
@@ -58,6 +59,7 @@ EXAMPLES = {
     "paper": "envstrata paper --out paper/ --quick",
     "report": "envstrata report results/",
     "score": "envstrata score mitsuba.exr --scene ball --envmap grace --no-ambient",
+    "sky": "envstrata sky sunsky:48.14,11.58,2026-06-21,10:tz=2 --out munich/ --height 256",
 }
 
 
