@@ -24,6 +24,7 @@ from pipeline.core.errors import EnvstrataError
 from pipeline.experiments import metric_table
 from pipeline.experiments.bench import bench_frames, timed_sampler_params, warm_up
 from pipeline.experiments.experiment import Experiment
+from pipeline.experiments.gt_adequacy import check_resolution
 from pipeline.experiments.result_folder import ResultFolder
 from pipeline.experiments.spec import RunSettings, compared_methods, merge_sampler_params
 
@@ -33,6 +34,7 @@ from .common import (
     add_render_size_arguments,
     add_run_arguments,
     add_scene_argument,
+    check_image_size,
     executor_from_args,
     load_maps,
     parse_gt_resolution,
@@ -96,9 +98,13 @@ def run(args) -> int:
         raise EnvstrataError(f"--n needs positive light counts, got {args.n!r}")
     methods = parse_methods(args.methods, compared_methods())  # an unknown name fails before any map is loaded
     sampler_params = merge_sampler_params(timed_sampler_params(), parse_params(args.param, methods))
+    check_image_size(args.width, args.height)
+    gt_resolution = parse_gt_resolution(args.gt_resolution)
     executor = executor_from_args(args)
     specs = args.maps or data.names((1024, 512))
     maps = load_maps(specs, sanitize=False)
+    for name, radiance in maps:
+        check_resolution(gt_resolution, radiance.shape, name)
     frames = bench_frames(maps, counts)
     settings = RunSettings(
         scene=args.scene,
@@ -106,7 +112,7 @@ def run(args) -> int:
         methods=methods,
         width=args.width,
         height=args.height,
-        gt_resolution=parse_gt_resolution(args.gt_resolution),
+        gt_resolution=gt_resolution,
         jod=not args.no_jod,
         light_model=args.light_model,
         scene_aware=args.scene_aware,

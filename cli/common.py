@@ -70,6 +70,19 @@ def input_sizes(spec: str) -> list[tuple[int, int]]:
     return [hdr_io.image_size(path)[::-1] for path in _input_files(spec)]
 
 
+def first_frame_size(spec: str) -> tuple[int, int] | None:
+    """(H, W) of the first frame of INPUT whose header reads (None when none does; such frames fail
+    in the run, naming themselves), from the header only."""
+    if spec.startswith("synthetic:"):
+        return input_sizes(spec)[0]
+    for path in _input_files(spec):
+        try:
+            return hdr_io.image_size(path)[::-1]
+        except EnvstrataError:
+            continue
+    return None
+
+
 def load_input(spec: str, sanitize: bool = False, layer: str | None = None) -> Iterator[tuple[str, torch.Tensor]]:
     """Yield ``(frame_name, (3, H, W) map)`` for any INPUT, loading lazily in order."""
     for source in frame_sources(spec, sanitize=sanitize, layer=layer):
@@ -84,6 +97,9 @@ def _synthetic_name(spec: str) -> tuple[str, int]:
     height = int(match.group(2) or DEFAULT_SYNTHETIC_HEIGHT)
     if height < 1:
         raise EnvstrataError(f"{spec}: height must be at least 1")
+    if 2 * height * height > hdr_io.MAX_PIXELS:  # refused before anything is allocated, as a file's header
+        largest = int((hdr_io.MAX_PIXELS // 2) ** 0.5)
+        raise EnvstrataError(f"{spec}: a {2 * height}x{height} map is over the largest one read (height {largest})")
     return name, height
 
 
@@ -167,9 +183,14 @@ def resolve_device(name: str | None) -> torch.device:
     if name.startswith("cuda") and not torch.cuda.is_available():
         raise EnvstrataError(f"--device {name}: CUDA is not available on this machine")
     try:
-        return torch.device(name)
+        device = torch.device(name)
     except RuntimeError:
         raise EnvstrataError(f"--device {name!r}: not a torch device (use cpu or cuda)") from None
+    if device.type not in ("cpu", "cuda"):  # meta holds no values; other back ends have no kernels here
+        raise EnvstrataError(f"--device {name}: not a device envstrata computes on (use cpu or cuda)")
+    if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
+        raise EnvstrataError(f"--device {name}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    return device
 
 
 def add_input_arguments(parser, many: bool = False) -> None:

@@ -7,6 +7,7 @@ import math
 import torch
 
 from pipeline.core import envmap, hdr_io, tonemap
+from pipeline.core.errors import EnvstrataError
 
 from .common import add_input_arguments, load_input
 
@@ -50,6 +51,8 @@ def describe(name: str, radiance: torch.Tensor, rho: float = -2.0) -> str:
 
 
 def run(args) -> int:
+    if not math.isfinite(args.rho):  # a NaN rho tone-maps every pixel to NaN: a black preview
+        raise EnvstrataError(f"--rho must be a finite number, got {args.rho}")
     first = None
     for spec in args.input:
         for name, radiance in load_input(spec, sanitize=args.sanitize, layer=args.layer):

@@ -16,6 +16,7 @@ from pathlib import Path
 from pipeline.core import data
 from pipeline.core.errors import EnvstrataError
 from pipeline.experiments.experiment import Experiment
+from pipeline.experiments.gt_adequacy import check_resolution
 from pipeline.experiments.paper import ABLATIONS, PaperConfig, default_maps, experiments, sweep_methods
 from pipeline.experiments.paper_direct import (
     ablation_settings,
@@ -26,6 +27,7 @@ from pipeline.experiments.paper_direct import (
     timing_settings,
 )
 from pipeline.experiments.paper_report import build
+from pipeline.experiments.result_folder import ResultFolder
 from pipeline.experiments.spec import compared_methods
 
 from .common import (
@@ -34,6 +36,7 @@ from .common import (
     add_run_arguments,
     check_image_size,
     executor_from_args,
+    first_frame_size,
     frame_sources,
     load_maps,
     parse_gt_resolution,
@@ -139,34 +142,55 @@ def run(args) -> int:
     pairs = dict(zip(specs, load_maps(specs, sanitize=False)))  # each map loaded once
     maps = {key: [pairs[s] for s in v] for key, v in lists.items()}
     sequence = frame_sources(config.sequence)[: config.sequence_frames]
+    if set(only) - {"timing", "ablation"}:  # those two render nothing: no ground truth
+        first = first_frame_size(config.sequence) if "sequence" in only else None
+        for name, shape in [
+            *((n, x.shape) for n, x in pairs.values()),
+            *([(sequence[0].name, first)] if first else []),
+        ]:
+            check_resolution(config.gt_resolution, shape, name)
     cache_dir = args.cache_dir or str(out / "gt_cache")
-    out.mkdir(exist_ok=True)
-    # Every experiment's run.json is checked before any unit runs.
-    jobs = [
-        (e, _job(e, out, device, cache_dir))
-        for e in experiments(config, maps, sequence)
-        if e.name.split("_")[0] in only
-    ]
-    if "timing" in only:
-        check(out / "timing", timing_settings(sweep_methods(), config.n, device, config.sampler_params))
-    if "ablation" in only:
-        check(out / "ablation", ablation_settings(ABLATIONS, config.n, config.seed, device, tmms_params))
+    # DIR is held from the checks to the report (each experiment also holds its own folder while it runs),
+    # so a second paper run on it is refused in every phase: the frames, the timings, the ablations, the tables.
+    with ResultFolder(out).lock():
+        # Every experiment's run.json is checked before any unit runs.
+        jobs = [
+            (e, _job(e, out, device, cache_dir))
+            for e in experiments(config, maps, sequence)
+            if e.name.split("_")[0] in only
+        ]
+        if "timing" in only:
+            check(out / "timing", timing_settings(sweep_methods(), config.n, device, config.sampler_params))
+        if "ablation" in only:
+            check(out / "ablation", ablation_settings(ABLATIONS, config.n, config.seed, device, tmms_params))
+        _run_all(args, config, out, jobs, maps, only, executor, device, tmms_params)
+        report = _report(out, config, maps)
+    print(f"report: {report}\ntables: {out / 'tables'}\n({time.perf_counter() - started:.0f} s)")
+    return 0
+
+
+def _run_all(args, config: PaperConfig, out: Path, jobs, maps, only, executor, device, tmms_params) -> None:
+    """Every experiment of ``only``: those that run frames on ``executor``, then the timings and ablations."""
     with executor:
         for experiment, job in jobs:
             log.info("%s (%s): %d unit(s)", experiment.name, experiment.paper, len(experiment.frames))
             job.run(executor, progress=not args.no_progress).check()
     if "timing" in only:
         log.info("timing (Table 5): %d map(s)", len(maps["timing"]))
-        run_timing(out / "timing", maps["timing"], sweep_methods(), config.n, device, config.sampler_params)
+        with ResultFolder(out / "timing").lock():
+            run_timing(out / "timing", maps["timing"], sweep_methods(), config.n, device, config.sampler_params)
     if "ablation" in only:
         log.info("ablation: %d tmms variant(s) x %d map(s)", len(ABLATIONS), len(maps["all"]))
-        run_ablation(out / "ablation", maps["all"], ABLATIONS, config.n, config.seed, device, tmms_params)
+        with ResultFolder(out / "ablation").lock():
+            run_ablation(out / "ablation", maps["all"], ABLATIONS, config.n, config.seed, device, tmms_params)
+
+
+def _report(out: Path, config: PaperConfig, maps) -> Path:
+    """The tables, figures and ``report.html`` of whatever has finished."""
     note = (
         f"{'--quick' if config.quick else 'the full protocol'}: renders {config.width}x{config.height}, GT "
         f"{config.gt_resolution if isinstance(config.gt_resolution, str) else '%dx%d' % config.gt_resolution}, "
         f"N = {config.n}, {config.angles} rotations, {config.views} views, N range {config.n_range} "
         f"({config.runs} runs), sequence {config.sequence}; maps: {', '.join(n for n, _ in maps['all'])}."
     )
-    report = build(out, quick=config.quick, machine=machine(), fig8_map=maps["fig8"][0][0], settings_note=note)
-    print(f"report: {report}\ntables: {out / 'tables'}\n({time.perf_counter() - started:.0f} s)")
-    return 0
+    return build(out, quick=config.quick, machine=machine(), fig8_map=maps["fig8"][0][0], settings_note=note)

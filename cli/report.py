@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from pipeline.core.errors import EnvstrataError
 from pipeline.experiments.report import write_report
+from pipeline.experiments.report_inputs import check_report_inputs
+from pipeline.experiments.result_folder import ResultFolder
 
 
 def add_parser(subparsers) -> None:
@@ -12,5 +15,10 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    print(f"report: {write_report(args.dir)}")
+    folder = ResultFolder(args.dir)
+    if not folder.root.is_dir():
+        raise EnvstrataError(f"{folder.root}: no such folder")
+    with folder.lock():  # not while a run writes the folder
+        check_report_inputs(folder.root)  # a damaged file is one line naming it; report.html is left as it is
+        print(f"report: {write_report(folder.root)}")
     return 0

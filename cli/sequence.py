@@ -6,6 +6,7 @@ import logging
 
 from pipeline.core.errors import EnvstrataError
 from pipeline.experiments.experiment import Experiment
+from pipeline.experiments.gt_adequacy import check_resolution
 from pipeline.experiments.spec import RunSettings, compared_methods
 
 from .common import (
@@ -18,8 +19,10 @@ from .common import (
     add_sanitize_argument,
     add_scene_argument,
     add_target_arguments,
+    check_image_size,
     check_target_arguments,
     executor_from_args,
+    first_frame_size,
     frame_sources,
     parse_gt_resolution,
     parse_methods,
@@ -84,6 +87,8 @@ def run(args) -> int:
     check_target_arguments(args)
     if args.n is not None and args.n < 1:
         raise EnvstrataError(f"-n must be at least 1, got {args.n}")
+    check_image_size(args.width, args.height)
+    gt_resolution = parse_gt_resolution(args.gt_resolution)
     executor = executor_from_args(args)
     methods = parse_methods(args.methods, compared_methods(temporal=True))
     sampler_params = parse_params(args.param, methods)
@@ -93,7 +98,7 @@ def run(args) -> int:
         methods=methods,
         width=args.width,
         height=args.height,
-        gt_resolution=parse_gt_resolution(args.gt_resolution),
+        gt_resolution=gt_resolution,
         material=args.material,
         ks=args.ks,
         ns=args.ns,
@@ -112,6 +117,8 @@ def run(args) -> int:
     if not args.unchanged_tolerance >= 0:
         raise EnvstrataError(f"--unchanged-tolerance must be >= 0, got {args.unchanged_tolerance}")
     frames = frame_sources(args.frames, sanitize=args.sanitize)
+    if (size := first_frame_size(args.frames)) is not None:  # the frames of a sequence share one size
+        check_resolution(gt_resolution, size, frames[0].name)
     if args.max_frames is not None:
         if args.max_frames < 1:
             raise EnvstrataError(f"--frames must be at least 1, got {args.max_frames}")

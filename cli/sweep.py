@@ -23,6 +23,7 @@ import sys
 
 from pipeline.core.errors import EnvstrataError
 from pipeline.experiments.experiment import Experiment
+from pipeline.experiments.gt_adequacy import check_resolution
 from pipeline.experiments.spec import RunSettings, compared_methods
 from pipeline.experiments.sweeps import SWEEPS, n_values, sweep_frames
 
@@ -35,6 +36,7 @@ from .common import (
     add_run_arguments,
     add_sanitize_argument,
     add_scene_argument,
+    check_image_size,
     executor_from_args,
     load_maps,
     parse_gt_resolution,
@@ -77,9 +79,13 @@ def run(args) -> int:
     sampler_params = parse_params(args.param, methods)
     if args.runs < 1:
         raise EnvstrataError("--runs must be at least 1")
+    check_image_size(args.width, args.height)
+    gt_resolution = parse_gt_resolution(args.gt_resolution)
     executor = executor_from_args(args)
     scene = args.scene or ("ball" if args.kind == "materials" else "girl")
     maps = load_maps(args.maps, args.sanitize)
+    for name, radiance in maps:
+        check_resolution(gt_resolution, radiance.shape, name)
     counts = n_values(args.n_range) if args.kind == "samples" else ()
     frames, x_column = sweep_frames(args.kind, maps, angles=args.angles, views=args.views, counts=counts)
     settings = RunSettings(
@@ -88,7 +94,7 @@ def run(args) -> int:
         methods=methods,
         width=args.width,
         height=args.height,
-        gt_resolution=parse_gt_resolution(args.gt_resolution),
+        gt_resolution=gt_resolution,
         material=args.material,
         ks=args.ks,
         ns=args.ns,

@@ -103,3 +103,23 @@ def _fsync_folder(folder: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def check_writable_folder(path: str | os.PathLike, what: str) -> None:
+    """Refuse, in one line naming ``what``, a folder that could not be written: a file in its place or
+    in place of a folder above it, or a nearest existing folder that is read-only. Creates nothing, so
+    a command refused here leaves nothing behind."""
+    path = Path(path).expanduser()
+    probe = path
+    while not probe.exists():
+        if probe.is_symlink():  # a dangling link: the folder it names cannot be made
+            raise EnvstrataError(f"{what} {path}: {probe} is a link to nothing")
+        if probe.parent == probe:
+            return
+        probe = probe.parent
+    if not probe.is_dir():
+        where = "" if probe == path else f" ({probe} above it)"
+        raise EnvstrataError(f"{what} {path}: is a file, not a folder{where}; give a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        where = "" if probe == path else f" (in {probe})"
+        raise EnvstrataError(f"{what} {path}: cannot write there{where}: read-only; give a writable folder")

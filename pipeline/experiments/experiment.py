@@ -78,7 +78,9 @@ class Job:
     def run(self, executor: Executor, progress: bool = True) -> Outcome:
         """Every unfinished unit on ``executor``, then ``gt_adequacy.json`` and the report."""
         e, runner = self.experiment, self.runner
-        metrics = runner.run(e.frames, batch_size=e.batch_size, progress=progress, executor=executor)
-        gt_adequacy.record(runner.out, e.settings, e.frames, runner.device, self.cache_dir)
-        report = write_report(runner.out, title=e.title) if e.title is not None else None
+        runner.check_frames(e.frames, e.batch_size)  # refused before the lock creates the folder
+        with runner.folder.lock():  # all three: a second run on the folder is refused until the report is written
+            metrics = runner.run(e.frames, batch_size=e.batch_size, progress=progress, executor=executor)
+            gt_adequacy.record(runner.out, e.settings, e.frames, runner.device, self.cache_dir)
+            report = write_report(runner.out, title=e.title) if e.title is not None else None
         return Outcome(e, metrics, report, runner.folder.errors_log, list(runner.failed))

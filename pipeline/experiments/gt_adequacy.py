@@ -14,6 +14,7 @@ when the ground truth is coarser than the map *and* that error is more than
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -23,7 +24,8 @@ from typing import Sequence
 import torch
 
 from pipeline.core.atomic import write_text_atomic
-from pipeline.core.envmap import downsample
+from pipeline.core.envmap import downsample, downsample_factor
+from pipeline.core.errors import EnvstrataError, first_line
 from pipeline.metrics import relative_rmse
 
 from .result_folder import ResultFolder
@@ -34,6 +36,22 @@ log = logging.getLogger("envstrata")
 SAMPLE_FRAMES = 3
 #: Warn when the GT's estimated error exceeds this fraction of the best method's error.
 RATIO = 0.2
+
+
+def check_resolution(resolution, map_shape, name: str) -> None:
+    """Refuse, before any work, a ``WxH`` ground-truth ``resolution`` that the map ``name`` of
+    ``map_shape`` (..., H, W) cannot be downsampled to: finer than the map, or not the map divided
+    by one integer factor (every frame of the run would fail on it)."""
+    if resolution == "full":
+        return
+    h, w = int(map_shape[-2]), int(map_shape[-1])
+    target_w, target_h = (int(v) for v in resolution)
+    if target_w > w or target_h > h:
+        raise EnvstrataError(
+            f"--gt-resolution {target_w}x{target_h} is finer than the {w}x{h} map {name}: a ground truth has at "
+            "most one light per map pixel; use full or the map divided by an integer factor"
+        )
+    downsample_factor(w, h, (target_w, target_h), f"{name}: --gt-resolution")
 
 
 def half_resolution(resolution, map_shape) -> "tuple[int, int] | str | None":
@@ -102,7 +120,8 @@ def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
     errors, map_size = {}, None
     for frame in chosen:
         try:
-            radiance = frame.load()
+            with _said_before():
+                radiance = frame.load()
         except Exception as exc:  # noqa: BLE001 — a frame that failed in the run is logged there
             log.debug("GT adequacy: frame %s not loaded: %s", frame.name, exc)
             continue
@@ -148,16 +167,66 @@ def record(out: Path, settings, frames: Sequence, device, cache_dir) -> dict:
     return data
 
 
+@contextlib.contextmanager
+def _said_before():
+    """The run loaded these frames and warned about them (``--sanitize``'s count) already: loading
+    them again here says nothing twice."""
+    logger = logging.getLogger("envstrata")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
 def _label(resolution) -> str:
     return resolution if isinstance(resolution, str) else f"{int(resolution[0])}x{int(resolution[1])}"
 
 
 def read(folder: Path) -> dict | None:
-    """The result folder's ``gt_adequacy.json``, or None when there is none (or it is unreadable)."""
-    try:
-        return json.loads(ResultFolder(folder).gt_adequacy_json.read_text())
-    except (OSError, ValueError):
+    """The result folder's ``gt_adequacy.json``, or None when there is none; one EnvstrataError naming
+    the file when it is no JSON or not of the shape :func:`record` writes."""
+    path = ResultFolder(folder).gt_adequacy_json
+    if not path.is_file():
         return None
+    try:
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, ValueError) as exc:
+        raise EnvstrataError(f"{path}: not valid JSON ({first_line(exc)}); {_RERUN}") from None
+    if (problem := shape_problem(data)) is not None:
+        raise EnvstrataError(f"{path}: {problem}; {_RERUN}")
+    return data
+
+
+_RERUN = "delete it or rerun the command that wrote the folder (it is rewritten at the end of every run)"
+
+
+def shape_problem(data) -> str | None:
+    """None when ``data`` is of the shape :func:`record` writes (what :func:`html_note` reads), else what is wrong."""
+    if not isinstance(data, dict):
+        return f"expected a JSON object, got {type(data).__name__}"
+    resolution = data.get("gt_resolution")
+    if not (resolution == "full" or _ints(resolution, 2)):
+        return f"gt_resolution must be 'full' or [W, H], got {resolution!r}"
+    if data.get("map") is not None and not _ints(data["map"], 2):
+        return f"map must be [W, H] or null, got {data['map']!r}"
+    for key in ("gt_error", "best_rel_rmse"):
+        value = data.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            return f"{key} must be a number or null, got {value!r}"
+    for key in ("best_method", "warning"):
+        if data.get(key) is not None and not isinstance(data[key], str):
+            return f"{key} must be text or null, got {data[key]!r}"
+    return None
+
+
+def _ints(value, count: int) -> bool:
+    return (
+        isinstance(value, list)
+        and len(value) == count
+        and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in value)
+    )
 
 
 def html_note(data: dict) -> str:

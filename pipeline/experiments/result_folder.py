@@ -34,6 +34,8 @@ import json
 import os
 import socket
 import time
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Sequence
 
@@ -41,7 +43,7 @@ import numpy as np
 from filelock import FileLock, Timeout
 
 from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
-from pipeline.core.errors import EnvstrataError
+from pipeline.core.errors import EnvstrataError, first_line
 from pipeline.core.hdr_io import natural_key
 
 from . import metric_table
@@ -242,26 +244,46 @@ class ResultFolder:
         manifest = self.manifest_json(frame)
         if not manifest.is_file():
             return f"{self.rows_csv(frame).name} without a manifest" if self.rows_csv(frame).is_file() else ""
-        try:
-            entries = json.loads(manifest.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            entries = None
-        if not isinstance(entries, dict):
+        entries = self._manifest_entries(frame)
+        if entries is None:
             return f"{manifest.name} is damaged"
         for path in self.frame_files(frame, methods, chained):
             if path.relative_to(self.root).as_posix() not in entries:
                 return f"{path.relative_to(self.root)} is not in its manifest"
         for name, entry in entries.items():
-            path = self.root / name
-            try:
-                size = path.stat().st_size
-            except OSError:
-                return f"{name} is missing"
-            if not isinstance(entry, dict) or size != entry.get("bytes"):
-                return f"{name} has {size} bytes, its manifest {entry.get('bytes') if isinstance(entry, dict) else '?'}"
-            if file_sha256(path) != entry.get("sha256"):
-                return f"{name} differs from its manifest (sha256)"
+            if (damage := self._entry_damage(name, entry)) is not None:
+                return damage
         return None
+
+    def _manifest_entries(self, frame: str) -> dict | None:
+        """The entries of ``frame``'s manifest; None when it has none or it is damaged."""
+        try:
+            entries = json.loads(self.manifest_json(frame).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        return entries if isinstance(entries, dict) else None
+
+    def _entry_damage(self, name: str, entry) -> str | None:
+        """None when the file ``name`` (relative to the folder) matches its manifest ``entry``, else how not."""
+        path = self.root / name
+        try:
+            size = path.stat().st_size
+        except OSError:
+            return f"{name} is missing"
+        if not isinstance(entry, dict) or size != entry.get("bytes"):
+            return f"{name} has {size} bytes, its manifest {entry.get('bytes') if isinstance(entry, dict) else '?'}"
+        if file_sha256(path) != entry.get("sha256"):
+            return f"{name} differs from its manifest (sha256)"
+        return None
+
+    def file_damage(self, frame: str, path: Path) -> str | None:
+        """How the file ``path`` of ``frame`` differs from the frame's manifest: None when it matches,
+        "" when no (readable) manifest lists it, so that it cannot be checked this way."""
+        entries = self._manifest_entries(frame)
+        name = path.relative_to(self.root).as_posix()
+        if entries is None or name not in entries:
+            return ""
+        return self._entry_damage(name, entries[name])
 
     def is_complete(self, frame: str, methods: Sequence[str], chained: Sequence[str] = ()) -> bool:
         """True when every file of ``frame`` (:meth:`frame_files`) matches its manifest."""
@@ -303,8 +325,14 @@ class ResultFolder:
         path = self.renders_npz(frame)
         if not path.is_file():
             return None
-        with np.load(path, allow_pickle=False) as data:
-            return list(data["methods"]), data["renders"], data["gt"], data["mask"]
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                return list(data["methods"]), data["renders"], data["gt"], data["mask"]
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+            raise EnvstrataError(
+                f"{path}: damaged renders ({type(exc).__name__}: {first_line(exc)}); rerun the command that "
+                "wrote the folder to recompute the frame"
+            ) from None
 
     def copy_lights(self, source: str, frame: str, methods: Sequence[str], chained: Sequence[str]) -> None:
         """Give ``frame`` the lights (and chained state) files of frame ``source``."""
@@ -327,17 +355,34 @@ class ResultFolder:
         write_text_atomic(self.metrics_csv, _csv_text(rows, _fieldnames(rows)))
 
     def read_metrics(self) -> list[dict]:
+        """The rows of ``metrics.csv``; a file that is not whole (not UTF-8, cut inside a row, a row of
+        another field count than its header) is one EnvstrataError naming the problem."""
         if not self.metrics_csv.is_file():
             raise EnvstrataError(
                 f"{self.metrics_csv}: no metrics.csv here; run `envstrata sequence` (or a sweep) first"
             )
+        rebuild = "rerun the command that wrote it to rebuild it from frames/"
         try:
-            with open(self.metrics_csv, newline="", encoding="utf-8") as fh:
-                return list(csv.DictReader(fh))
+            text = self.metrics_csv.read_bytes().decode("utf-8")
         except UnicodeDecodeError:
-            raise EnvstrataError(
-                f"{self.metrics_csv}: not UTF-8 text (damaged); rerun the command that wrote it to rebuild it"
-            ) from None
+            raise EnvstrataError(f"{self.metrics_csv}: not UTF-8 text (damaged); {rebuild}") from None
+        if not text.endswith("\n"):  # the writer ends every row, the header included, with a newline
+            what = "empty" if not text else "cut short inside a row"
+            raise EnvstrataError(f"{self.metrics_csv}: {what} (damaged); {rebuild}")
+        try:
+            table = list(csv.reader(stdio.StringIO(text, newline="")))
+        except csv.Error as exc:
+            raise EnvstrataError(f"{self.metrics_csv}: not CSV ({exc}); {rebuild}") from None
+        header = table[0]
+        if "frame" not in header or "method" not in header:
+            raise EnvstrataError(f"{self.metrics_csv}: no header of frame and method columns (damaged); {rebuild}")
+        for line, row in enumerate(table[1:], start=2):
+            if len(row) != len(header):
+                raise EnvstrataError(
+                    f"{self.metrics_csv}: line {line} has {len(row)} field(s), its header {len(header)} (damaged); "
+                    f"{rebuild}"
+                )
+        return [dict(zip(header, row)) for row in table[1:]]
 
 
 def _write_holder(path: Path) -> None:

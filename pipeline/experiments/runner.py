@@ -8,7 +8,8 @@ frames are committed in input order; sweeps commit as units finish. Temporal met
 (``SamplerInfo.temporal``) get the previous frame's radiance and lights from a chain of
 ``sample_temporal`` units, each depending on the one before.
 
-The folder is locked for the whole run (:meth:`ResultFolder.lock`): a second run on it is
+The folder is locked for the whole run (:meth:`ResultFolder.lock`; an experiment's
+``Job`` holds it on through ``gt_adequacy.json`` and the report): a second run on it is
 refused at once, naming the holder. Resuming: a frame whose rows file exists (and whose lights files and input record all exist)
 is skipped; anything else of a frame is redone. Before any work, every complete frame is
 loaded again and its fingerprint compared with the stored one: another input under the same
@@ -31,6 +32,7 @@ from typing import Sequence
 import torch
 
 from pipeline import metrics
+from pipeline.core.atomic import check_writable_folder
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.hdr_io import save
 from pipeline.core.lights import read_npz, write_npz
@@ -113,6 +115,13 @@ class Runner:
                 raise EnvstrataError(f"{method}: a temporal method is sampled once per frame; runs must be 1")
         if settings.target_error is not None:
             check_target_run(settings)
+        for method in settings.methods:
+            if get_sampler(method).is_reference:  # its lights are the ground truth's, whatever N
+                raise EnvstrataError(f"{method} is the reference every method is scored against; it is not compared")
+        if len(set(settings.methods)) != len(settings.methods):
+            repeated = sorted({m for m in settings.methods if settings.methods.count(m) > 1})
+            raise EnvstrataError(f"methods {', '.join(repeated)} named twice; name each method once")
+        check_writable_folder(_cache_folder(cache_dir), "the ground-truth cache (--cache-dir)")
         self._record = {**settings.to_json(), "inputs": run_inputs(settings)}  # what run.json holds
         self.folder.check_settings(self._record)
 
@@ -137,6 +146,14 @@ class Runner:
         Returns:
             The path of ``metrics.csv``.
         """
+        names = self.check_frames(frames, batch_size)
+        with self.folder.lock():  # the whole run: a second run on the folder is refused, not mixed in
+            self.folder.check_settings(self._record)  # another run may have begun it meanwhile
+            return self._run(frames, names, batch_size, progress, executor)
+
+    def check_frames(self, frames: Sequence[Frame], batch_size: int = 4) -> list[str]:
+        """The frames' names, refused before anything is written when they cannot name files in the
+        folder or repeat, or when ``batch_size`` is below 1."""
         if batch_size < 1:
             raise EnvstrataError(f"--batch must be at least 1, got {batch_size}")
         names = [f.name for f in frames]
@@ -146,9 +163,7 @@ class Runner:
                 raise EnvstrataError(f"frame name {name!r} is not a plain file name")
         if len(set(names)) != len(names):
             raise EnvstrataError("frame names repeat in the input; give every frame a unique file name")
-        with self.folder.lock():  # the whole run: a second run on the folder is refused, not mixed in
-            self.folder.check_settings(self._record)  # another run may have begun it meanwhile
-            return self._run(frames, names, batch_size, progress, executor)
+        return names
 
     def _run(self, frames: Sequence[Frame], names: list[str], batch_size: int, progress: bool, executor) -> Path:
         self.folder.create(self._record)
@@ -199,9 +214,7 @@ class Runner:
         if executor.distributed:
             # Workers may run elsewhere: hand them the client's absolute cache folder, so that a
             # shared one is shared (a ground truth is then rendered once, not once per worker).
-            from renderers.ground_truth import default_cache_dir
-
-            cache = Path(cache).expanduser().resolve() if cache is not None else default_cache_dir()
+            cache = _cache_folder(cache).resolve()
         return UnitSpec(self.settings, str(self.device), None if cache is None else str(cache), self._chained)
 
     def _submit(self, chunk: list[Frame], index: int, spec: UnitSpec, executor: Executor) -> list[_Entry]:
@@ -424,3 +437,10 @@ class Runner:
         for frame in [*order, *self._kept]:
             rows.extend(self._rows_of(frame) or [])
         self.folder.write_metrics(rows)
+
+
+def _cache_folder(cache_dir: str | Path | None) -> Path:
+    """The ground-truth cache folder a run uses: ``cache_dir``, or the renderer's default."""
+    from renderers.ground_truth import default_cache_dir
+
+    return Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
