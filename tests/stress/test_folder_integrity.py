@@ -218,7 +218,7 @@ def test_result_files_and_their_folder_are_synced_to_disk(tmp_path, monkeypatch)
     "extra, needle",
     [
         (["--scene", "girll"], "unknown scene 'girll'"),
-        (["--width", "0"], "width must be a positive integer"),
+        (["--width", "0"], "image size 0x16: each side must be 1.."),  # the CLI's check, before the Runner's
         (["--view", "-1"], "view"),
         (["--material", "banana"], "unknown material 'banana'"),
         (["--ks", "0.5"], "material diffuse takes no ks"),
