@@ -133,6 +133,7 @@ def test_a_paper_ablation_killed_at_its_commit_gives_the_unbroken_rows_on_rerun(
     CASES[LABEL] += 1
     argv = ["paper", "--quick", "--only", "ablation", "--maps", "synthetic:sky:16", "--no-progress"]
     monkeypatch.setattr(cli.paper, "build", lambda out, **kw: out / "report.html")  # the tables are not tested here
+    monkeypatch.setattr(cli.paper, "ABLATIONS", dict(list(cli.paper.ABLATIONS.items())[:2]))  # two variants suffice
     assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
     killed = _kill_on_rename(monkeypatch, "sky.csv")
     assert main([*argv, "--out", str(tmp_path / "p")]) == 130
