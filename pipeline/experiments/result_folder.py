@@ -209,6 +209,17 @@ class ResultFolder:
         finally:
             self._lock.release()
 
+    def remove_stale_temps(self) -> list[Path]:
+        """Delete the temp files of atomic writes that a killed run left (``.NAME.*.tmp`` in the folder,
+        ``frames/`` and ``lights/*/``; ``.NAME.*.exr|png`` in ``images/*/``), so that a resumed folder
+        holds what an unbroken run leaves. Only under :meth:`lock`: no live writer owns them then."""
+        patterns = [(self.root, ".*.tmp"), (self.frames_dir, ".*.tmp"), (self.root / "lights", "*/.*.tmp")]
+        patterns += [(self.root / "images", f"*/.*{suffix}") for suffix in (".exr", ".png")]
+        removed = [p for folder, pattern in patterns if folder.is_dir() for p in folder.glob(pattern) if p.is_file()]
+        for path in removed:
+            path.unlink(missing_ok=True)
+        return removed
+
     # ------------------------------------------------------------------ frames
 
     def frame_files(self, frame: str, methods: Sequence[str], chained: Sequence[str] = ()) -> list[Path]:

@@ -167,6 +167,8 @@ class Runner:
 
     def _run(self, frames: Sequence[Frame], names: list[str], batch_size: int, progress: bool, executor) -> Path:
         self.folder.create(self._record)
+        if stale := self.folder.remove_stale_temps():
+            log.info("%s: removed %d temp file(s) of a killed run", self.out, len(stale))
         self._history = FrameHistory(names, self.settings.temporal, self.settings.unchanged_tolerance)
         self._fingerprints = FrameRecords(frames, self._history.previous)
         self._fingerprints.check(self.folder, self.is_complete)

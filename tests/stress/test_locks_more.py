@@ -143,3 +143,35 @@ def test_a_paper_ablation_killed_at_its_commit_gives_the_unbroken_rows_on_rerun(
     assert main([*argv, "--out", str(tmp_path / "p")]) == 0
     rows = (tmp_path / "p" / "ablation" / "maps" / "sky.csv").read_text()
     assert rows == (tmp_path / "whole" / "ablation" / "maps" / "sky.csv").read_text()
+
+
+def test_a_resume_removes_the_temp_files_a_killed_run_left(tmp_path, whole):
+    import shutil
+
+    from pipeline.experiments.result_folder import ResultFolder
+
+    CASES[LABEL] += 1
+    out = tmp_path / "o"
+    shutil.copytree(whole, out)
+    stale = [
+        out / ".metrics.csv.k1.tmp",
+        out / "frames" / ".flame_0001.manifest.json.k2.tmp",
+        out / "lights" / "median_cut" / ".flame_0000.json.k3.tmp",
+        out / "images" / "median_cut" / ".flame_0000.k4.exr",
+    ]
+    for path in stale:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"half")
+    kept = _tree(out)
+    with ResultFolder(out).lock() as folder:
+        assert sorted(folder.remove_stale_temps()) == sorted(stale)
+    assert _tree(out) == {k: v for k, v in kept.items() if out / k not in stale}  # nothing else touched
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    """Every file under ``root`` and its bytes, the lock file (its holder) aside."""
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in root.rglob("*")
+        if p.is_file() and p.name != ".envstrata.lock"
+    }
