@@ -7,6 +7,9 @@ ground truth) is compared with the same integral over the lights (:func:`lightin
 
 from __future__ import annotations
 
+import hashlib
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
@@ -186,11 +189,45 @@ def _light_directions(lights, device, light_model: str) -> tuple[torch.Tensor, t
 def lighting_reference(
     envmap: torch.Tensor, normals: "int | NormalSet" = 256, lobes=DEFAULT_LOBES, occluder: CapOccluder | None = None
 ) -> torch.Tensor:
-    """The map's own lobe integrals, every pixel a light: (len(lobes), K normals, 3) float64."""
-    from .core.lights import pixel_lights
+    """The map's own lobe integrals, every pixel a light: (len(lobes), K normals, 3) float64.
 
+    The last few are kept by the map's content (its bytes, shape and dtype) and the queries,
+    so that scoring many light sets of one map (a bench's N, a paper's methods) computes them once."""
     if not torch.isfinite(envmap).all():
         raise EnvstrataError("lighting_error: the map holds NaN or infinite values")
+    key = (_bytes_key(envmap), str(envmap.device), _normals_key(normals), tuple(lobes), occluder)
+    with _REFERENCE_LOCK:
+        if key in _REFERENCES:
+            _REFERENCES.move_to_end(key)
+            return _REFERENCES[key].clone()
+    value = _reference(envmap, normals, lobes, occluder)
+    with _REFERENCE_LOCK:
+        _REFERENCES[key] = value.clone()
+        while len(_REFERENCES) > _REFERENCE_CACHE:
+            _REFERENCES.popitem(last=False)
+    return value
+
+
+#: References kept by :func:`lighting_reference` (each (lobes, K, 3) float64: small).
+_REFERENCE_CACHE = 16
+_REFERENCES: "OrderedDict[tuple, torch.Tensor]" = OrderedDict()
+_REFERENCE_LOCK = threading.Lock()
+
+
+def _bytes_key(t: torch.Tensor) -> tuple:
+    data = t.detach().cpu().contiguous()
+    return (tuple(data.shape), str(data.dtype), hashlib.sha256(data.numpy().tobytes()).hexdigest())
+
+
+def _normals_key(normals: "int | NormalSet"):
+    if isinstance(normals, NormalSet):
+        return (_bytes_key(normals.normals), _bytes_key(normals.weights))
+    return normals
+
+
+def _reference(envmap: torch.Tensor, normals, lobes, occluder) -> torch.Tensor:
+    from .core.lights import pixel_lights
+
     pixels = pixel_lights(envmap)
     power = pixels.power
     if occluder is not None:
