@@ -472,7 +472,7 @@ def apply_tiny(args) -> None:
         elif isinstance(value, int) and not isinstance(value, bool) and value > cap:
             setattr(args, key, cap)
     if isinstance(getattr(args, "n", None), str):  # bench: "80,160,300"
-        args.n = ",".join(str(min(int(v), 16)) for v in dict.fromkeys(args.n.split(",")) if v.strip())
+        args.n = ",".join(dict.fromkeys(str(min(int(v), 16)) for v in args.n.split(",") if v.strip()))
     if getattr(args, "n_range", None):
         args.n_range = TINY_N_RANGE
     gt = getattr(args, "gt_resolution", None)

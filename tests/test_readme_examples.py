@@ -36,6 +36,10 @@ SKIPPED = [
         "the paper's suite: hours (tests/experiments/test_paper.py runs --quick)",
     ),
     (lambda w: "..." in w or "…" in w, "placeholder arguments (…) stand for the other options"),
+    (
+        lambda w: w[0] == "mitsuba" or "mitsuba.exr" in w,
+        "Mitsuba's own renderer and its output (tests/cli/test_score_cli.py renders and scores the same scene)",
+    ),
 ]
 
 
@@ -111,7 +115,7 @@ def test_readme_command_runs(command, workdir):
     has_data = data.data_root() is not None
     if _needs_data(words) and not has_data:
         pytest.skip(f"names a real map: needs {data.ENV_VAR}")
-    if words[0] == "envstrata":
+    if words[0] == "envstrata" or words[0].endswith("/envstrata"):  # also .venv/bin/envstrata
         argv = [sys.executable, "-m", "cli", *words[1:]]
     elif words[0] == "python":
         argv = [sys.executable, *words[1:]]

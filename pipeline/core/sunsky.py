@@ -511,7 +511,7 @@ class Evaluator:
             params.update()
         self.sun = direction
 
-    def eval(self, which: str, directions: np.ndarray) -> np.ndarray:
+    def emitted(self, which: str, directions: np.ndarray) -> np.ndarray:
         """Radiance (N, 3) float64 of the sky or the sun alone towards ``directions`` (N, 3) of our frame."""
         emitter = self.sky_emitter if which == "sky" else self.sun_emitter
         d = np.ascontiguousarray(directions, dtype=np.float32)
@@ -539,7 +539,7 @@ class Evaluator:
     def radiance(self, which: str, directions: np.ndarray, sun) -> np.ndarray:
         with self.lock, _Variant(self.mi, self.variant):
             self.set_sun(sun)
-            return self.eval(which, directions)
+            return self.emitted(which, directions)
 
 
 @functools.lru_cache(maxsize=4)

@@ -15,10 +15,20 @@ def test_method_lists_keep_the_order_metrics_csv_rows_are_in():
     # The row order of every metrics.csv and the column order of the paper's tables: changing one
     # changes every result folder.
     compared = compared_methods()
-    assert compared == ("tmms", "median_cut", "structured", "q2tree", "hsw", "lightcuts", "fhis", "mcis")
-    assert compared_methods(temporal=True) == ("tmms", "tmms_temporal", *compared[1:])
+    assert compared == (
+        "tmms",
+        "tmms_paper",
+        "median_cut",
+        "structured",
+        "q2tree",
+        "hsw",
+        "lightcuts",
+        "fhis",
+        "mcis",
+    )
+    assert compared_methods(temporal=True) == ("tmms", "tmms_paper", "tmms_temporal", *compared[2:])
     assert paper_methods() == ("structured", "hsw", "q2tree", "lightcuts", "fhis", "tmms")
-    assert sweep_methods() == (*paper_methods(), "median_cut", "mcis")
+    assert sweep_methods() == (*paper_methods(), "tmms_paper", "median_cut", "mcis")
     assert RunSettings().methods == list(compared)
 
 
