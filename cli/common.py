@@ -79,7 +79,7 @@ def input_sizes(spec: str) -> list[tuple[int, int]]:
 def first_frame_size(spec: str) -> tuple[int, int] | None:
     """(H, W) of the first frame of INPUT whose header reads (None when none does; such frames fail
     in the run, naming themselves), from the header only."""
-    if spec.startswith("synthetic:"):
+    if spec.startswith(("synthetic:", sunsky.PREFIX)):  # built-in frames: their size is in the spec
         return input_sizes(spec)[0]
     for path in _input_files(spec):
         try:
