@@ -12,6 +12,7 @@ from pipeline.core.lights import LightSet, pixel_lights
 from pipeline.core.synthetic import sky_with_sun
 from pipeline.metrics import CapOccluder, fibonacci_sphere, lighting_error, lighting_reference, lobe_integrals
 from pipeline.samplers import sample
+from tests import brute_force
 
 
 def test_fibonacci_normals_are_unit_and_spread_evenly():
@@ -44,20 +45,6 @@ def test_lobe_integrals_match_a_brute_force_loop():
             assert np.allclose(got[slot, k].numpy(), want, rtol=1e-12, atol=1e-300)
 
 
-def _brute_force_pixels(x: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
-    """Every pixel of a (3, H, W) map as a light, from the README's conventions alone (not
-    the code under test): θ = π(i + ½)/H, φ = 2π(j + ½)/W, direction (sin θ sin φ, cos θ,
-    −sin θ cos φ), power = radiance × (2π/W)(cos θ_top − cos θ_bottom)."""
-    _, h, w = x.shape
-    theta = np.pi * (np.arange(h) + 0.5) / h
-    phi = 2 * np.pi * (np.arange(w) + 0.5) / w
-    t, p = np.meshgrid(theta, phi, indexing="ij")
-    dirs = np.stack([np.sin(t) * np.sin(p), np.cos(t), -np.sin(t) * np.cos(p)], -1).reshape(-1, 3)
-    edges = np.pi * np.arange(h + 1) / h
-    omega = np.repeat((2 * np.pi / w) * (np.cos(edges[:-1]) - np.cos(edges[1:])), w)
-    return dirs, x.double().numpy().reshape(3, -1).T * omega[:, None]
-
-
 def _brute_force_error(dirs, power, ref_dirs, ref_power, normals, e) -> float:
     """‖I_lights − I_map‖ / ‖I_map‖ over the normals and channels, I = Σ P max(0, n·d)^e."""
     ours = (np.clip(normals @ dirs.T, 0, None) ** e) @ power
@@ -67,7 +54,7 @@ def _brute_force_error(dirs, power, ref_dirs, ref_power, normals, e) -> float:
 
 def test_every_pixel_as_a_light_has_no_error_and_fewer_lights_match_a_brute_force():
     x = sky_with_sun(32)
-    dirs, power = _brute_force_pixels(x)
+    dirs, power = brute_force.pixel_lights(x)
     every = LightSet(torch.from_numpy(dirs), torch.from_numpy(power))
     errors = lighting_error(every, x, normals=64)
     assert set(errors) == {1, 20, 100} and max(errors.values()) < 1e-9

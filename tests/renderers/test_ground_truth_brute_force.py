@@ -24,6 +24,7 @@ from pipeline.core.synthetic import sky_with_sun
 from renderers.ground_truth import ground_truth
 from renderers.materials import material
 from renderers.scenes import get_scene
+from tests.brute_force import pixel_lights
 
 SIZE = 64
 MAP_HEIGHT = 128
@@ -88,17 +89,6 @@ def _intersect(eye, dirs, vertices, faces, corner_normals):
     return hit, point, ns, ng
 
 
-def _map_lights(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    _, h, w = x.shape
-    theta = np.pi * (np.arange(h) + 0.5) / h
-    phi = 2 * np.pi * (np.arange(w) + 0.5) / w
-    t, p = np.meshgrid(theta, phi, indexing="ij")
-    dirs = np.stack([np.sin(t) * np.sin(p), np.cos(t), -np.sin(t) * np.cos(p)], -1).reshape(-1, 3)
-    edges = np.pi * np.arange(h + 1) / h
-    omega = np.repeat((2 * np.pi / w) * (np.cos(edges[:-1]) - np.cos(edges[1:])), w)
-    return dirs, x.reshape(3, -1).T.astype(np.float64) * omega[:, None]
-
-
 def _background(x: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     _, h, w = x.shape
     theta = np.arccos(np.clip(dirs[:, 1], -1, 1))
@@ -112,7 +102,7 @@ def brute_force(scene, x: torch.Tensor, mat) -> tuple[np.ndarray, np.ndarray]:
     env = x.double().numpy()
     eye, dirs = _rays(scene.camera, SIZE, SIZE)
     hit, _, ns, ng = _intersect(eye, dirs, scene.vertices, scene.faces, scene.corner_normals)
-    light_dirs, power = _map_lights(env)
+    light_dirs, power = pixel_lights(env)
     view = -dirs[hit]
     mirror = 2 * (ns * view).sum(1, keepdims=True) * ns - view
     ambient = power.sum(0) / (4 * np.pi)
