@@ -78,6 +78,7 @@ def workdir(tmp_path_factory) -> Path:
     from pipeline.samplers import sample
 
     root = tmp_path_factory.mktemp("readme")
+    (root / "out").mkdir()  # made by `make run`, which the day-sequence command follows
     (root / "frames").mkdir()
     for k in range(3):
         hdr_io.save(root / "frames" / f"frame_{k:04d}.exr", flame_frame(16, k / 3))
