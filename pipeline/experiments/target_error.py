@@ -96,14 +96,14 @@ def _extrapolate(tried: dict, n: int, target: float) -> int:
     (slope :data:`_SLOPE` when there is one try, clamped to 0.5–2), meets ``target``;
     rounded away from ``n``, within a factor of 4 of it."""
     e = tried[n][0]
+    if not e > 0:
+        return max(1, n // 4)
     others = [k for k in tried if k != n and tried[k][0] > 0 and k > 0]
     slope = _SLOPE
-    if others and e > 0:
+    if others:
         k = min(others, key=lambda m: abs(math.log(m / n)))
         if tried[k][0] != e:
             slope = min(max((math.log(tried[k][0]) - math.log(e)) / (math.log(n) - math.log(k)), 0.5), 2.0)
-    if not e > 0:
-        return max(1, n // 4)
     guess = n * (e / target) ** (1.0 / slope)
     if guess > n:
         return int(min(math.ceil(guess), 4 * n))
@@ -186,25 +186,6 @@ def sample_to_target(
     # Bracket E: lo fails (lo = 0: no lights), hi meets it. Until both ends exist, the next N
     # extrapolates the error's power law from the last tries (at most 4× away).
     lo, hi = 0, None
-    n = min(FIRST_N, limit)
-    while hi is None:
-        if error(n) <= target_error:
-            hi = n
-            break
-        lo = n
-        if n >= limit:
-            best = min(tried, key=lambda k: tried[k][0])
-            raise EnvstrataError(
-                f"target error {target_error:g} not reached within --max-n {limit}: "
-                f"best error {tried[best][0]:.6g} at N = {best}"
-            )
-        n = min(_extrapolate(tried, n, target_error), limit)
-    while lo == 0 and hi > 1:  # E met at the first N: find one that fails below it
-        n = max(1, min(_extrapolate(tried, hi, target_error), hi - 1))
-        if error(n) <= target_error:
-            hi = n
-        else:
-            lo = n
 
     def probe(n: int) -> None:
         nonlocal lo, hi
@@ -212,6 +193,20 @@ def sample_to_target(
             hi = n
         else:
             lo = n
+
+    n = min(FIRST_N, limit)
+    probe(n)
+    while hi is None:
+        if n >= limit:
+            best = min(tried, key=lambda k: tried[k][0])
+            raise EnvstrataError(
+                f"target error {target_error:g} not reached within --max-n {limit}: "
+                f"best error {tried[best][0]:.6g} at N = {best}"
+            )
+        n = min(_extrapolate(tried, n, target_error), limit)
+        probe(n)
+    while lo == 0 and hi > 1:  # E met at the first N: find one that fails below it
+        probe(max(1, min(_extrapolate(tried, hi, target_error), hi - 1)))
 
     while not _close_enough(lo, hi):
         span, guess = hi - lo, _interpolate(lo, hi, tried[lo][0] if lo else 0.0, tried[hi][0], target_error)

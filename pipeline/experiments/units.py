@@ -280,6 +280,8 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
     scores = {m.name: v for m in table if m.compute is not None and (v := m.compute(scoring)) is not None}
     rows = []
     firsts = [flat.index((m, 0)) for m in s.methods]  # the seed-`seed` run of each method
+    # the normals the search measured its error over: the view's (scene-aware) or the Fibonacci sphere's
+    target_normals = (_target_normals(s, [frame]) or [256])[0] if s.target_error is not None else None
     for method in s.methods:
         picks = [k for k, (m, _) in enumerate(flat) if m == method]
         row = {"frame": frame.name, "method": method, "n": len(lights[method][0])}
@@ -294,8 +296,7 @@ def _evaluate(spec: UnitSpec, frame: Frame, radiance: torch.Tensor, lights: dict
         if s.scene_aware:  # share of the map's power in directions the scene cannot receive
             row["power_dropped"] = format(dropped_fraction(lights[method][0], radiance), ".6g")
         if s.target_error is not None:  # the error the N chosen reached (the search's measure, delta lights)
-            normals = (_target_normals(s, [frame]) or [256])[0]
-            reached = lighting_error(lights[method][0], seen, normals, lobes=(s.target_lobe,))[s.target_lobe]
+            reached = lighting_error(lights[method][0], seen, target_normals, lobes=(s.target_lobe,))[s.target_lobe]
             row["target_reached"] = format(reached, ".6g")
         if s.temporal:
             row["flicker"] = ""  # the runner fills it in: it needs the previous frame's renders
