@@ -61,7 +61,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import torch
 
-from .envmap import EnvMapBatch
+from .envmap import EnvMapBatch, directions, directions_to_pixels, row_solid_angles
 from .errors import EnvstrataError
 
 PREFIX = "sunsky:"
@@ -566,26 +566,16 @@ class SkyMap:
 def _grid(height: int):
     """Pixel-centre directions (H·W, 3) float64, row solid angles (H,), the row edges' cosines."""
     width = 2 * height
-    theta = (np.arange(height) + 0.5) * (math.pi / height)
-    phi = (np.arange(width) + 0.5) * (2.0 * math.pi / width)
-    st = np.sin(theta)[:, None]
-    d = np.stack(
-        np.broadcast_arrays(st * np.sin(phi)[None], np.cos(theta)[:, None], -st * np.cos(phi)[None]), axis=-1
-    ).reshape(-1, 3)
-    cos_edges = np.cos(np.arange(height + 1) * (math.pi / height))
-    omega = (2.0 * math.pi / width) * (cos_edges[:-1] - cos_edges[1:])
+    d = directions(height, width, dtype=torch.float64).numpy().reshape(-1, 3)
     d.setflags(write=False)
-    return d, omega, cos_edges
+    cos_edges = np.cos(np.arange(height + 1) * (math.pi / height))
+    return d, row_solid_angles(height, width).numpy(), cos_edges
 
 
 def _pixel_of(d: np.ndarray, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column (int) of the pixel holding each direction (N, 3), as envmap.directions_to_pixels."""
-    width = 2 * height
-    theta = np.arccos(np.clip(d[:, 1], -1.0, 1.0))
-    phi = np.arctan2(d[:, 0], -d[:, 2]) % (2.0 * math.pi)
-    row = np.clip(np.floor(theta * (height / math.pi)).astype(np.int64), 0, height - 1)
-    col = np.floor(phi * (width / (2.0 * math.pi))).astype(np.int64) % width
-    return row, col
+    """Row and column (int) of the pixel holding each direction (N, 3)."""
+    row, col = directions_to_pixels(torch.from_numpy(np.ascontiguousarray(d, dtype=np.float64)), height, 2 * height)
+    return row.numpy(), col.numpy()
 
 
 def _sun_frame(sun: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
