@@ -1,4 +1,4 @@
-"""The USD, glTF and Mitsuba exports of pipeline/core/light_files.py: written, read back, and read
+"""The USD, glTF and Mitsuba exports of pipeline/core/light_files/: written, read back, and read
 independently (pxr, pygltflib, scipy's rotations) to check orientation, units and power."""
 
 import math
