@@ -519,7 +519,7 @@ def test_render_reads_the_npz_that_sample_writes(capsys, tmp_path, good_map):
         capsys,
         ["render", "--scene", "ball", "--lights", str(tmp_path / "l.xml"), "--out", str(tmp_path / "x.exr")],
         "l.xml",
-        match="holds no directional emitter",  # .xml is read (pipeline/core/light_files/mitsuba.py); this one is empty
+        match="holds no directional emitter",  # .xml is read (pipeline/core/light_files/mitsuba_xml.py); this one is empty
     )
 
 

@@ -31,7 +31,7 @@ from ..errors import EnvstrataError
 from ..lights import LightSet
 from .common import GLTF_PACKAGE, USD_PACKAGE, export_angles_deg, light_rotation, needs, text_writer
 from .gltf import read_gltf, to_gltf, write_gltf
-from .mitsuba import read_mitsuba_xml, to_mitsuba_xml
+from .mitsuba_xml import read_mitsuba_xml, to_mitsuba_xml
 from .npz import read_npz, write_npz
 from .pbrt import to_pbrt
 from .usd import read_usd, to_usd_stage, write_usd
