@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.core import envmap, sunsky
+from pipeline.core import envmap, mitsuba_sky, sunsky
 from pipeline.core.errors import EnvstrataError
 from tests.conftest import REPO
 
@@ -128,7 +128,7 @@ def test_midnight_sun_covers_the_whole_day():
 
 
 def test_without_mitsuba_the_source_refuses_in_one_line(monkeypatch):
-    monkeypatch.setattr(sunsky.importlib.util, "find_spec", lambda name: None)
+    monkeypatch.setattr(mitsuba_sky.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(EnvstrataError) as caught:
         sunsky.require_mitsuba()
     assert str(caught.value) == "sunsky: needs Mitsuba 3 (pip install 'envstrata[sky]')"
@@ -148,9 +148,9 @@ def test_nothing_else_imports_mitsuba():
                 )
                 if any(n.split(".")[0] in ("mitsuba", "drjit") for n in names):
                     importers.append(str(path.relative_to(REPO)))
-    assert set(importers) == {"pipeline/core/sunsky.py"}, importers
-    # and sunsky itself only inside functions
-    tree = ast.parse((REPO / "pipeline/core/sunsky.py").read_text(encoding="utf-8"))
+    assert set(importers) == {"pipeline/core/mitsuba_sky.py"}, importers
+    # and that module only inside functions
+    tree = ast.parse((REPO / "pipeline/core/mitsuba_sky.py").read_text(encoding="utf-8"))
     top = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
     assert not any("mitsuba" in ast.dump(n) or "drjit" in ast.dump(n) for n in top)
 
@@ -175,7 +175,7 @@ def mitsuba_eval_z_up(mi, sun, directions, **params) -> np.ndarray:
 
     d = z_up(directions)
     variant = sunsky.variant()
-    with sunsky._Variant(mi, variant):
+    with mitsuba_sky._Variant(mi, variant):
         emitter = mi.load_dict({"type": "sunsky", "sun_direction": z_up(sun)[0].tolist(), **params})
         if variant.startswith("llvm"):
             si = dr.zeros(mi.SurfaceInteraction3f, len(d))
@@ -223,7 +223,7 @@ def mitsuba_sampled_power(mi, sun, samples: int = 256, **params) -> np.ndarray:
         np.stack(np.meshgrid(np.arange(samples), np.arange(samples), indexing="ij"), -1).reshape(-1, 2) + 0.5
     ) / samples
     variant = sunsky.variant()
-    with sunsky._Variant(mi, variant):
+    with mitsuba_sky._Variant(mi, variant):
         emitter = mi.load_dict(
             {
                 "type": "sunsky",
