@@ -8,13 +8,12 @@ ground truth) is compared with the same integral over the lights (:func:`lightin
 from __future__ import annotations
 
 import hashlib
-import threading
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
 
 from .core.errors import EnvstrataError
+from .core.kept import Kept
 
 #: Cosine-lobe exponents of :func:`lighting_error`: 1 is diffuse irradiance, 20 and 100 are
 #: glossy lobes (Phong ns of Table 1's range and sharper).
@@ -196,22 +195,12 @@ def lighting_reference(
     if not torch.isfinite(envmap).all():
         raise EnvstrataError("lighting_error: the map holds NaN or infinite values")
     key = (_bytes_key(envmap), str(envmap.device), _normals_key(normals), tuple(lobes), occluder)
-    with _REFERENCE_LOCK:
-        if key in _REFERENCES:
-            _REFERENCES.move_to_end(key)
-            return _REFERENCES[key].clone()
-    value = _reference(envmap, normals, lobes, occluder)
-    with _REFERENCE_LOCK:
-        _REFERENCES[key] = value.clone()
-        while len(_REFERENCES) > _REFERENCE_CACHE:
-            _REFERENCES.popitem(last=False)
-    return value
+    return _REFERENCES.get(key, lambda: _reference(envmap, normals, lobes, occluder))
 
 
-#: References kept by :func:`lighting_reference` (each (lobes, K, 3) float64: small).
-_REFERENCE_CACHE = 16
-_REFERENCES: "OrderedDict[tuple, torch.Tensor]" = OrderedDict()
-_REFERENCE_LOCK = threading.Lock()
+#: References kept by :func:`lighting_reference` (each (lobes, K, 3) float64: small); handed out
+#: as copies, which the caller may change.
+_REFERENCES: "Kept[torch.Tensor]" = Kept(16, copy=torch.Tensor.clone)
 
 
 def _bytes_key(t: torch.Tensor) -> tuple:

@@ -30,13 +30,12 @@ Results are kept per view in memory (:func:`receptance` caches them like the vis
 from __future__ import annotations
 
 import math
-import threading
-from collections import OrderedDict
 from dataclasses import asdict
 
 import torch
 import warp as wp
 
+from pipeline.core.kept import Kept
 from pipeline.core.warp_runtime import launch_tiled
 
 from . import receptance_kernels as rk
@@ -51,9 +50,8 @@ MARGIN = 1e-5
 #: Point chunks on a GPU (each adds a (H, W + 1) float64 difference array per sum): threads enough to fill it.
 _GPU_CHUNKS = 16
 
-_CACHE: "OrderedDict[tuple, torch.Tensor]" = OrderedDict()
-_CACHE_SIZE = 16
-_LOCK = threading.Lock()
+#: The receptances of the last views and map sizes asked for.
+_KEPT: "Kept[torch.Tensor]" = Kept(16)
 
 
 def receptance(
@@ -81,26 +79,26 @@ def receptance(
     scene = get_scene(scene)
     camera = view_camera(scene, view)
     device = torch.device(device)
+    key = view_key(scene, camera, width, height, device) + (int(map_height), int(map_width))
+
+    def compute() -> torch.Tensor:
+        extent = float(scene.ground_extent) if scene.ground else None
+        return receptance_of_points(
+            *visible_points(scene, camera, width, height, device), map_height, map_width, extent
+        )
+
+    return _KEPT.get(key, compute).to(device)
+
+
+def view_key(scene: Scene, camera: Camera, width: int, height: int, device: torch.device) -> tuple:
+    """What a view's visible points depend on: the scene, the camera, the image size, the device type."""
     cam = tuple((k, tuple(v) if isinstance(v, (tuple, list)) else v) for k, v in asdict(camera).items())
-    key = (scene.key, cam, int(width), int(height), int(map_height), int(map_width), device.type)
-    with _LOCK:
-        if key in _CACHE:
-            _CACHE.move_to_end(key)
-            return _CACHE[key].to(device)
-    points = visible_points(scene, camera, width, height, device)
-    extent = float(scene.ground_extent) if scene.ground else None
-    value = receptance_of_points(*points, map_height, map_width, extent)
-    with _LOCK:
-        _CACHE[key] = value
-        while len(_CACHE) > _CACHE_SIZE:
-            _CACHE.popitem(last=False)
-    return value
+    return (scene.key, cam, int(width), int(height), torch.device(device).type)
 
 
 def forget() -> None:
     """Drop every cached receptance (tests)."""
-    with _LOCK:
-        _CACHE.clear()
+    _KEPT.clear()
 
 
 def visible_points(scene: Scene, camera: Camera, width: int, height: int, device: torch.device):

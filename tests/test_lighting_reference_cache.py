@@ -13,7 +13,7 @@ def test_the_reference_is_kept_by_content_and_query(monkeypatch):
     calls = []
     compute = le._reference
     monkeypatch.setattr(le, "_reference", lambda *a: calls.append(1) or compute(*a))
-    monkeypatch.setattr(le, "_REFERENCES", type(le._REFERENCES)())
+    le._REFERENCES.clear()  # start from none kept
     x = sky_with_sun(16)
     first = lighting_reference(x, normals=32)
     first += 1.0  # the caller's copy: the kept one is not touched

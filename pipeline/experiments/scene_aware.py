@@ -12,6 +12,7 @@ from __future__ import annotations
 import torch
 
 from pipeline.core.envmap import EnvMapBatch, total_power
+from pipeline.core.kept import Kept
 from pipeline.core.lights import LightSet
 from pipeline.metrics import NormalSet, fibonacci_sphere
 from pipeline.samplers import sample
@@ -39,11 +40,23 @@ def scene_normals(scene, view, width: int, height: int, device="cpu", bins: int 
     dropped). A lighting error over this set weighs normals as an image error weighs pixels.
     """
     from renderers.camera import view_camera
-    from renderers.receptance import visible_points
+    from renderers.receptance import view_key
     from renderers.scenes import get_scene
 
     scene = get_scene(scene)
-    _, normals, _, weight = visible_points(scene, view_camera(scene, view), width, height, torch.device(device))
+    camera = view_camera(scene, view)
+    key = view_key(scene, camera, width, height, torch.device(device)) + (int(bins),)
+    return _NORMALS.get(key, lambda: _binned_normals(scene, camera, view, width, height, torch.device(device), bins))
+
+
+#: The shown normals of the last views asked for (a sequence asks once per frame).
+_NORMALS: "Kept[NormalSet]" = Kept(16)
+
+
+def _binned_normals(scene, camera, view, width: int, height: int, device: torch.device, bins: int) -> NormalSet:
+    from renderers.receptance import visible_points
+
+    _, normals, _, weight = visible_points(scene, camera, width, height, device)
     if normals.shape[0] == 0:
         from pipeline.core.errors import EnvstrataError
 

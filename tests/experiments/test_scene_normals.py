@@ -85,3 +85,18 @@ def test_a_scene_aware_target_is_met_over_the_normals_the_scene_shows():
     assert lighting_error(found.lights, cut, shown, lobes=(1,))[1] == found.error <= 0.02
     # the measure is not the Fibonacci sphere's: the girl shows mostly the upward-facing ground
     assert lighting_error(found.lights, cut, lobes=(1,))[1] != found.error
+
+
+def test_a_view_is_traced_once(monkeypatch):
+    import renderers.receptance as rc
+    from pipeline.experiments import scene_aware
+
+    traced = []
+    trace = rc.visible_points
+    monkeypatch.setattr(rc, "visible_points", lambda *a: traced.append(1) or trace(*a))
+    scene_aware._NORMALS.clear()
+    first = scene_normals("ball", 0, 16, 16)
+    again = scene_normals("ball", 0, 16, 16)
+    assert len(traced) == 1 and torch.equal(first.normals, again.normals) and torch.equal(first.weights, again.weights)
+    scene_normals("ball", 0, 16, 12)  # another image size: another view
+    assert len(traced) == 2
