@@ -27,6 +27,7 @@ from .common import (
     add_light_model_argument,
     add_material_arguments,
     add_render_size_arguments,
+    add_sanitize_argument,
     add_scene_argument,
     check_image_size,
     load_input,
@@ -61,12 +62,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("--convergence", action="store_true", help="with --ground-truth: print the GT convergence report")
     p.add_argument("--no-cache", action="store_true", help="with --ground-truth: neither read nor write the GT cache")
     add_cache_dir_argument(p, "ground-truth cache folder (default ~/.cache/envstrata/gt)")
+    add_sanitize_argument(p)
     add_device_argument(p)
     p.set_defaults(func=run)
 
 
-def _one_map(spec: str):
-    frames = load_input(spec)
+def _one_map(spec: str, sanitize: bool = False):
+    frames = load_input(spec, sanitize=sanitize)
     try:
         name, radiance = next(frames)
     except StopIteration:
@@ -122,11 +124,11 @@ def run(args) -> int:
     )
     if args.lights:
         lights = read_lights(args.lights)
-        envmap = _one_map(args.envmap)[1] if args.envmap else None
+        envmap = _one_map(args.envmap, args.sanitize)[1] if args.envmap else None
         image, mask = renderers.render(scene, lights.to(device), envmap=envmap, light_model=args.light_model, **common)
         what = f"{scene.name} lit by {len(lights)} lights from {args.lights}, {args.width}x{args.height}"
     else:
-        name, radiance = _one_map(args.ground_truth)
+        name, radiance = _one_map(args.ground_truth, args.sanitize)
         resolution = parse_gt_resolution(args.gt_resolution)
         gt = dict(common, rotation=args.rotation, cache=not args.no_cache, cache_dir=args.cache_dir)
         if args.convergence:

@@ -133,6 +133,17 @@ def scene_help() -> str:
 # --------------------------------------------------------------------------- user meshes
 
 
+def _obj_has_index_zero(path: Path) -> bool:
+    """Whether an OBJ file's faces use index 0, which OBJ does not have (its indices start at 1)."""
+    if path.suffix.lower() != ".obj":
+        return False
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            if line.startswith("f ") and any(v.split("/")[0] == "0" for v in line.split()[1:]):
+                return True
+    return False
+
+
 def load_mesh(path: str | os.PathLike, height: float = 1.0, ground: bool = True) -> Scene:
     """Load an OBJ/PLY (anything trimesh reads) scaled to ``height`` metres, standing on y = 0.
 
@@ -144,6 +155,8 @@ def load_mesh(path: str | os.PathLike, height: float = 1.0, ground: bool = True)
     path = Path(path)
     if not path.is_file():
         raise EnvstrataError(f"{path}: no such mesh file")
+    if _obj_has_index_zero(path):  # trimesh would read it as other vertices, silently
+        raise EnvstrataError(f"{path}: a face uses vertex index 0; OBJ counts vertices from 1")
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for bad files

@@ -17,6 +17,7 @@ import torch
 
 from cli.main import main
 from pipeline.core import atomic
+from pipeline.core.errors import EnvstrataError
 from pipeline.experiments import executor as executor_module
 from tests.stress import CASES, case_counter
 from tests.stress.test_cli import error_line, snapshot
@@ -192,3 +193,44 @@ def test_the_sanitize_count_is_said_once_per_frame_in_a_run_and_its_resume(capsy
             assert main(argv) == 0
         said = [r for r in caplog.records if "sanitize set 2 pixel(s)" in r.getMessage()]
         assert len(said) == 1, [r.getMessage() for r in said]
+
+
+def test_render_takes_the_sanitize_it_suggests(capsys, tmp_path):
+    """A map with NaN pixels is refused with the --sanitize hint, and render then accepts --sanitize."""
+    from pipeline.core.hdr_io import save
+    from pipeline.core.synthetic import sky_with_sun
+
+    dirty = sky_with_sun(8)
+    dirty[:, 0, 0] = float("nan")
+    save(tmp_path / "dirty.exr", dirty)
+    argv = ["render", "--scene", "ball", "--ground-truth", str(tmp_path / "dirty.exr"), "--width", "8", "--height", "8"]
+    refused(capsys, tmp_path, [*argv, "--out", str(tmp_path / "gt.exr")], "dirty.exr", "--sanitize")
+    assert main([*argv, "--sanitize", "--no-cache", "--out", str(tmp_path / "gt.exr")]) == 0
+    assert (tmp_path / "gt.exr").is_file()
+
+
+def test_int64_labels_out_of_range_are_refused_not_wrapped(capsys, tmp_path):
+    """An int64 label 2^32 would wrap to 0, a valid light, if it were cast before the check."""
+    import numpy as np
+
+    from pipeline.core.light_files import read_lights, write_lights
+    from pipeline.core.synthetic import sky_with_sun
+    from pipeline.samplers import sample
+
+    path = tmp_path / "lights.npz"
+    write_lights(sample(sky_with_sun(8), 4, "median_cut")[0], path)
+    with np.load(path) as data:
+        arrays = dict(data)
+    arrays["labels"] = arrays["labels"].astype(np.int64)
+    arrays["labels"][0, 0] = 1 << 32
+    with open(tmp_path / "wrapped.npz", "wb") as fh:
+        np.savez(fh, **arrays)
+    CASES[LABEL] += 1
+    with pytest.raises(EnvstrataError, match="'labels' is not a 16x8 map of light indices"):
+        read_lights(tmp_path / "wrapped.npz")
+
+
+def test_an_obj_with_index_zero_is_named_as_such(capsys, tmp_path):
+    (tmp_path / "zero.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 0 1 2\nf 1 2 3\n")
+    argv = ["render", "--scene", str(tmp_path / "zero.obj"), "--ground-truth", "synthetic:sky:8"]
+    refused(capsys, tmp_path, [*argv, "--out", str(tmp_path / "o.exr")], "zero.obj", "OBJ counts vertices from 1")

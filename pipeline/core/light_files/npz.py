@@ -65,7 +65,7 @@ def read_npz(path: str | os.PathLike) -> LightSet:
             }
             if "schema" in data:
                 payload.update(schema=str(data["schema"]), version=data["version"].tolist())
-            labels = torch.from_numpy(data["labels"].astype("int32")) if "labels" in data else None
+            labels = data["labels"] if "labels" in data else None
             sharpness = data["sharpness"].astype("float64") if "sharpness" in data else None
     except FileNotFoundError:
         raise EnvstrataError(f"{path}: no such lights file") from None
@@ -73,9 +73,15 @@ def read_npz(path: str | os.PathLike) -> LightSet:
         raise EnvstrataError(f"{path}: not a readable lights .npz ({first_line(exc)})") from None
     lights = LightSet.from_dict(payload, source=str(path))
     if labels is not None:
-        if tuple(labels.shape) != (lights.height, lights.width) or labels.min() < 0 or labels.max() >= len(lights):
+        # Checked before the cast to int32, which would wrap an int64 index into range.
+        if (
+            not np.issubdtype(labels.dtype, np.integer)
+            or tuple(labels.shape) != (lights.height, lights.width)
+            or labels.min() < 0
+            or labels.max() >= len(lights)
+        ):
             raise EnvstrataError(f"{path}: 'labels' is not a {lights.width}x{lights.height} map of light indices")
-        lights.labels = labels
+        lights.labels = torch.from_numpy(labels.astype("int32"))
     if sharpness is not None:
         if sharpness.shape != (len(lights),) or np.isnan(sharpness).any() or (sharpness < 0).any():
             raise EnvstrataError(f"{path}: 'sharpness' must hold one lobe sharpness >= 0 (inf: a delta) per light")
