@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(full=[_command(argv)]).parse_args(argv)
     if os.environ.get("ENVSTRATA_TINY") == "1":  # the README's examples under test: every size capped
-        from .common import apply_tiny
+        from .tiny import apply_tiny
 
         apply_tiny(args)
     from pipeline.core.errors import EnvstrataError  # after parsing: --version and --help load no torch

@@ -1,4 +1,4 @@
-"""Every command of the README's ```sh blocks runs, at a tiny size (``ENVSTRATA_TINY=1``: cli/common.py's
+"""Every command of the README's ```sh blocks runs, at a tiny size (``ENVSTRATA_TINY=1``: cli/tiny.py's
 ``apply_tiny`` caps renders, lights, frames, sweep cells and the GT), so no example can rot.
 
 The commands run in README order in one working folder, which holds ``frames/`` (three tiny flame
@@ -93,7 +93,7 @@ def test_the_readme_has_commands_to_run():
 def test_tiny_caps_the_sizes():
     import argparse
 
-    from cli.common import apply_tiny
+    from cli.tiny import apply_tiny
 
     args = argparse.Namespace(width=256, height=8, n=300, max_frames=None, gt_resolution="128x64", no_jod=False)
     apply_tiny(args)
