@@ -20,7 +20,10 @@ from . import gt_adequacy
 from . import paper_tables as T
 from .paper import FIG6_MATERIAL, PAPER_MACHINE, SCENES3, paper_methods
 from .paper_direct import gather
-from .report import STYLE, _colour, _scroll, image_grid, load_renders, metric_plots, verdict_html
+from .report import load_renders
+from .report_html import STYLE, colour, scroll
+from .report_plots import image_grid, metric_plots
+from .report_tables import verdict_html
 from .result_folder import ResultFolder
 from .spec import compared_methods
 
@@ -75,7 +78,7 @@ def html_table(rows: list[dict], skip=("sha256",)) -> str:
             cells.append(f"<td{cls or extra}>{text}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     head = "".join(f"<th>{html.escape(k)}</th>" for k in fields)
-    return _scroll(f"<table><tr>{head}</tr>{''.join(body)}</table>")
+    return scroll(f"<table><tr>{head}</tr>{''.join(body)}</table>")
 
 
 def _save_figure(img: str, path: Path) -> str:
@@ -119,7 +122,7 @@ def _fig7(table3: list[dict], path: Path) -> str:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from .report import _png
+    from .report_html import png
 
     maps = list(dict.fromkeys(r["map"] for r in table3))
     methods = T.methods_of(table3)
@@ -135,7 +138,7 @@ def _fig7(table3: list[dict], path: Path) -> str:
                 yerr=sd,
                 fmt="o",
                 markersize=3,
-                color=_colour(method),
+                color=colour(method),
                 label=method,
             )
         ax.set_xticks(range(len(maps)), maps, rotation=45, ha="right", fontsize=7)
@@ -145,7 +148,7 @@ def _fig7(table3: list[dict], path: Path) -> str:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5), title="method")
     fig.tight_layout()
-    img = f'<img alt="Fig. 7: mean and standard deviation over rotations" src="data:image/png;base64,{_png(fig)}">'
+    img = f'<img alt="Fig. 7: mean and standard deviation over rotations" src="data:image/png;base64,{png(fig)}">'
     caption = (
         "Fig. 7: per map (x) and method (colour), the mean of SSIM (left) and RMSE (right, radiance units) over "
         "the map's rotations; bars: ± one standard deviation over the rotations. Higher SSIM, lower RMSE is better."
@@ -299,7 +302,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
     sections.insert(
         0,
         '<h2 id="gt">Ground truth adequacy</h2>'
-        + (_scroll(f"<table>{''.join(notes)}</table>") if notes else "<p><i>Not run yet.</i></p>"),
+        + (scroll(f"<table>{''.join(notes)}</table>") if notes else "<p><i>Not run yet.</i></p>"),
     )
     entries = [("claims", "Claims"), ("gt", "Ground truth adequacy"), *toc]
     contents = "".join(f'<li><a href="#{key}">{html.escape(name)}</a></li>' for key, name in entries)

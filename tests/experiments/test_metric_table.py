@@ -7,7 +7,8 @@ import pytest
 
 from cli.main import main
 from pipeline.experiments import metric_table, paper_tables
-from pipeline.experiments.report import summary_metrics, write_report
+from pipeline.experiments.report import write_report
+from pipeline.experiments.report_tables import summary_metrics
 from pipeline.experiments.result_folder import COLUMNS, ResultFolder
 
 

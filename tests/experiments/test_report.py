@@ -132,7 +132,7 @@ def test_summary_shows_mean_and_sample_standard_deviation_with_enough_digits():
 
     import numpy as np
 
-    from pipeline.experiments.report import summary_table
+    from pipeline.experiments.report_tables import summary_table
 
     ssim = [0.9981, 0.9987, 0.9979, 0.9990]
     rows = [_row("a", f"f{k}", ssim=v, jod=9.99997) for k, v in enumerate(ssim)] + [_row("b", "f0", ssim=0.5, jod=9.5)]
@@ -147,7 +147,7 @@ def test_summary_shows_mean_and_sample_standard_deviation_with_enough_digits():
 def test_rankings_bold_only_a_first_place_outside_the_noise():
     import re
 
-    from pipeline.experiments.report import rankings_table
+    from pipeline.experiments.report_tables import rankings_table
 
     # One row per method: no paired test can be significant, so nothing is bold.
     rows = [
@@ -173,7 +173,7 @@ def test_rankings_bold_only_a_first_place_outside_the_noise():
 def test_summary_bolds_only_differences_outside_the_noise():
     import re
 
-    from pipeline.experiments.report import summary_table
+    from pipeline.experiments.report_tables import summary_table
 
     rows = []
     for k in range(12):
@@ -223,11 +223,11 @@ def test_temporal_change_is_shown_for_time_sequences_only(tmp_path):
 
 
 def test_categories_are_not_joined_by_lines_and_ssim_maps_have_a_colour_bar(tmp_path, monkeypatch):
-    from pipeline.experiments import report
+    from pipeline.experiments import report_plots
 
     figures = []
-    real = report._png
-    monkeypatch.setattr(report, "_png", lambda fig: figures.append(fig) or real(fig))
+    real = report_plots.png
+    monkeypatch.setattr(report_plots, "png", lambda fig: figures.append(fig) or real(fig))
     write_report(_folder(tmp_path, temporal=False, x_column="material"))
     plots = [f for f in figures if any(ax.get_xlabel() == "material" for ax in f.axes)]
     assert plots and all(line.get_linestyle() == "None" for f in plots for ax in f.axes for line in ax.get_lines())
