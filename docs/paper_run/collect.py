@@ -3,7 +3,8 @@
     python docs/paper_run/collect.py RUN_DIR [--dest docs/paper_run] [--protocol "reduced: --quick"]
 
 Copies ``RUN_DIR/tables/*.csv`` to ``DEST/tables/``, ``tables/claims.csv`` to ``DEST/claims.csv``,
-and writes ``DEST/timing.json``: every experiment's ``timing.json``, the run's
+``timing/maps/*.csv`` (Table 5 per map, with each row's CPU seconds, threads and stage seconds) to
+``DEST/timing_maps/``, and writes ``DEST/timing.json``: every experiment's ``timing.json``, the run's
 ``provenance.json`` (commit, command line, machine, load average per invocation) and the
 protocol label. Prints the README's verdict table (markdown), made from claims.csv, which
 ``tests/experiments/test_paper_run_docs.py`` checks against the committed claims.csv.
@@ -21,8 +22,8 @@ from pathlib import Path
 def verdict_table(claims: Path) -> str:
     with open(claims, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    lines = ["| claim | axis | verdict | numbers |", "| --- | --- | --- | --- |"]
-    lines += [f"| {r['claim']} | {r['axis']} | {r['verdict']} | {r['numbers']} |" for r in rows]
+    lines = ["| claim | method | axis | verdict | numbers |", "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['claim']} | {r['method']} | {r['axis']} | {r['verdict']} | {r['numbers']} |" for r in rows]
     return "\n".join(lines)
 
 
@@ -36,6 +37,10 @@ def main() -> None:
     for table in sorted((args.run / "tables").glob("*.csv")):
         shutil.copyfile(table, args.dest / "tables" / table.name)
     shutil.copyfile(args.run / "tables" / "claims.csv", args.dest / "claims.csv")
+    # Table 5 per map: wall and CPU seconds, threads, load and the stage seconds of each row
+    (args.dest / "timing_maps").mkdir(exist_ok=True)
+    for per_map in sorted((args.run / "timing" / "maps").glob("*.csv")):
+        shutil.copyfile(per_map, args.dest / "timing_maps" / per_map.name)
     timing = {
         "protocol": args.protocol,
         "provenance": json.loads((args.run / "provenance.json").read_text(encoding="utf-8")),

@@ -181,6 +181,8 @@ ABLATIONS = {
     "tonemap=False h_r=1": {"tonemap": False, "h_r": 1.0},
     # tmms_paper's lights (the paper's pipeline as stated: pipeline/samplers/tmms_paper.py)
     "tmms_paper (h_r=0.03 placement=centre)": {"h_r": 0.03, "placement": "centre"},
+    # tmms_paper's segmentation with tmms's placement: which of tmms_paper's two changes costs what
+    "h_r=0.03": {"h_r": 0.03},
     "extra_split=False": {"extra_split": False},
 }
 

@@ -207,7 +207,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         t3 = T.aggregate(rows, "map")
         tables["table3_rotation"] = t3 + T.average_rank_row(t3, "map")
         tables["table3_vs_paper"] = T.side_by_side(T.average_ranks(t3), T.paper_average_ranks_table3())
-        sources["rotation"] = ("table3_rotation.csv: average rank over the maps", T.average_ranks(t3))
+        sources["rotation"] = ("table3_rotation.csv: average rank over the maps", T.candidate_ranks(rows, "map"))
         noise += T.noise(rows, ("map", "angle"), "rotation")
         body.append("<h3>Fig. 7</h3>" + _fig7(t3, figures_dir / "fig7_rotation.png"))
         chosen = fig8_map if fig8_map in {r["map"] for r in rows} else rows[0]["map"]
@@ -228,7 +228,7 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
         t4 = T.aggregate(rows, "map", spread=False)
         tables["table4_maps"] = t4 + T.average_rank_row(t4, "map")
         tables["table4_vs_paper"] = T.side_by_side(T.average_ranks(t4), T.paper_average_ranks_table4())
-        sources["quality"] = ("table4_maps.csv: average rank over the maps", T.average_ranks(t4))
+        sources["quality"] = ("table4_maps.csv: average rank over the maps", T.candidate_ranks(rows, "map"))
     section("Table 4 — every map (tableset)", ["table4_maps", "table4_vs_paper"], [], rows)
 
     # Fig. 10 and Fig. 11: three scenes.
@@ -243,7 +243,10 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
             body += _figures(mine, x, figures_dir / f"{stem}_{scene}", f"{title.split(' —')[0]}, {scene}")
         if rows:
             tables[stem] = T.curves(rows, ("scene", "map", x))
-            sources[key] = (f"{stem}.csv: rank per (scene, {x}) averaged", T.cell_ranks(rows, ("scene", x)))
+            sources[key] = (
+                f"{stem}.csv: rank per (scene, {x}) averaged",
+                T.candidate_ranks(rows, cell_keys=("scene", x)),
+            )
             if key == "viewpoint":
                 noise += T.noise(rows, ("scene", "view"), "viewpoint")
         section(title, [stem], body, rows)
@@ -254,7 +257,10 @@ def build(out: Path, *, quick: bool, machine: str, fig8_map: str | None, setting
     if rows:
         tables["fig12_sequence"] = T.curves(rows, ("frame",))
         tables["fig12_summary"] = [{k: v for k, v in r.items() if k != "_all"} for r in T.aggregate(rows, "_all")]
-        sources["sequence"] = ("fig12_sequence.csv: rank per frame averaged", T.cell_ranks(rows, ("frame",)))
+        sources["sequence"] = (
+            "fig12_sequence.csv: rank per frame averaged",
+            T.candidate_ranks(rows, cell_keys=("frame",)),
+        )
         body += _figures(rows, "", figures_dir / "fig12", "Fig. 12")
         frames = list(dict.fromkeys(r["frame"] for r in rows))
         grid = image_grid(load_renders(ResultFolder(out / "sequence"), frames), frames, picks=3)
@@ -339,9 +345,11 @@ def _map_names(folder: Path) -> list[str]:
 
 def _claims_html(rows: list[dict], quick: bool) -> str:
     rule = (
-        "<p class='note'>Rule: tmms's average rank among the paper's six methods against the best other's. "
-        f'"Comparable or better" holds if tmms is best or within {T.COMPARABLE_RANKS} rank on every metric, '
-        'partly if on some. "More robust" / "best" holds if tmms has the best average rank on every metric, '
+        "<p class='note'>Rule: each claim is judged for tmms (the tuned default) and for tmms_paper (the "
+        "paper's pipeline as stated), each ranked among the paper's five other methods in tmms's column "
+        "(the other one left out), by its average rank against the best other's. "
+        f'"Comparable or better" holds if it is best or within {T.COMPARABLE_RANKS} rank on every metric, '
+        'partly if on some. "More robust" / "best" holds if it has the best average rank on every metric, '
         "partly if on some (or comparable on all).</p>"
     )
     title = '<h2 id="claims">Claims' + (" — provisional (--quick)" if quick else "") + "</h2>"

@@ -3,7 +3,9 @@
 Everything here is computed from the experiments' ``metrics.csv`` rows (and the rows of
 :mod:`pipeline.experiments.paper_direct`), so a table can be rebuilt from a result folder at any time.
 Ranks are among the paper's six methods (:func:`pipeline.experiments.paper.paper_methods`), 1 = best,
-ties sharing the better rank; the extra rows (median cut, MCIS, tmms_temporal) carry their values, no rank.
+ties sharing the better rank; the extra rows (tmms_paper, median cut, MCIS, tmms_temporal) carry their
+values, no rank. The claims are judged for each of :data:`CANDIDATES` in turn, ranked among the
+paper's baselines with the other candidate left out (:func:`ranked_for`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,14 @@ IMAGE_METRICS = metric_table.names(paper=True)
 LIGHTING_METRICS = metric_table.names("lighting")
 #: A method's average rank within this of the best one counts as comparable.
 COMPARABLE_RANKS = 0.5
+#: The methods the claims are judged for: the tuned default and the paper's pipeline as stated.
+CANDIDATES = ("tmms", "tmms_paper")
+
+
+def ranked_for(candidate: str) -> tuple[str, ...]:
+    """The methods ranked when judging ``candidate``: the paper's baselines and ``candidate`` in tmms's
+    column, the other candidates left out (neither is "the state of the art" the other is judged against)."""
+    return tuple(candidate if m == "tmms" else m for m in paper_methods())  # tmms_paper is not in the paper
 
 
 def table_metrics() -> tuple[str, ...]:
@@ -41,16 +51,19 @@ def methods_of(rows: list[dict]) -> list[str]:
     return [m for m in paper_methods() if m in seen] + [m for m in seen if m not in paper_methods()]
 
 
-def ranks(means: dict[str, float], larger: bool) -> dict[str, int]:
-    """1 + how many of the paper's methods are strictly better; only the paper's methods are ranked."""
-    ranked = {m: v for m, v in means.items() if m in paper_methods()}
+def ranks(means: dict[str, float], larger: bool, ranked_methods: tuple[str, ...] | None = None) -> dict[str, int]:
+    """1 + how many of the ranked methods (default: the paper's) are strictly better; only they are ranked."""
+    ranked_methods = paper_methods() if ranked_methods is None else ranked_methods
+    ranked = {m: v for m, v in means.items() if m in ranked_methods}
     sign = -1.0 if larger else 1.0
     return {m: 1 + sum(sign * w < sign * v for w in ranked.values()) for m, v in ranked.items()}
 
 
-def aggregate(rows: list[dict], group: str, spread: bool = True) -> list[dict]:
+def aggregate(
+    rows: list[dict], group: str, spread: bool = True, ranked_methods: tuple[str, ...] | None = None
+) -> list[dict]:
     """Per ``group`` value (e.g. map) and method: the mean (and sample variance, with ``spread``)
-    of each metric over its rows, and its rank among the paper's methods on the mean."""
+    of each metric over its rows, and its rank among ``ranked_methods`` (default: the paper's) on the mean."""
     keys = present(rows)
     methods = methods_of(rows)
     cells = defaultdict(lambda: defaultdict(list))
@@ -61,7 +74,7 @@ def aggregate(rows: list[dict], group: str, spread: bool = True) -> list[dict]:
     out = []
     for g in dict.fromkeys(r.get(group, "") for r in rows):
         means = {key: {m: float(np.mean(cells[g, m][key])) for m in methods if cells[g, m][key]} for key in keys}
-        order = {key: ranks(means[key], metric_table.get(key).larger_is_better) for key in keys}
+        order = {key: ranks(means[key], metric_table.get(key).larger_is_better, ranked_methods) for key in keys}
         for m in methods:
             row = {group: g, "method": m, "in_paper": "yes" if m in paper_methods() else "no"}
             for key in keys:
@@ -90,25 +103,42 @@ def average_rank_row(table: list[dict], group: str) -> list[dict]:
     return out
 
 
-def average_ranks(table: list[dict]) -> dict[str, dict[str, float]]:
-    """{metric: {method: average rank}} of an :func:`aggregate` table (the paper's methods)."""
+def average_ranks(table: list[dict], ranked_methods: tuple[str, ...] | None = None) -> dict[str, dict[str, float]]:
+    """{metric: {method: average rank}} of an :func:`aggregate` table (the ranked methods, default the paper's)."""
     keys = [k[: -len("_rank")] for k in table[0] if k.endswith("_rank")] if table else []
     return {
         key: {
             m: float(np.mean(v))
-            for m in paper_methods()
+            for m in (paper_methods() if ranked_methods is None else ranked_methods)
             if (v := [int(r[f"{key}_rank"]) for r in table if r["method"] == m and r.get(f"{key}_rank")])
         }
         for key in keys
     }
 
 
-def cell_ranks(rows: list[dict], cell_keys: tuple[str, ...]) -> dict[str, dict[str, float]]:
+def cell_ranks(
+    rows: list[dict], cell_keys: tuple[str, ...], ranked_methods: tuple[str, ...] | None = None
+) -> dict[str, dict[str, float]]:
     """{metric: {method: rank averaged over the cells}}: each cell (a frame: a view, an N, ...)
-    ranks the paper's methods on its own."""
-    return average_ranks(
-        aggregate([dict(r, _cell="|".join(r.get(k, "") for k in cell_keys)) for r in rows], "_cell", spread=False)
-    )
+    ranks the ranked methods (default: the paper's) on its own."""
+    cells = [dict(r, _cell="|".join(r.get(k, "") for k in cell_keys)) for r in rows]
+    return average_ranks(aggregate(cells, "_cell", spread=False, ranked_methods=ranked_methods), ranked_methods)
+
+
+def candidate_ranks(rows: list[dict], group: str | None = None, cell_keys: tuple[str, ...] = ()) -> dict:
+    """{candidate: {metric: {method: average rank}}} for the claims: per :data:`CANDIDATES` entry with rows,
+    the ranks among :func:`ranked_for` it — averaged over the ``group`` values of :func:`aggregate`
+    (Tables 3–4: per map), or over the cells of ``cell_keys`` (:func:`cell_ranks`: per view, N, frame)."""
+    out = {}
+    for candidate in CANDIDATES:
+        if not any(r["method"] == candidate for r in rows):
+            continue
+        ranked = ranked_for(candidate)
+        if group is not None:
+            out[candidate] = average_ranks(aggregate(rows, group, spread=False, ranked_methods=ranked), ranked)
+        else:
+            out[candidate] = cell_ranks(rows, cell_keys, ranked)
+    return out
 
 
 def paper_average_ranks_table3() -> dict[str, dict[str, float]]:
@@ -158,14 +188,25 @@ def curves(rows: list[dict], columns: tuple[str, ...], extra: dict | None = None
     ]
 
 
+def parse_stage_seconds(text: str) -> dict[str, float]:
+    """A timing row's ``stage_s`` ("tonemap=0.010 meanshift=0.420 ...") as {stage: seconds}."""
+    return {k: float(v) for k, v in (item.split("=", 1) for item in text.split())}
+
+
 def timing_table(rows: list[dict], machine: str) -> list[dict]:
-    """Table 5: median (and max) seconds per method over the maps, beside the paper's."""
-    per, cpu, threads = defaultdict(list), defaultdict(list), defaultdict(set)
+    """Table 5: median (and max) seconds per method over the maps, beside the paper's; the median
+    process CPU seconds (all threads) and CPU / wall ratio, the threads, and for samplers that time
+    their stages (tmms, tmms_paper) each stage's median seconds over the maps."""
+    per, cpu, ratio, threads = defaultdict(list), defaultdict(list), defaultdict(list), defaultdict(set)
+    stages = defaultdict(lambda: defaultdict(list))
     for r in rows:
         per[r["method"]].append(float(r["sample_s"]))
         if r.get("cpu_s"):  # rows of a run before the fresh-process timing have none
             cpu[r["method"]].append(float(r["cpu_s"]))
+            ratio[r["method"]].append(float(r["cpu_s"]) / max(float(r["sample_s"]), 1e-9))
             threads[r["method"]].add(r["threads"])
+        for stage, seconds in parse_stage_seconds(r.get("stage_s") or "").items():
+            stages[r["method"]][stage].append(seconds)
     loads = [float(r["load_average"]) for r in rows if r.get("load_average")]
     return [
         {
@@ -175,7 +216,9 @@ def timing_table(rows: list[dict], machine: str) -> list[dict]:
             "median_s": f"{statistics.median(per[m]):.4f}",
             "max_s": f"{max(per[m]):.4f}",
             "median_cpu_s": f"{statistics.median(cpu[m]):.4f}" if cpu[m] else "",
+            "median_cpu_over_wall": f"{statistics.median(ratio[m]):.2f}" if ratio[m] else "",
             "threads": "/".join(sorted(threads[m])),
+            "median_stage_s": " ".join(f"{k}={statistics.median(v):.3f}" for k, v in stages[m].items()),
             "paper_s": f"{PAPER_TABLE5_S[m]:.3f}" if m in PAPER_TABLE5_S else "",
             "machine": machine,
             "load_average": f"{min(loads):.2f}-{max(loads):.2f}" if loads else "",
@@ -242,24 +285,30 @@ def noise(rows: list[dict], cell_keys: tuple[str, ...], source: str) -> list[dic
 # ---------------------------------------------------------------------- claims
 
 
-def _standing(avg: dict[str, float]) -> tuple[str, float, float]:
-    """('best' | 'comparable' | 'behind', tmms's rank, the best other method's rank)."""
-    mine = avg["tmms"]
-    other = min(v for m, v in avg.items() if m != "tmms")
-    return ("best" if mine <= other else "comparable" if mine <= other + COMPARABLE_RANKS else "behind"), mine, other
+def _standing(avg: dict[str, float], candidate: str) -> tuple[str, float, float, str]:
+    """('best' | 'comparable' | 'behind', the candidate's rank, the best other method's rank, its name)."""
+    mine = avg[candidate]
+    who = min((m for m in avg if m != candidate), key=avg.get)
+    other = avg[who]
+    standing = "best" if mine <= other else "comparable" if mine <= other + COMPARABLE_RANKS else "behind"
+    return standing, mine, other, who
 
 
-def rank_verdict(avg: dict[str, dict[str, float]], metrics: tuple[str, ...], need_best: bool) -> tuple[str, str]:
-    """A claim on average ranks (tmms among the paper's methods) over ``metrics``.
+def rank_verdict(
+    avg: dict[str, dict[str, float]], metrics: tuple[str, ...], need_best: bool, candidate: str = "tmms"
+) -> tuple[str, str]:
+    """A claim on average ranks (``candidate`` among the methods of ``avg``) over ``metrics``.
 
-    ``need_best`` ("more robust", "best"): holds if tmms has the best average rank on every metric,
-    holds partly if on some or if it is comparable (within COMPARABLE_RANKS) on all; otherwise
+    ``need_best`` ("more robust", "best"): holds if the candidate has the best average rank on every
+    metric, holds partly if on some or if it is comparable (within COMPARABLE_RANKS) on all; otherwise
     ("comparable or better"): holds if best or comparable on every metric, partly if on some."""
-    metrics = [k for k in metrics if k in avg and "tmms" in avg[k] and len(avg[k]) > 1]
+    metrics = [k for k in metrics if k in avg and candidate in avg[k] and len(avg[k]) > 1]
     if not metrics:
         return "not measured", "no rows"
-    standing = {k: _standing(avg[k]) for k in metrics}
-    numbers = "; ".join(f"{k}: tmms {s[1]:.2f} vs best other {s[2]:.2f} ({s[0]})" for k, s in standing.items())
+    standing = {k: _standing(avg[k], candidate) for k in metrics}
+    numbers = "; ".join(
+        f"{k}: {candidate} {s[1]:.2f} vs best other {s[2]:.2f} {s[3]} ({s[0]})" for k, s in standing.items()
+    )
     best = [k for k, s in standing.items() if s[0] == "best"]
     fine = [k for k, s in standing.items() if s[0] != "behind"]
     if need_best:
@@ -276,8 +325,9 @@ def rank_verdict(avg: dict[str, dict[str, float]], metrics: tuple[str, ...], nee
 
 
 def claims(sources: dict[str, tuple[str, dict]]) -> list[dict]:
-    """The claims of the abstract and Section 4 with verdicts. ``sources``: claim key →
-    (where the numbers come from, {metric: {method: average rank}})."""
+    """The claims of the abstract and Section 4 with verdicts, per candidate (:data:`CANDIDATES`).
+    ``sources``: claim key → (where the numbers come from, {candidate: {metric: {method: average
+    rank}}}, as :func:`candidate_ranks` gives)."""
     wording = {
         "quality": ("Comparable or better SSIM / RMSE / MOS than the state of the art (abstract, Table 4)", False),
         "rotation": ("More robust to environment rotation (abstract, Sec. 4.2, Table 3)", True),
@@ -289,11 +339,21 @@ def claims(sources: dict[str, tuple[str, dict]]) -> list[dict]:
     for key, (claim, need_best) in wording.items():
         if key not in sources:
             continue
-        source, avg = sources[key]
-        for axis, metrics in (
-            ("image metrics (SSIM, RMSE, JOD)", IMAGE_METRICS),
-            ("exact lighting error (not in the paper)", LIGHTING_METRICS),
-        ):
-            verdict, numbers = rank_verdict(avg, metrics, need_best)
-            out.append({"claim": claim, "axis": axis, "source": source, "verdict": verdict, "numbers": numbers})
+        source, per_candidate = sources[key]
+        for candidate, avg in per_candidate.items():
+            for axis, metrics in (
+                ("image metrics (SSIM, RMSE, JOD)", IMAGE_METRICS),
+                ("exact lighting error (not in the paper)", LIGHTING_METRICS),
+            ):
+                verdict, numbers = rank_verdict(avg, metrics, need_best, candidate)
+                out.append(
+                    {
+                        "claim": claim,
+                        "method": candidate,
+                        "axis": axis,
+                        "source": source,
+                        "verdict": verdict,
+                        "numbers": numbers,
+                    }
+                )
     return out

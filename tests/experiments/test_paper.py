@@ -60,6 +60,7 @@ def test_every_table_is_written_with_the_rows_of_the_quick_protocol(quick):
         "prune=colour",
         "tonemap=False h_r=1",
         "tmms_paper (h_r=0.03 placement=centre)",
+        "h_r=0.03",
         "extra_split=False",
     ]
     assert len(tables["ablation_tmms_per_map"]) == len(ABLATIONS) * maps
@@ -100,6 +101,10 @@ def test_paper_numbers_beside_ours(quick):
         assert float(timing[method]["paper_s"]) == pytest.approx(seconds, abs=5e-4)
     assert timing["mcis"]["paper_s"] == "" and timing["mcis"]["in_paper"] == "no"
     assert all(float(r["median_s"]) > 0 and "CPU cores" in r["machine"] for r in timing.values())
+    for method in ("tmms", "tmms_paper"):  # timed in a fresh process: CPU seconds, threads, its stages
+        stages = T.parse_stage_seconds(timing[method]["median_stage_s"])
+        assert {"tonemap", "meanshift", "split", "merge", "lights"} <= set(stages), method
+        assert float(timing[method]["median_cpu_s"]) > 0 and int(timing[method]["threads"]) >= 1
     t4 = {r["method"]: r for r in _csv(quick / "tables" / "table4_vs_paper.csv")}
     for method, row in PAPER_TABLE4_AVERAGE_RANK.items():
         got = tuple(float(t4[method][f"paper_{k}"]) for k in ("ssim", "rmse", "mos"))
@@ -152,13 +157,13 @@ def test_the_papers_constants_are_those_of_its_text():
             assert ranks[method] == tuple(numbers[3 * k : 3 * k + 3]), (name, method)
 
 
-def _verdict_from_numbers(numbers: str, need_best: bool) -> str:
-    """A claim's verdict re-derived from its own ``numbers`` ("k: tmms X vs best other Y (…)";
+def _verdict_from_numbers(numbers: str, method: str, need_best: bool) -> str:
+    """A claim's verdict re-derived from its own ``numbers`` ("k: METHOD X vs best other Y NAME (…)";
     the rule of the README: within 0.5 rank is comparable)."""
     import re
 
     standing = []
-    for mine, other in re.findall(r"tmms (\d+\.\d+) vs best other (\d+\.\d+)", numbers):
+    for mine, other in re.findall(rf"\b{method} (\d+\.\d+) vs best other (\d+\.\d+) \w+ \(", numbers):
         mine, other = float(mine), float(other)
         standing.append("best" if mine <= other else "comparable" if mine <= other + 0.5 else "behind")
     best, fine = standing.count("best"), len(standing) - standing.count("behind")
@@ -198,10 +203,14 @@ def test_report_has_every_section_claims_and_provisional_marks(quick):
     assert "PROVISIONAL" in page and "Not run yet" not in page
     assert "(not in the paper)" in page
     claims = _csv(quick / "tables" / "claims.csv")
-    assert len(claims) == 10  # five claims x (image metrics, lighting error)
+    assert len(claims) == 20  # five claims x (image metrics, lighting error) x (tmms, tmms_paper)
+    assert [c["method"] for c in claims[:4]] == ["tmms", "tmms", "tmms_paper", "tmms_paper"]
     assert {c["verdict"] for c in claims} <= VERDICTS
-    for c in claims:  # each verdict follows from the ranks it states
-        assert c["verdict"] == _verdict_from_numbers(c["numbers"], need_best=not c["claim"].startswith("Comparable")), c
+    for c in claims:  # each verdict follows from the ranks it states, the other candidate not among them
+        need_best = not c["claim"].startswith("Comparable")
+        assert c["verdict"] == _verdict_from_numbers(c["numbers"], c["method"], need_best), c
+        other = ({"tmms", "tmms_paper"} - {c["method"]}).pop()
+        assert f" {other} " not in c["numbers"] + " ", c
     assert page.count("provisional: ") == len(claims)
     for name in TABLES:
         assert f'href="tables/{name}.csv"' in page
@@ -285,7 +294,69 @@ def test_verdict_rules():
     assert T.rank_verdict(avg, ("ssim", "rmse"), need_best=True)[0] == "holds partly"
     assert T.rank_verdict(avg, ("rmse", "jod"), need_best=True)[0] == "does not hold"
     verdict, numbers = T.rank_verdict(avg, ("rmse",), need_best=False)
-    assert numbers == "rmse: tmms 2.40 vs best other 2.00 (comparable)"
+    assert numbers == "rmse: tmms 2.40 vs best other 2.00 hsw (comparable)"
+
+
+def test_each_candidate_is_ranked_among_the_baselines_without_the_other():
+    # Per map: tmms best, tmms_paper second, hsw third, the other baselines behind; SSIM, larger is better.
+    order = ("tmms", "tmms_paper", "hsw", "structured", "q2tree", "lightcuts", "fhis", "mcis")
+    rows = [
+        {"map": g, "method": m, "ssim": str(1.0 - 0.01 * k - 0.001 * j)}
+        for j, g in enumerate(("a", "b"))
+        for k, m in enumerate(order)
+    ]
+    assert T.ranked_for("tmms_paper") == tuple("tmms_paper" if m == "tmms" else m for m in paper_methods())
+    ranks = T.candidate_ranks(rows, "map")
+    assert set(ranks) == {"tmms", "tmms_paper"}
+    assert ranks["tmms"]["ssim"] == {
+        "structured": 3.0,
+        "hsw": 2.0,
+        "q2tree": 4.0,
+        "lightcuts": 5.0,
+        "fhis": 6.0,
+        "tmms": 1.0,
+    }
+    # tmms_paper is second only to tmms, which is left out of its ranking: it is first, hsw second.
+    assert ranks["tmms_paper"]["ssim"]["tmms_paper"] == 1.0 and ranks["tmms_paper"]["ssim"]["hsw"] == 2.0
+    assert "tmms" not in ranks["tmms_paper"]["ssim"] and "tmms_paper" not in ranks["tmms"]["ssim"]
+    # Per view, as Fig. 10: hsw beats tmms_paper on view 2, so tmms_paper averages 1.5, hsw 1.5.
+    views = [dict(r, scene="girl", view=r["map"]) for r in rows]
+    for r in views:
+        if r["view"] == "b" and r["method"] == "hsw":
+            r["ssim"] = "1.5"
+    cells = T.candidate_ranks(views, cell_keys=("scene", "view"))
+    assert cells["tmms_paper"]["ssim"]["tmms_paper"] == 1.5 and cells["tmms_paper"]["ssim"]["hsw"] == 1.5
+    table = T.claims({"quality": ("table4", ranks)})
+    assert [(c["method"], c["verdict"]) for c in table] == [
+        ("tmms", "holds"),
+        ("tmms", "not measured"),
+        ("tmms_paper", "holds"),
+        ("tmms_paper", "not measured"),
+    ]
+    assert table[2]["numbers"] == "ssim: tmms_paper 1.00 vs best other 2.00 hsw (best)"
+    assert (
+        T.claims({"quality": ("table4", T.candidate_ranks([r for r in rows if r["method"] != "tmms_paper"], "map"))})[
+            0
+        ]["method"]
+        == "tmms"
+    )
+
+
+def test_timing_table_medians_of_wall_cpu_and_stage_seconds_over_the_maps():
+    def row(m, wall, cpu, stages=""):
+        return {"method": m, "sample_s": str(wall), "cpu_s": str(cpu), "threads": "2", "stage_s": stages}
+
+    rows = [
+        row("tmms", 1.0, 1.9, "tonemap=0.010 meanshift=0.600 merge=0.300"),
+        row("tmms", 2.0, 3.0, "tonemap=0.030 meanshift=1.400 merge=0.500"),
+        row("tmms", 3.0, 3.3, "tonemap=0.020 meanshift=2.000 merge=0.800"),
+        row("lightcuts", 0.5, 0.5),
+    ]
+    table = {r["method"]: r for r in T.timing_table(rows, "m")}
+    assert (table["tmms"]["median_s"], table["tmms"]["median_cpu_s"]) == ("2.0000", "3.0000")
+    assert table["tmms"]["median_cpu_over_wall"] == "1.50"  # 1.9, 1.5, 1.1
+    assert table["tmms"]["median_stage_s"] == "tonemap=0.020 meanshift=1.400 merge=0.500"
+    assert table["lightcuts"]["median_stage_s"] == "" and table["lightcuts"]["median_cpu_over_wall"] == "1.00"
 
 
 def test_noise_spread_and_paired_t_on_known_rows():

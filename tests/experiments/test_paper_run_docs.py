@@ -24,7 +24,7 @@ def test_the_readme_verdict_table_is_docs_paper_run_claims_csv():
     block = text[text.index(START) + len(START) : text.index(END)]
     rows = [line for line in block.strip().splitlines() if line.startswith("|")][2:]  # header, rule
     table = [[cell.strip() for cell in re.split(r"(?<!\\)\|", row)[1:-1]] for row in rows]
-    want = [[c["claim"], c["axis"], c["verdict"], c["numbers"]] for c in _claims()]
+    want = [[c["claim"], c["method"], c["axis"], c["verdict"], c["numbers"]] for c in _claims()]
     assert table == want
 
 
