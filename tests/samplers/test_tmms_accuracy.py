@@ -80,7 +80,10 @@ def test_every_stratifying_method_beats_one_light_per_random_pixel_at_300(scores
 
 def test_tmms_paper_reaches_300_by_algorithm_2_on_every_shared_map(shared_maps):
     """The paper's order: the mean-shift over-segments, Algorithm 1 leaves more than N regions,
-    and Algorithm 2 (not tmms's extra split) merges them down to N."""
+    and Algorithm 2 (not tmms's extra split) merges them down to N. This is the property
+    tmms_paper's h_r 0.03 was kept for on these very maps (it does not hold on the built-in sky
+    and studio: README, "A synthetic family the tuning never saw"), so it guards that choice on
+    them; it says nothing about accuracy."""
     for name, x in shared_maps:
         stats = sample(x, 300, method="tmms_paper")[0].stats
         assert stats.split > 300 and stats.extra_split == 0 and stats.merged == stats.split - 300, (name, stats)
