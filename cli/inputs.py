@@ -9,7 +9,7 @@ from typing import Iterator
 
 import torch
 
-from pipeline.core import data, hdr_io, sunsky, synthetic
+from pipeline.core import data, hdr_io, sequences, sunsky, synthetic
 from pipeline.core.errors import EnvstrataError
 from pipeline.experiments.spec import Frame
 
@@ -38,7 +38,7 @@ def frame_sources(spec: str, sanitize: bool = False, layer: str | None = None) -
     def loader(path):
         def load() -> torch.Tensor:
             radiance = hdr_io.load(path, sanitize=sanitize, layer=layer)
-            hdr_io.check_same_size(path, radiance, first_size, spec)
+            sequences.check_same_size(path, radiance, first_size, spec)
             return radiance
 
         return load
@@ -50,7 +50,7 @@ def _input_files(spec: str) -> list[Path]:
     """The files of a file, sequence or manifest-name INPUT."""
     if spec in data.manifest() and not Path(spec).exists():
         return [data.resolve(spec)]
-    return hdr_io.sequence_files(spec)
+    return sequences.sequence_files(spec)
 
 
 def load_maps(specs: list[str], sanitize: bool) -> list[tuple[str, torch.Tensor]]:

@@ -15,8 +15,9 @@ from .core.envmap import (
     total_power,
 )
 from .core.errors import EnvstrataError
-from .core.hdr_io import load, load_sequence, save
+from .core.hdr_io import load, save
 from .core.lights import LightSet
+from .core.sequences import load_sequence
 from .core.tonemap import tone_map
 
 __all__ = [

@@ -45,7 +45,7 @@ from filelock import FileLock, Timeout
 
 from pipeline.core.atomic import write_bytes_atomic, write_text_atomic
 from pipeline.core.errors import EnvstrataError, first_line
-from pipeline.core.hdr_io import natural_key
+from pipeline.core.sequences import natural_key
 
 from . import metric_table
 from .fingerprint import changed_inputs, file_sha256

@@ -7,7 +7,7 @@ import OpenImageIO as oiio
 import pytest
 import torch
 
-from pipeline.core import hdr_io
+from pipeline.core import hdr_io, sequences
 from pipeline.core.errors import EnvstrataError, InputFileError, SequenceError
 from pipeline.core.synthetic import sky_with_sun
 
@@ -111,7 +111,7 @@ def test_sequence_by_folder_glob_and_printf_in_numeric_order(tmp_path):
     _write_frames(tmp_path / "seq", 12)
     expected = [f"frame_{k:04d}" for k in range(12)]
     for spec in (tmp_path / "seq", f"{tmp_path}/seq/*.exr", f"{tmp_path}/seq/frame_%04d.exr"):
-        frames = list(hdr_io.load_sequence(spec))
+        frames = list(sequences.load_sequence(spec))
         assert [name for name, _ in frames] == expected
         assert [float(x[0, 0, 0]) for _, x in frames] == list(range(12))
 
@@ -120,13 +120,13 @@ def test_an_existing_file_or_folder_wins_over_a_glob_pattern(tmp_path):
     """``map[1].exr`` names that file, not the glob's match map1.exr; ``take[2]`` that folder (issue 24)."""
     for name, value in (("map[1].exr", 1.0), ("map1.exr", 2.0)):
         hdr_io.save(tmp_path / name, torch.full((3, 4, 8), value))
-    assert hdr_io.sequence_files(tmp_path / "map[1].exr") == [tmp_path / "map[1].exr"]
+    assert sequences.sequence_files(tmp_path / "map[1].exr") == [tmp_path / "map[1].exr"]
     assert float(hdr_io.load(tmp_path / "map[1].exr")[0, 0, 0]) == 1.0
     _write_frames(tmp_path / "take[2]", 2)
     _write_frames(tmp_path / "take2", 3)
-    assert [n for n, _ in hdr_io.load_sequence(tmp_path / "take[2]")] == ["frame_0000", "frame_0001"]
+    assert [n for n, _ in sequences.load_sequence(tmp_path / "take[2]")] == ["frame_0000", "frame_0001"]
     # A pattern that names nothing as itself is still a pattern.
-    assert hdr_io.sequence_files(f"{tmp_path}/map[1x].exr") == [tmp_path / "map1.exr"]
+    assert sequences.sequence_files(f"{tmp_path}/map[1x].exr") == [tmp_path / "map1.exr"]
 
 
 def test_a_printf_pattern_takes_its_width_exactly_and_logs_gaps(tmp_path, caplog):
@@ -135,26 +135,26 @@ def test_a_printf_pattern_takes_its_width_exactly_and_logs_gaps(tmp_path, caplog
     for name in ("frame_0003", "frame_0005", "frame_0009", "frame_3", "frame_00002", "frame_12345"):
         hdr_io.save(tmp_path / "s" / f"{name}.exr", torch.zeros((3, 4, 8)))
     with caplog.at_level("WARNING", logger="envstrata"):
-        files = hdr_io.sequence_files(f"{tmp_path}/s/frame_%04d.exr")
+        files = sequences.sequence_files(f"{tmp_path}/s/frame_%04d.exr")
     assert [p.stem for p in files] == ["frame_0003", "frame_0005", "frame_0009", "frame_12345"]
     assert "3 → 5, 5 → 9, 9 → 12345" in caplog.text
     caplog.clear()
-    assert [p.stem for p in hdr_io.sequence_files(f"{tmp_path}/s/frame_%d.exr")] == ["frame_3", "frame_12345"]
-    assert [p.stem for p in hdr_io.sequence_files(f"{tmp_path}/s/frame_%05d.exr")] == ["frame_00002", "frame_12345"]
+    assert [p.stem for p in sequences.sequence_files(f"{tmp_path}/s/frame_%d.exr")] == ["frame_3", "frame_12345"]
+    assert [p.stem for p in sequences.sequence_files(f"{tmp_path}/s/frame_%05d.exr")] == ["frame_00002", "frame_12345"]
 
 
 def test_natural_sort_without_zero_padding(tmp_path):
     (tmp_path / "s").mkdir()
     for k in (1, 2, 10):
         hdr_io.save(tmp_path / "s" / f"f{k}.exr", torch.full((3, 4, 8), float(k)))
-    assert [n for n, _ in hdr_io.load_sequence(f"{tmp_path}/s/f%d.exr")] == ["f1", "f2", "f10"]
-    assert [n for n, _ in hdr_io.load_sequence(tmp_path / "s")] == ["f1", "f2", "f10"]
+    assert [n for n, _ in sequences.load_sequence(f"{tmp_path}/s/f%d.exr")] == ["f1", "f2", "f10"]
+    assert [n for n, _ in sequences.load_sequence(tmp_path / "s")] == ["f1", "f2", "f10"]
 
 
 def test_sequence_is_lazy(tmp_path):
     _write_frames(tmp_path / "seq", 3)
     (tmp_path / "seq" / "frame_0002.exr").write_bytes(b"garbage")
-    frames = hdr_io.load_sequence(tmp_path / "seq")
+    frames = sequences.load_sequence(tmp_path / "seq")
     assert next(frames)[0] == "frame_0000"  # the broken third frame is not read yet
     assert next(frames)[0] == "frame_0001"
     with pytest.raises(InputFileError, match="frame_0002"):
@@ -164,16 +164,16 @@ def test_sequence_is_lazy(tmp_path):
 def test_empty_sequence(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(SequenceError, match="no frames"):
-        list(hdr_io.load_sequence(tmp_path / "empty"))
+        list(sequences.load_sequence(tmp_path / "empty"))
     with pytest.raises(SequenceError, match="no frames"):
-        list(hdr_io.load_sequence(f"{tmp_path}/empty/*.exr"))
+        list(sequences.load_sequence(f"{tmp_path}/empty/*.exr"))
 
 
 def test_frames_of_different_sizes(tmp_path):
     _write_frames(tmp_path / "seq", 2)
     hdr_io.save(tmp_path / "seq" / "frame_0002.exr", torch.ones(3, 4, 8))
     with pytest.raises(SequenceError, match="frame_0002.exr: frame is 8x4 but the sequence"):
-        list(hdr_io.load_sequence(tmp_path / "seq"))
+        list(sequences.load_sequence(tmp_path / "seq"))
 
 
 def test_writing_into_a_missing_folder_is_a_clear_error(tmp_path, sky):
