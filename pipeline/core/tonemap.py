@@ -77,13 +77,23 @@ def _median(values: torch.Tensor) -> torch.Tensor:
     return 0.5 * (lower + upper)
 
 
+def _offset_radiance(x: torch.Tensor) -> torch.Tensor:
+    """max(x, 0) + 1e-6 as a fresh float64 (B, 3, H, W) tensor (never ``x`` itself): Eq. 4's I."""
+    return x.to(torch.float64, copy=True).clamp_min_(0.0).add_(EPSILON)
+
+
 def tone_map_params(x: torch.Tensor, rho: float = -2.0, semisaturation: str = "channel") -> ToneMapParams:
     """Eq. 4's statistics for a (B, 3, H, W) batch; see the module docstring."""
     if semisaturation not in ("channel", "luminance"):
         raise EnvstrataError(f"semisaturation must be 'channel' or 'luminance', got {semisaturation!r}")
     batch, _ = as_batch(x)
-    b = batch.shape[0]
-    flat = batch.double().clamp_min(0.0).reshape(b, 3, -1) + EPSILON
+    return _params_of(_offset_radiance(batch), rho, semisaturation)
+
+
+def _params_of(i: torch.Tensor, rho: float, semisaturation: str) -> ToneMapParams:
+    """:func:`tone_map_params` from Eq. 4's I (:func:`_offset_radiance`)."""
+    b = i.shape[0]
+    flat = i.reshape(b, 3, -1)
     if semisaturation == "luminance":
         w = torch.tensor(REC709, dtype=torch.float64, device=flat.device)
         lum = torch.einsum("bcp,c->bp", flat, w)
@@ -102,29 +112,40 @@ def tone_map_params(x: torch.Tensor, rho: float = -2.0, semisaturation: str = "c
 
 def tone_map_curve(x: torch.Tensor, params: ToneMapParams) -> torch.Tensor:
     """Eq. 4 before normalisation, float64, for a (B, 3, H, W) batch."""
-    i = x.double().clamp_min(0.0).add_(EPSILON)  # one float64 copy, then in place
+    return _curve_of(_offset_radiance(x), params)
+
+
+def _curve_of(i: torch.Tensor, params: ToneMapParams) -> torch.Tensor:
+    """:func:`tone_map_curve` from Eq. 4's I (:func:`_offset_radiance`), a new tensor."""
     shape = (-1, 3, 1, 1)
-    i_s = params.semisaturation.reshape(shape)
     i_m = params.knee.reshape(shape)
     m = params.offset.reshape(shape)
     s0 = params.s0.reshape(shape)
     eta = torch.tensor(ETA, dtype=torch.float64, device=i.device).reshape(1, 3, 1, 1)
-    n = NR_EXPONENT
-    out = torch.log10_(i + m).mul_(eta).add_(s0)  # Weber–Fechner, the branch of most pixels
-    bright = i > i_m
-    if bright.any():  # Naka–Rushton only where it applies (the pow is costly)
+    out = torch.add(i, m).log10_().mul_(eta).add_(s0)  # Weber–Fechner, the branch of most pixels
+    # Naka–Rushton only where it applies (the pow is costly), on the bright pixels gathered in
+    # row-major order by one index (a boolean mask would scan the map once per use)
+    bright = torch.nonzero((i > i_m).reshape(-1))[:, 0]
+    if len(bright):
+        plane = i.shape[-2] * i.shape[-1]
+        i_s = params.semisaturation.reshape(-1)[bright // plane]  # frame·3 + channel of each pixel
         # written as 1 / (1 + (Is/I)^n): stays finite for I up to float64's max
-        out[bright] = 1.0 / (1.0 + torch.pow(i_s.expand_as(i)[bright] / i[bright], n))
+        out.view(-1)[bright] = 1.0 / (1.0 + torch.pow(i_s / i.reshape(-1)[bright], NR_EXPONENT))
     return out
 
 
 def normalise_channels(y: torch.Tensor) -> torch.Tensor:
     """Min-max normalise each channel of a (B, C, H, W) batch to [0, 1]; constant → 0."""
+    return _normalise_(y.clone())
+
+
+def _normalise_(y: torch.Tensor) -> torch.Tensor:
+    """:func:`normalise_channels` in place (``y`` is overwritten and returned)."""
     lo, hi = torch.aminmax(y.flatten(-2), dim=-1)
     lo, hi = lo[..., None, None], hi[..., None, None]
     span = hi - lo
     flat = span <= 0
-    out = (y - lo).div_(torch.where(flat, torch.ones_like(span), span))
+    out = y.sub_(lo).div_(torch.where(flat, torch.ones_like(span), span))
     return out.masked_fill_(flat, 0.0) if bool(flat.any()) else out
 
 
@@ -150,6 +171,8 @@ def tone_map(x: torch.Tensor, rho: float = -2.0, semisaturation: str = "channel"
     if isinstance(rho, bool) or not isinstance(rho, (int, float)) or not math.isfinite(rho):
         raise EnvstrataError(f"tone_map: rho must be a finite number, got {rho!r}")
     batch, single = as_batch(x)
-    params = tone_map_params(batch, rho=rho, semisaturation=semisaturation)
-    out = normalise_channels(tone_map_curve(batch, params)).float()
+    if semisaturation not in ("channel", "luminance"):
+        raise EnvstrataError(f"semisaturation must be 'channel' or 'luminance', got {semisaturation!r}")
+    i = _offset_radiance(batch)  # once, for the statistics and the curve
+    out = _normalise_(_curve_of(i, _params_of(i, rho, semisaturation))).float()
     return out[0] if single else out
