@@ -24,6 +24,11 @@ class PixelTerms:
         self.height, self.width = radiance.shape[-2:]
 
     @cached_property
+    def radiance64(self) -> torch.Tensor:
+        """(3, H, W) the radiance in float64."""
+        return self.radiance.double()
+
+    @cached_property
     def omega(self) -> torch.Tensor:
         """(H·W,) pixel solid angles."""
         from .envmap import row_solid_angles
@@ -37,10 +42,20 @@ class PixelTerms:
     @cached_property
     def power(self) -> torch.Tensor:
         """(3, H·W) radiance × Δω."""
+        return self.power_count[:, :3].T
+
+    @cached_property
+    def power_count(self) -> torch.Tensor:
+        """(H·W, 4) radiance × Δω and a 1 per pixel: one sum over a stratum gives its power
+        and its pixel count."""
         from .envmap import row_solid_angles
 
-        rows = row_solid_angles(self.height, self.width, device=self.radiance.device)
-        return (self.radiance.double() * rows[:, None]).reshape(3, -1)
+        h, w = self.height, self.width
+        rows = row_solid_angles(h, w, device=self.radiance.device)
+        out = torch.empty((h * w, 4), dtype=torch.float64, device=self.radiance.device)
+        torch.mul(self.radiance64, rows[:, None], out=out[:, :3].T.view(3, h, w))  # written in place
+        out[:, 3] = 1.0
+        return out
 
     @cached_property
     def dirs(self) -> torch.Tensor:
@@ -50,18 +65,24 @@ class PixelTerms:
         return directions(self.height, self.width, device=self.radiance.device, dtype=torch.float64).reshape(-1, 3)
 
     @cached_property
-    def energy(self) -> torch.Tensor:
-        """(H·W,) luminance × Δω (the energy placement's weights)."""
+    def luminance(self) -> torch.Tensor:
+        """(H·W,) luminance."""
         from .envmap import luminance
 
-        return luminance(self.radiance.double()).reshape(-1) * self.omega
+        return luminance(self.radiance64).reshape(-1)
+
+    @cached_property
+    def energy(self) -> torch.Tensor:
+        """(H·W,) luminance × Δω (the energy placement's weights)."""
+        return self.luminance * self.omega
 
     @cached_property
     def lit(self) -> torch.Tensor:
-        """(H·W,) max(luminance, 0) × Δω (the lobes' weights)."""
-        from .envmap import luminance
-
-        return luminance(self.radiance.double()).reshape(-1).clamp_min(0.0) * self.omega
+        """(H·W,) max(luminance, 0) × Δω (the lobes' weights): ``energy`` itself where no
+        luminance is negative (a zero's sign changes no sum), so its sums can be shared."""
+        if not bool((self.luminance < 0).any()):
+            return self.energy
+        return self.luminance.clamp_min(0.0) * self.omega
 
 
 def pixel_lights(radiance: torch.Tensor, method: str = "ground_truth") -> LightSet:
@@ -90,9 +111,15 @@ def stratum_power(radiance: torch.Tensor, labels: torch.Tensor, n: int) -> torch
 
 
 def _stratum_power(terms: PixelTerms, labels: torch.Tensor, n: int) -> torch.Tensor:
+    return _power_and_count(terms, labels, n)[0]
+
+
+def _power_and_count(terms: PixelTerms, labels: torch.Tensor, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(n, 3) power and (n,) float64 pixel count of every stratum, in one pass over the pixels."""
     device = terms.radiance.device
     idx = labels.reshape(-1).to(device=device, dtype=torch.int64)
-    return torch.zeros(n, 3, dtype=torch.float64, device=device).index_add_(0, idx, terms.power.T)
+    sums = torch.zeros(n, 4, dtype=torch.float64, device=device).index_add_(0, idx, terms.power_count)
+    return sums[:, :3].contiguous(), sums[:, 3]
 
 
 #: Where ``placement="energy"`` puts a stratum whose energy centroid is undefined (it is black,
@@ -161,15 +188,14 @@ def lights_from_labels(
     device = radiance.device
     flat = labels.to(device=device, dtype=torch.int64).reshape(-1)
     n = int(flat.max()) + 1 if count is None else count
-    power = _stratum_power(terms, flat, n)
+    power, counts = _power_and_count(terms, flat, n)
     omega, dirs = terms.omega, terms.dirs
+    energy_sums = None
     if directions is None:
         if placement == "centre":
             directions = _geometric_centres(terms, flat, n)
         else:
-            lum = terms.energy
-            weighted = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, dirs * lum[:, None])
-            total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, lum)
+            weighted, total = energy_sums = _weighted_sums(terms, flat, n, terms.energy)
             length = weighted.norm(dim=1, keepdim=True)
             usable = (length[:, 0] > _DEGENERATE * total) & (total > 0)
             directions = weighted / length.clamp_min(1e-300)
@@ -189,20 +215,40 @@ def lights_from_labels(
         params=dict(params or {}),
         width=w,
         height=h,
-        sharpness=_sharpness(terms, flat, directions, n),
+        sharpness=_sharpness(terms, flat, directions, n, counts, energy_sums),
     )
 
 
-def _sharpness(terms: PixelTerms, flat: torch.Tensor, axes: torch.Tensor, n: int) -> torch.Tensor:
-    """(n,) vMF sharpness of each stratum's light (:func:`pipeline.core.lobes.stratum_sharpness`):
-    pixels weighted by luminance × Δω, or by Δω alone in a stratum without light."""
-    from .lobes import stratum_sharpness
+def _weighted_sums(terms: PixelTerms, flat: torch.Tensor, n: int, weights: torch.Tensor):
+    """(n, 3) Σ w d and (n,) Σ w over each stratum's pixels, for per-pixel weights w (H·W,)."""
+    device = weights.device
+    mean = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, terms.dirs * weights[:, None])
+    return mean, torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, weights)
 
-    lum = terms.lit
-    lit = torch.zeros(n, dtype=torch.float64, device=lum.device).index_add_(0, flat, lum) > 0
-    weights = torch.where(lit[flat], lum, terms.omega)
-    counts = torch.bincount(flat, minlength=n)
-    return stratum_sharpness(weights, terms.dirs, flat, axes, counts)
+
+def _sharpness(
+    terms: PixelTerms,
+    flat: torch.Tensor,
+    axes: torch.Tensor,
+    n: int,
+    counts: torch.Tensor,
+    energy_sums: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> torch.Tensor:
+    """(n,) vMF sharpness of each stratum's light (:func:`pipeline.core.lobes.stratum_sharpness`):
+    pixels weighted by luminance × Δω, or by Δω alone in a stratum without light. ``counts``:
+    pixels per stratum; ``energy_sums``: the energy placement's sums, the same as the lit
+    strata's here when no luminance is negative (then reused: a stratum's sums are added in
+    pixel order either way)."""
+    from .lobes import sharpness_from_sums
+
+    if energy_sums is None or terms.lit is not terms.energy:
+        energy_sums = _weighted_sums(terms, flat, n, terms.lit)
+    mean, total = energy_sums
+    lit = total > 0
+    if not bool(lit.all()):  # strata without light: weighted by Δω alone
+        dark_mean, dark_total = _weighted_sums(terms, flat, n, terms.omega)
+        mean, total = torch.where(lit[:, None], mean, dark_mean), torch.where(lit, total, dark_total)
+    return sharpness_from_sums(mean, total, axes, counts)
 
 
 def _area_centroids(

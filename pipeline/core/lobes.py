@@ -134,6 +134,14 @@ def stratum_sharpness(
     device = axes.device
     mean = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, directions * weights[:, None])
     total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, weights)
+    return sharpness_from_sums(mean, total, axes, counts)
+
+
+def sharpness_from_sums(
+    mean: torch.Tensor, total: torch.Tensor, axes: torch.Tensor, counts: torch.Tensor
+) -> torch.Tensor:
+    """:func:`stratum_sharpness` from each stratum's sums: ``mean`` (n, 3) Σ w d and ``total``
+    (n,) Σ w, for a caller that has them already (the energy placement sums the same)."""
     resultant = (mean * axes).sum(dim=1) / total.clamp_min(1e-300)
     resultant = torch.where(total > 0, resultant, torch.ones_like(resultant))
     kappa = concentration(resultant)
