@@ -14,6 +14,8 @@ regions are never split (:mod:`pipeline.numerics.strata`).
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 
 from pipeline.core.errors import EnvstrataError
@@ -69,13 +71,6 @@ def _split_cells(pixels: np.ndarray, starts: np.ndarray, parts: np.ndarray, pix:
     return piece + np.repeat(first_piece, np.diff(starts))
 
 
-def _split_region(pixels: np.ndarray, parts: int, pix: PixelData) -> np.ndarray:
-    """Split one region (flat pixel indices) into ``parts`` k-centre cells, then into
-    4-connected pieces. Returns a local label 0..P−1 per pixel (P ≥ parts)."""
-    piece, _ = kcenter_pieces(pix.grid(), pixels, np.array([0, len(pixels)], np.int64), np.array([parts], np.int64))
-    return piece
-
-
 def adaptive_split(
     labels: np.ndarray,
     pix: PixelData,
@@ -102,6 +97,10 @@ def adaptive_split(
     first = np.full(count, flat.size, np.int64)  # each label's first pixel (row-major)
     np.minimum.at(first, flat, np.arange(flat.size, dtype=np.int64))
     still = frozen_regions(flat, frozen, count)
+    # every label's pixels, row-major, as one run of ``order`` (label k: order[lo[k]:lo[k] + size[k]]);
+    # a split reorders its region's run by piece, so the runs stay put and a round reads only its regions
+    order, starts = _pixels_by_label(flat)
+    lo = starts[:-1].copy()
     gamma_a = importance(lum, omega, a, b).mean()
     for _ in range(max_rounds):
         gamma = importance(lum, omega, a, b)
@@ -109,7 +108,10 @@ def adaptive_split(
         todo = np.nonzero((gamma > alpha * gamma_a) & (parts >= 2) & ~still)[0]
         if len(todo) == 0:
             break
-        pixels, starts = _pixels_of(flat, todo, count)
+        runs = _runs(lo[todo], size[todo])  # positions in ``order`` of the regions' pixels, in label order
+        pixels = order[runs]
+        starts = np.zeros(len(todo) + 1, np.int64)
+        np.cumsum(size[todo], out=starts[1:])
         piece = _split_cells(pixels, starts, parts[todo].astype(np.int64), pix)
         pieces = int(piece.max()) + 1
         # the split regions die; their pieces get the new labels count .. count + pieces − 1
@@ -117,12 +119,17 @@ def adaptive_split(
         lum[todo] = omega[todo] = 0.0
         size[todo] = 0
         first[todo] = flat.size
-        piece_first = np.full(pieces, flat.size, np.int64)
-        np.minimum.at(piece_first, piece, pixels)
+        # pieces are numbered region after region, so a stable sort by piece keeps each region's run
+        by_piece = np.argsort(piece.astype(np.uint16) if pieces <= 1 << 16 else piece, kind="stable")
+        order[runs] = pixels[by_piece]
+        piece_size = np.bincount(piece, minlength=pieces)
+        piece_start = np.zeros(pieces, np.int64)
+        np.cumsum(piece_size[:-1], out=piece_start[1:])
         lum = np.concatenate([lum, np.bincount(piece, weights=pix.lum[pixels], minlength=pieces)])
         omega = np.concatenate([omega, np.bincount(piece, weights=pix.omega[pixels], minlength=pieces)])
-        size = np.concatenate([size, np.bincount(piece, minlength=pieces)])
-        first = np.concatenate([first, piece_first])
+        size = np.concatenate([size, piece_size])
+        first = np.concatenate([first, order[runs[piece_start]]])  # a run's first pixel is its piece's first
+        lo = np.concatenate([lo, runs[piece_start]])
         still = np.concatenate([still, np.zeros(pieces, bool)])
         count += pieces
         live = np.nonzero(size > 0)[0]
@@ -133,6 +140,14 @@ def adaptive_split(
         if converged:
             break
     return compact(flat.reshape(labels.shape))
+
+
+def _runs(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """The positions starts[g] .. starts[g] + lengths[g] − 1 of every run g, one run after another."""
+    total = int(lengths.sum())
+    offset = np.zeros(len(lengths), np.int64)
+    np.cumsum(lengths[:-1], out=offset[1:])
+    return np.arange(total, dtype=np.int64) + np.repeat(starts - offset, lengths)
 
 
 def split_to_count(
@@ -150,7 +165,16 @@ def split_to_count(
 class SplitLadder:
     """:func:`split_to_count` for every n from one run: its splits do not depend on n (it only
     stops at the first count ≥ n), so they are recorded as they are made, further on demand,
-    and :meth:`labels` replays the ones n needs."""
+    and :meth:`labels` replays the ones n needs.
+
+    The region to split next comes from a heap ordered as the rule (largest Γ, then larger Δω,
+    then lower label). Its k-centre split is made in one launch with those of the regions next
+    in the heap (:data:`SPECULATE` at most): a region's split depends on its pixels alone, so a
+    split made ahead is the one the rule would make when it gets there, and it is kept until
+    then (the regions that n does not reach are split for nothing)."""
+
+    #: Regions split in one k-centre launch: the one the rule takes and those next in line.
+    SPECULATE = 16
 
     def __init__(
         self, labels: np.ndarray, pix: PixelData, a: float = DEFAULT_A, b: float = DEFAULT_B, frozen=None
@@ -167,6 +191,8 @@ class SplitLadder:
         self.members = None
         self.counts = [reg.count]  # regions after each split
         self.splits: list[list[tuple[np.ndarray, int]]] = []  # per split: (pixels, label) it assigns
+        self.heap: list[tuple[float, float, int]] | None = None  # (−Γ, −Δω, label) of splittable regions
+        self.ahead: dict[int, np.ndarray] = {}  # label → its pieces' local labels, split ahead
 
     def labels(self, n: int) -> np.ndarray:
         """The (H, W) labels :func:`split_to_count` gives for n."""
@@ -177,6 +203,28 @@ class SplitLadder:
             for sel, target in split:
                 flat[sel] = target
         return compact(flat.reshape(self.shape))
+
+    def _push(self, labels: list[int]) -> None:
+        """Put the splittable ones of ``labels`` (their sums just set) on the heap."""
+        gamma = importance(
+            np.asarray([self.lum[k] for k in labels]), np.asarray([self.omega[k] for k in labels]), self.a, self.b
+        )
+        for k, g in zip(labels, gamma.tolist()):
+            if self.size[k] >= 2 and not self.still[k]:
+                heapq.heappush(self.heap, (-g, -self.omega[k], k))
+
+    def _split_ahead(self, k: int, remaining: int) -> None:
+        """Split region k, and the regions next in the heap, in one launch (:attr:`ahead`)."""
+        chosen = [k]
+        for _, _, j in heapq.nsmallest(min(self.SPECULATE, remaining) - 1, self.heap):
+            if j not in self.ahead:
+                chosen.append(j)
+        sets = [self.members[j] for j in chosen]
+        starts = np.zeros(len(sets) + 1, np.int64)
+        np.cumsum([len(m) for m in sets], out=starts[1:])
+        piece, _ = kcenter_pieces(self.pix.grid(), np.concatenate(sets), starts, np.full(len(sets), 2, np.int64))
+        for g, j in enumerate(chosen):
+            self.ahead[j] = piece[starts[g] : starts[g + 1]]
 
     def _grow(self, n: int) -> None:
         if n > self.fixed + self.free_pixels:
@@ -189,12 +237,16 @@ class SplitLadder:
             if self.members is None:
                 order, starts = _pixels_by_label(flat)
                 self.members = [order[starts[k] : starts[k + 1]] for k in range(len(size))]
+                self.heap = []
+                self._push(list(range(len(size))))
             members = self.members
-            gamma = importance(np.asarray(lum), np.asarray(omega), self.a, self.b)
-            splittable = (np.asarray(size) >= 2) & ~np.asarray(still, bool)
-            k = int(np.lexsort((np.arange(len(size)), -np.asarray(omega), -gamma, ~splittable))[0])
+            # a region's entry is never stale: a split region leaves the heap and comes back
+            # (as its first piece) with the piece's sums
+            _, _, k = heapq.heappop(self.heap)
+            if k not in self.ahead:
+                self._split_ahead(k, n - len(size))
             pixels = members[k]
-            local = _split_region(pixels, 2, pix)
+            local = self.ahead.pop(k)
             split = []
             for piece in range(int(local.max()) + 1):
                 sel = pixels[local == piece]
@@ -206,5 +258,6 @@ class SplitLadder:
                 flat[sel] = target
                 split.append((sel, target))
                 lum[target], omega[target], size[target] = pix.lum[sel].sum(), pix.omega[sel].sum(), len(sel)
+            self._push([target for _, target in split])
             self.splits.append(split)
             self.counts.append(len(size))
