@@ -246,9 +246,9 @@ def canonical_shift(radiance: torch.Tensor) -> int:
     lexicographically largest rotation of the key sequence; a periodic map has several
     such starts, which all give the same rolled map, and the lowest is taken.
     """
-    cols = np.ascontiguousarray(
-        radiance.detach().double().cpu().numpy().transpose(2, 0, 1).reshape(radiance.shape[-1], -1)
-    )
+    # the (W, 3·H) columns transposed in float32, then widened: the same float64 array as
+    # widening first, for a quarter of the copying
+    cols = radiance.detach().cpu().permute(2, 0, 1).contiguous().double().numpy().reshape(radiance.shape[-1], -1)
     keys = cols.sum(axis=1)
     w = len(keys)
     candidates = np.arange(w)
@@ -380,11 +380,12 @@ def sample_tmms(batch: EnvMapBatch, n: int, *, seed: int = 0, params: TmmsParams
     results = []
     for i, frame in enumerate(canon):
         timing = dict(timings[i])
-        pix = strata.PixelData.from_radiance(frame)
+        terms = PixelTerms(frame)
+        pix = pixel_data(terms)
         stats: list[StageStats] = []
         labels = stratify(segments[i], pix, n, params, frame, timing, stats)
         t0 = clock()
-        lights = lights_at_seam(frame, labels, shifts[i], params.METHOD, params.placement)
+        lights = lights_at_seam(frame, labels, shifts[i], params.METHOD, params.placement, terms)
         timing["lights"] = clock() - t0
         lights.params = params.record()
         lights.timing_s = timing
@@ -412,8 +413,8 @@ class MergeLadder:
         segments, timings = segment(self.canon[None], params)
         self.segments = segments[0]
         self.timing = dict(timings[0])
-        self.pix = strata.PixelData.from_radiance(self.canon)
         self.terms = PixelTerms(self.canon)  # the placement's per-pixel terms, shared by every N
+        self.pix = pixel_data(self.terms)
         p = params
         # a stage switched off: every N is stratified afresh (:func:`stratify`)
         self.staged = not (p.split and p.extra_split and p.merge)
@@ -493,6 +494,14 @@ def lights_at_seam(
         height=h,
         sharpness=lights.sharpness,  # a turn of the map leaves every spread as it is
     )
+
+
+def pixel_data(terms: PixelTerms) -> strata.PixelData:
+    """The strata's per-pixel inputs (:class:`strata.PixelData`, CPU numpy) from the placement's
+    terms of the same map: the same values as ``PixelData.from_radiance`` (luminance × Δω, Δω,
+    pixel directions), the luminance and the direction grid made once for both."""
+    cpu = lambda t: t.detach().cpu().numpy()  # noqa: E731 (shares the terms' memory on the CPU; read only)
+    return strata.PixelData(cpu(terms.energy), cpu(terms.omega), cpu(terms.dirs), terms.height, terms.width)
 
 
 def prune_features(frame: torch.Tensor, params: TmmsParams) -> np.ndarray | None:
