@@ -93,6 +93,22 @@ def test_centres_match_a_plain_greedy_reference(seed):
     assert centres.tolist() == _greedy_reference(points, 25, weights)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_many_centres_in_a_cap_match_the_reference_centres_and_nearest_centre(seed):
+    # 3000 points in a 40° cap split 120 ways: most cells lie far from each new centre, so the
+    # kernel skips them by its bound; every point must still end at its nearest centre
+    g = torch.Generator().manual_seed(seed)
+    theta = torch.acos(1 - torch.rand(3000, generator=g, dtype=torch.float64) * (1 - np.cos(np.radians(40))))
+    phi = torch.rand(3000, generator=g, dtype=torch.float64) * 2 * np.pi
+    points = torch.stack([torch.sin(theta) * torch.cos(phi), torch.cos(theta), torch.sin(theta) * torch.sin(phi)], 1)
+    weights = torch.ones(3000, dtype=torch.float64)
+    centres, assignment = farthest_point_kcenter(points, 120, weights)
+    want = _greedy_reference(points, 120, weights)
+    assert centres.tolist() == want
+    nearest = torch.cdist(points, points[want]).argmin(dim=1)
+    assert torch.equal(assignment, nearest)
+
+
 def test_batched_sets_match_one_call_per_set_for_any_thread_count():
     sizes, ks = [5, 1, 40, 17, 300, 8], [3, 1, 40, 2, 31, 8]
     sets = [_random_unit(m, 20 + i) for i, m in enumerate(sizes)]
