@@ -57,31 +57,6 @@ def _azimuth_key(q: wp.vec3d, phi_ref: wp.float64) -> wp.float64:
 
 
 @wp.func
-def _farther(
-    points: wp.array(dtype=wp.vec3d),
-    index: wp.array(dtype=wp.int32),
-    phi_ref: wp.float64,
-    sim: wp.float64,
-    y: wp.float64,
-    p: int,
-    top: wp.float64,
-    top_y: wp.float64,
-    nxt: int,
-):
-    """Whether position p comes before position nxt as the next centre: less similar to its
-    nearest centre, then higher (quantised y), then larger relative azimuth, then lower position."""
-    if sim != top:
-        return sim < top
-    if y != top_y:
-        return y > top_y
-    az = _azimuth_key(points[index[p]], phi_ref)
-    az_top = _azimuth_key(points[index[nxt]], phi_ref)
-    if az != az_top:
-        return az > az_top
-    return p < nxt
-
-
-@wp.func
 def _kcenter_set(
     points: wp.array(dtype=wp.vec3d),  # unit vectors, read as points[index[p]]
     weights: wp.array(dtype=wp.float64),  # weights of the mean direction, read as weights[index[p]]
@@ -93,20 +68,8 @@ def _kcenter_set(
     best: wp.array(dtype=wp.float64),  # (M,) scratch: quantised similarity to the nearest centre
     centres: wp.array(dtype=wp.int32),  # (Σk,) out: chosen centres, local positions, in order
     assignment: wp.array(dtype=wp.int32),  # (M,) out: index of the nearest centre, 0..k−1
-    radius: wp.array(dtype=wp.float64),  # (Σk,) scratch per cell: an angle bounding its points' from its centre
-    least: wp.array(dtype=wp.float64),  # (Σk,) scratch per cell: its points' least quantised similarity
-    top: wp.array(dtype=wp.int32),  # (Σk,) scratch per cell: its candidate for the next centre
-    top_sim: wp.array(dtype=wp.float64),  # (Σk,) scratch: that candidate's similarity ...
-    top_y: wp.array(dtype=wp.float64),  # (Σk,) ... and quantised height
-    scan: wp.array(dtype=wp.int32),  # (Σk,) scratch: 1 for the cells a new centre may take points from
 ):
-    """Farthest-point k-centre of one set (the positions lo .. hi − 1).
-
-    Each cell keeps an angle bounding its points' distance from its centre. A new centre
-    farther than twice that (with a margin far above rounding) from a cell's centre is
-    farther from every point of the cell than the point's own centre (triangle
-    inequality), so that cell keeps its points and its candidate for the next centre and is
-    not scanned. The centres and the assignment are the same as scanning every point."""
+    """Farthest-point k-centre of one set (the positions lo .. hi − 1)."""
     done = wp.float64(1e300)  # chosen centres: never chosen again nor reassigned
     # mean direction (weighted), the rotation-invariant reference of the first centre
     acc = wp.vec3d()
@@ -120,41 +83,33 @@ def _kcenter_set(
     if norm > wp.float64(1e-9):
         ref = acc / norm  # a set symmetric about the origin keeps +Y, also fixed by the rotation
     phi_ref = wp.atan2(ref[0], -ref[2])
-    # Every argmin below is lexicographic (_farther): least similar, then highest (quantised
-    # y), then largest relative azimuth (computed only on such ties), then lowest position.
+    # Every argmin below is lexicographic: least similar, then highest (quantised y), then
+    # largest relative azimuth (computed only on such ties), then lowest index.
     nxt = lo
-    low = done
-    low_y = wp.float64(0.0)
+    top = done
+    top_y = wp.float64(0.0)
     for p in range(lo, hi):  # first centre: the point least similar to the reference
         q = points[index[p]]
         sim = _quantise(wp.dot(q, ref))
         y = _quantise(q[1])
-        if p == lo or _farther(points, index, phi_ref, sim, y, p, low, low_y, nxt):
+        if (
+            p == lo
+            or sim < top
+            or (
+                sim == top
+                and (y > top_y or (y == top_y and _azimuth_key(q, phi_ref) > _azimuth_key(points[index[nxt]], phi_ref)))
+            )
+        ):
             nxt = p
-            low = sim
-            low_y = y
-    margin = wp.float64(1e-4)  # radians: far above rounding and the 2^-32 grid
+            top = sim
+            top_y = y
     for c in range(k):
         centre = points[index[nxt]]
         chosen = nxt
         centres[out + c] = chosen - lo
-        for a in range(c):  # the cells the new centre may take points from are scanned afresh
-            cell = points[index[lo + centres[out + a]]]
-            apart = wp.acos(wp.clamp(wp.dot(cell, centre), wp.float64(-1.0), wp.float64(1.0)))
-            scan[out + a] = 1
-            if apart > wp.float64(2.0) * radius[out + a] + margin:
-                scan[out + a] = 0
-            else:
-                least[out + a] = done
-                top[out + a] = -1
-        least[out + c] = done
-        top[out + c] = -1
-        scan[out + c] = 1
-        # one fused pass: points closer to the new centre join it; each scanned cell's candidate
+        top = done
+        # one fused pass: points closer to the new centre join it; find the next farthest
         for p in range(lo, hi):
-            if c > 0:
-                if scan[out + assignment[p]] == 0:
-                    continue
             q = points[index[p]]
             sim = _quantise(wp.dot(q, centre))
             if p == chosen:
@@ -166,32 +121,17 @@ def _kcenter_set(
                 assignment[p] = c
             else:
                 sim = best[p]
-            slot = out + assignment[p]
-            least[slot] = wp.min(least[slot], sim)
-            t = top[slot]
-            if t < 0 or sim <= top_sim[slot]:
+            if p == lo or sim <= top:
                 y = _quantise(q[1])
-                if t < 0 or _farther(points, index, phi_ref, sim, y, p, top_sim[slot], top_y[slot], t):
-                    top[slot] = p
-                    top_sim[slot] = sim
-                    top_y[slot] = y
-        for a in range(c + 1):
-            if scan[out + a] == 1:  # the bound of a rescanned cell, from its least similarity
-                r = wp.float64(0.0)
-                if least[out + a] < done:
-                    s = least[out + a] / wp.float64(4294967296.0) - wp.float64(1e-9)
-                    r = wp.acos(wp.clamp(s, wp.float64(-1.0), wp.float64(1.0)))
-                radius[out + a] = r
-        # the next centre: the first of the cells' candidates
-        nxt = top[out]
-        low = top_sim[out]
-        low_y = top_y[out]
-        for a in range(1, c + 1):
-            t = top[out + a]
-            if _farther(points, index, phi_ref, top_sim[out + a], top_y[out + a], t, low, low_y, nxt):
-                nxt = t
-                low = top_sim[out + a]
-                low_y = top_y[out + a]
+                if (
+                    p == lo
+                    or sim < top
+                    or y > top_y
+                    or (y == top_y and _azimuth_key(q, phi_ref) > _azimuth_key(points[index[nxt]], phi_ref))
+                ):
+                    nxt = p
+                    top = sim
+                    top_y = y
 
 
 @wp.kernel
@@ -203,21 +143,11 @@ def _kcenter_kernel(
     ks: wp.array(dtype=wp.int32),  # (S,) centres per set
     centre_starts: wp.array(dtype=wp.int32),  # (S + 1,) first output slot of each set's centres
     best: wp.array(dtype=wp.float64),  # (M,) scratch
-    radius: wp.array(dtype=wp.float64),  # (Σk,) scratch per cell (_kcenter_set)
-    least: wp.array(dtype=wp.float64),
-    top: wp.array(dtype=wp.int32),
-    top_sim: wp.array(dtype=wp.float64),
-    top_y: wp.array(dtype=wp.float64),
-    scan: wp.array(dtype=wp.int32),
     centres: wp.array(dtype=wp.int32),  # (Σk,) out: chosen centres, local indices, in order
     assignment: wp.array(dtype=wp.int32),  # (M,) out: index of the nearest centre, 0..k−1
 ):
     s = wp.tid()
-    lo = starts[s]
-    _kcenter_set(
-        points, weights, index, lo, starts[s + 1], ks[s], centre_starts[s], best, centres, assignment,
-        radius, least, top, top_sim, top_y, scan,
-    )  # fmt: skip
+    _kcenter_set(points, weights, index, starts[s], starts[s + 1], ks[s], centre_starts[s], best, centres, assignment)
 
 
 @wp.kernel
@@ -230,12 +160,6 @@ def _cells_kernel(
     ks: wp.array(dtype=wp.int32),  # (S,) cells per set
     centre_starts: wp.array(dtype=wp.int32),  # (S + 1,) first output slot of each set's centres
     best: wp.array(dtype=wp.float64),  # (M,) scratch
-    radius: wp.array(dtype=wp.float64),  # (Σk,) scratch per cell (_kcenter_set)
-    least: wp.array(dtype=wp.float64),
-    top: wp.array(dtype=wp.int32),
-    top_sim: wp.array(dtype=wp.float64),
-    top_y: wp.array(dtype=wp.float64),
-    scan: wp.array(dtype=wp.int32),
     centres: wp.array(dtype=wp.int32),  # (Σk,) scratch: the centres
     assignment: wp.array(dtype=wp.int32),  # (M,) out: each position's cell in its set
     local: wp.array(dtype=wp.int32),  # (H·W,) scratch, all −1 between launches: pixel → position
@@ -248,10 +172,7 @@ def _cells_kernel(
     s = first + wp.tid()
     lo = starts[s]
     hi = starts[s + 1]
-    _kcenter_set(
-        points, weights, index, lo, hi, ks[s], centre_starts[s], best, centres, assignment,
-        radius, least, top, top_sim, top_y, scan,
-    )  # fmt: skip
+    _kcenter_set(points, weights, index, lo, hi, ks[s], centre_starts[s], best, centres, assignment)
     for p in range(lo, hi):
         local[index[p]] = p
         parent[p] = p
@@ -287,22 +208,6 @@ def _work_bounds(ks: np.ndarray, sizes: np.ndarray, workers: int) -> list[int]:
     return sorted(set([0, len(ks)] + [int(c) + 1 for c in cuts if 0 < int(c) + 1 < len(ks)]))
 
 
-#: The per-cell scratch arrays of :func:`_kcenter_set`, in its argument order, and their types.
-_CELL_SCRATCH = {
-    "radius": wp.float64,
-    "least": wp.float64,
-    "top": wp.int32,
-    "top_sim": wp.float64,
-    "top_y": wp.float64,
-    "scan": wp.int32,
-}
-
-
-def _cell_scratch(cells: int, device) -> dict:
-    """Fresh per-cell scratch of :func:`_kcenter_set` for ``cells`` cells (at least one)."""
-    return {name: wp.zeros(max(cells, 1), dtype=dtype, device=device) for name, dtype in _CELL_SCRATCH.items()}
-
-
 class PixelGrid:
     """A map's pixel directions and solid angles as warp arrays (CPU), and the scratch of
     :func:`kcenter_pieces` on it, made once so that a split of a small region costs little more
@@ -326,7 +231,6 @@ class PixelGrid:
             "ks": wp.zeros(n, dtype=wp.int32, **cpu),
             "centre_starts": wp.zeros(n + 1, dtype=wp.int32, **cpu),
             "best": wp.zeros(n, dtype=wp.float64, **cpu),
-            **_cell_scratch(n, "cpu"),
             "centres": wp.zeros(n, dtype=wp.int32, **cpu),
             "assignment": wp.zeros(n, dtype=wp.int32, **cpu),
             "local": wp.array(np.full(n, -1, np.int32), dtype=wp.int32, **cpu),
@@ -361,8 +265,7 @@ def kcenter_pieces(
     view["ks"][:sets] = ks
     np.cumsum(ks, out=view["centre_starts"][1 : sets + 1])
     inputs = [arr["points"], arr["weights"], arr["index"], 0] + [
-        arr[k]
-        for k in ("starts", "ks", "centre_starts", "best", *_CELL_SCRATCH, "centres", "assignment", "local", "parent")
+        arr[k] for k in ("starts", "ks", "centre_starts", "best", "centres", "assignment", "local", "parent")
     ]
     inputs += [grid.width, grid.height]
     outputs = [arr["piece"], arr["pieces"]]
@@ -423,7 +326,6 @@ def kcenter_sets(
     bounds = _work_bounds(ks.cpu().numpy(), sizes.cpu().numpy(), warp_runtime.cpu_workers(wp_device))
     index = torch.arange(m, dtype=torch.int32, device=device)
     pts_wp, w_wp, best_wp = wp.from_torch(pts, dtype=wp.vec3d), wp.from_torch(w), wp.from_torch(best)
-    cells = list(_cell_scratch(int(centre_starts[-1]), wp_device).values())
     index_wp = wp.from_torch(index)
     centres_wp, assignment_wp = wp.from_torch(centres), wp.from_torch(assignment)
     parts = [
@@ -437,7 +339,6 @@ def kcenter_sets(
                 wp.from_torch(ks[lo:hi]),
                 wp.from_torch(centre_starts[lo : hi + 1]),
                 best_wp,
-                *cells,
             ],
             [centres_wp, assignment_wp],
         )
