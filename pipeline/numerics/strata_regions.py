@@ -99,6 +99,8 @@ def compact(labels: np.ndarray) -> np.ndarray:
     """
     flat = labels.reshape(-1)
     n = flat.size
+    if first_pixels(flat) is not None:  # compact already (most callers' labels): the same labels, as int64
+        return flat.astype(np.int64).reshape(labels.shape)
     if n and (flat.min() < 0 or flat.max() >= 4 * n + 16):
         _, first, inverse = np.unique(flat, return_index=True, return_inverse=True)
         rank = np.empty(len(first), np.int64)
@@ -111,6 +113,17 @@ def compact(labels: np.ndarray) -> np.ndarray:
     rank = np.zeros(r, np.int64)
     rank[present[np.argsort(first[present], kind="stable")]] = np.arange(len(present))
     return rank[flat].reshape(labels.shape)
+
+
+def first_pixels(flat: np.ndarray) -> np.ndarray | None:
+    """Each label's first pixel (row-major) when the flat labels are compact (0..R−1 numbered in
+    order of first pixel: the running maximum then steps by one at each label's first pixel), else None."""
+    if not flat.size or flat[0] != 0:
+        return None
+    step = np.diff(np.maximum.accumulate(flat), prepend=flat[:1] - 1)
+    if step.max() > 1 or flat.min() < 0:
+        return None
+    return np.flatnonzero(step)
 
 
 def split_disconnected(labels: np.ndarray) -> np.ndarray:

@@ -30,6 +30,7 @@ from .strata_regions import (
     PixelData,
     Regions,
     compact,
+    first_pixels,
     frozen_regions,
     importance,
 )
@@ -94,13 +95,12 @@ def adaptive_split(
     lum = np.bincount(flat, weights=pix.lum, minlength=count)
     omega = np.bincount(flat, weights=pix.omega, minlength=count)
     size = np.bincount(flat, minlength=count)
-    first = np.full(count, flat.size, np.int64)  # each label's first pixel (row-major)
-    np.minimum.at(first, flat, np.arange(flat.size, dtype=np.int64))
+    first = first_pixels(flat)  # each label's first pixel (row-major; the map is compact)
     still = frozen_regions(flat, frozen, count)
-    # every label's pixels, row-major, as one run of ``order`` (label k: order[lo[k]:lo[k] + size[k]]);
-    # a split reorders its region's run by piece, so the runs stay put and a round reads only its regions
-    order, starts = _pixels_by_label(flat)
-    lo = starts[:-1].copy()
+    # every label's pixels, row-major, as one run of ``order`` (label k: order[lo[k]:lo[k] + size[k]]),
+    # made at the first round that splits; a split reorders its region's run by piece, so the runs
+    # stay put and a round reads only its regions
+    order = lo = None
     gamma_a = importance(lum, omega, a, b).mean()
     for _ in range(max_rounds):
         gamma = importance(lum, omega, a, b)
@@ -108,6 +108,9 @@ def adaptive_split(
         todo = np.nonzero((gamma > alpha * gamma_a) & (parts >= 2) & ~still)[0]
         if len(todo) == 0:
             break
+        if order is None:
+            order, starts = _pixels_by_label(flat)
+            lo = starts[:-1].copy()
         runs = _runs(lo[todo], size[todo])  # positions in ``order`` of the regions' pixels, in label order
         pixels = order[runs]
         starts = np.zeros(len(todo) + 1, np.int64)
