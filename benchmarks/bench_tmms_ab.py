@@ -26,8 +26,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-STAGES = {  # column: (module, function) of every call timed into it, relative to the package
-    "tonemap": [("samplers.tmms", "tone_map")],
+STAGES = {  # column: (module, function) of every call timed into it, relative to the package (where it has it)
+    "tonemap": [("samplers.tmms", "tone_map"), ("samplers._tmms_segment", "tone_map")],
     "meanshift": [("numerics.meanshift", "mean_shift_segments")],
     "prune": [("numerics.strata", "split_disconnected"), ("numerics.strata", "prune")],
     "alg1": [("numerics.strata", "adaptive_split")],
@@ -82,7 +82,12 @@ def main() -> int:
     for old, package in packages.items():
         for label, calls in STAGES.items():
             for module, name in calls:
-                timed(importlib.import_module(f"{package}.{module}"), name, label)
+                try:
+                    found = importlib.import_module(f"{package}.{module}")
+                except ImportError:  # a tree without that module
+                    continue
+                if hasattr(found, name):
+                    timed(found, name, label)
         samplers = importlib.import_module(f"{package}.samplers")
         tmms = importlib.import_module(f"{package}.samplers.tmms")
         run[old] = (samplers.sample, tmms.clear_cache)

@@ -41,6 +41,11 @@ outside) and the intensity-weighted one ("energy", the default: the luminance ×
 weighted mean direction, which makes a diffuse surface's irradiance from the stratum
 exact to first order); README, "The paper's sampler, measured", compares them.
 
+The code, a module per job: :mod:`~pipeline.samplers._tmms_segment` (steps 1–2, their cache and its key
+:class:`Segmentation`, the canonical seam), :mod:`~pipeline.samplers._tmms_strata` (steps 3–4 of
+one frame, :class:`StageStats`); this module has the parameters, samples a batch, keeps the
+:class:`MergeLadder` and registers the method, and every name above can be imported from it.
+
 Parameters (:class:`TmmsParams`; ``seed`` is not used, the method is deterministic):
 
     ============== ===== ============ ==========================================================
@@ -80,24 +85,39 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 import torch
 
-from pipeline.core.envmap import EnvMapBatch, content_hash, degrees_for_roll, rotation_matrix_y
+from pipeline.core.envmap import EnvMapBatch
 from pipeline.core.errors import EnvstrataError
 from pipeline.core.light_placement import PixelTerms
-from pipeline.core.lights import LightSet, lights_from_labels
-from pipeline.core.tonemap import tone_map
+from pipeline.core.lights import LightSet
 from pipeline.numerics import meanshift, strata
 
+from ._tmms_segment import Segmentation, canonical_shift, clear_cache, segment, segment_in_place
+from ._tmms_strata import StageStats, lights_at_seam, pixel_data, prune_features, stratify
 from .base import register
 
-_CACHE_SIZE = 16
-_segment_cache: "OrderedDict[tuple, np.ndarray]" = OrderedDict()
+__all__ = [
+    "PRUNE_RULES",
+    "MergeLadder",
+    "Segmentation",
+    "StageStats",
+    "TmmsParams",
+    "canonical_shift",
+    "clear_cache",
+    "lights_at_seam",
+    "pixel_data",
+    "prune_features",
+    "sample_tmms",
+    "segment",
+    "segment_in_place",
+    "stratify",
+]
+
 
 #: Pruning rules: merge a fragment into the neighbour with the longest shared boundary (the
 #: paper's "merge them into their nearby regions"), or into the one of closest mean colour.
@@ -113,54 +133,6 @@ def _check_number(name: str, value, positive: bool = True) -> float:
     ):
         raise EnvstrataError(f"tmms parameter {name} must be a {'positive ' if positive else ''}number, got {value!r}")
     return float(value)
-
-
-@dataclass(frozen=True)
-class Segmentation:
-    """What steps 1–2 depend on, in the types they use: with the frame's content hash, the
-    key of the segmentation cache."""
-
-    h_s: float
-    h_r: float
-    truncation: float
-    tolerance: float
-    max_iter: int
-    grid: int
-    tonemap: bool
-    rho: float
-    canonical_seam: bool
-    fusion: str
-    meanshift: bool = True
-
-
-@dataclass
-class StageStats:
-    """How one frame's strata were made: the region count after each stage of step 3, and
-    each stage's seconds (``lights.stats`` of every tmms / tmms_paper LightSet).
-
-    ``segments``: 4-connected mean-shift segments (each segment's pieces apart);
-    ``pruned``: regions after pruning (ζ); ``split``: after Algorithm 1; ``extra_split``:
-    regions the split to at least N added (not in the paper; 0 when Algorithm 1 left ≥ N);
-    ``merged``: merges Algorithm 2 made; ``strata``: the strata (lights) left.
-    ``seconds``: "tonemap", "meanshift" (0 when the segmentation was cached), "prune",
-    "split", "extra_split", "merge", "lights".
-    """
-
-    segments: int
-    pruned: int
-    split: int
-    extra_split: int
-    merged: int
-    strata: int
-    seconds: dict[str, float] = dataclasses.field(default_factory=dict)
-
-    @property
-    def merged_to_n(self) -> bool:
-        """True when the paper's order held: no extra split, Algorithm 2 merged down to the count."""
-        return self.extra_split == 0 and self.merged > 0
-
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
@@ -231,143 +203,6 @@ class TmmsParams:
     def record(self) -> dict:
         """The parameters a LightSet records: tmms's, as given, without ``cache``."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(TmmsParams) if f.name != "cache"}
-
-
-def clear_cache() -> None:
-    """Forget every cached segmentation."""
-    _segment_cache.clear()
-
-
-def canonical_shift(radiance: torch.Tensor) -> int:
-    """Column s such that rolling the (3, H, W) map by −s puts it in its canonical position.
-
-    The key of a column is the float64 sum of its radiance values, computed over a
-    contiguous copy so the same column always sums to the same bits. s starts the
-    lexicographically largest rotation of the key sequence; a periodic map has several
-    such starts, which all give the same rolled map, and the lowest is taken.
-    """
-    # the (W, 3·H) columns transposed in float32, then widened: the same float64 array as
-    # widening first, for a quarter of the copying
-    cols = radiance.detach().cpu().permute(2, 0, 1).contiguous().double().numpy().reshape(radiance.shape[-1], -1)
-    keys = cols.sum(axis=1)
-    w = len(keys)
-    candidates = np.arange(w)
-    for offset in range(w):
-        values = keys[(candidates + offset) % w]
-        candidates = candidates[values == values.max()]
-        if len(candidates) == 1:
-            break
-    return int(candidates[0])
-
-
-def segment(canon: torch.Tensor, params: TmmsParams) -> tuple[list[np.ndarray], dict]:
-    """Steps 1–2 for a (B, 3, H, W) batch of canonically rolled frames: mean-shift segments
-    per frame (cached), and the seconds per frame of "tonemap" and "meanshift" (0 when cached)."""
-    seg = params.segmentation()
-    keys = [(content_hash(f), seg) for f in canon]
-    todo = [i for i, k in enumerate(keys) if not (params.cache and k in _segment_cache)]
-    timing = {"tonemap": 0.0, "meanshift": 0.0}
-    fresh: dict[int, np.ndarray] = {}
-    if todo:
-        clock = time.perf_counter
-        t0 = clock()
-        if not seg.meanshift:  # the ablation: one segment, no tone mapping needed
-            feats = None
-        elif params.tonemap:
-            feats = tone_map(canon[todo], rho=params.rho)
-        else:
-            feats = canon[todo]
-        t1 = clock()
-        if feats is None:
-            labels = torch.zeros((len(todo), *canon.shape[-2:]), dtype=torch.int64)
-        else:
-            labels, _ = meanshift.mean_shift_segments(
-                feats,
-                h_s=seg.h_s,
-                h_r=seg.h_r,
-                truncation=seg.truncation,
-                tolerance=seg.tolerance,
-                max_iter=seg.max_iter,
-                grid=seg.grid,
-                fusion=params.fusion,
-            )
-        t2 = clock()
-        timing = {"tonemap": (t1 - t0) / len(todo), "meanshift": (t2 - t1) / len(todo)}
-        for slot, i in enumerate(todo):
-            fresh[i] = labels[slot].cpu().numpy()
-            if params.cache:
-                _segment_cache[keys[i]] = fresh[i]
-                while len(_segment_cache) > _CACHE_SIZE:
-                    _segment_cache.popitem(last=False)
-    segments = []
-    for i, key in enumerate(keys):
-        if i in fresh:
-            segments.append(fresh[i])
-        else:
-            _segment_cache.move_to_end(key)
-            segments.append(_segment_cache[key])
-    return segments, {i: (timing if i in fresh else {"tonemap": 0.0, "meanshift": 0.0}) for i in range(len(keys))}
-
-
-def segment_in_place(frame: torch.Tensor, params: TmmsParams, shift: int | None = None) -> tuple[np.ndarray, dict]:
-    """Mean-shift segments of one (3, H, W) frame in its own column order (computed at the
-    canonical seam ``shift`` — found here when None — then rolled back), and the timings."""
-    if shift is None:
-        shift = canonical_shift(frame) if params.canonical_seam else 0
-    segments, timing = segment(torch.roll(frame, -shift, dims=-1)[None], params)
-    return np.roll(segments[0], shift, axis=1), timing[0]
-
-
-def stratify(
-    segments: np.ndarray,
-    pix: strata.PixelData,
-    n: int,
-    params: TmmsParams,
-    frame: torch.Tensor,
-    timing: dict,
-    stats: list | None = None,
-    frozen: np.ndarray | None = None,
-    merge_frozen: bool = False,
-) -> np.ndarray:
-    """Step 3, stage by stage, with ``params``' pruning, Eq. 5 and Alg. 1 settings and stage
-    switches: split disconnected segments, prune, Algorithm 1, split to at least ``n``,
-    Algorithm 2 (:mod:`pipeline.numerics.strata`; with every stage on, the same calls as
-    :func:`strata.build_strata`). ``timing`` receives each stage's seconds; ``stats``, when
-    given, gets one :class:`StageStats` appended (its ``seconds`` that of ``timing``).
-    ``frozen`` / ``merge_frozen``: as :func:`strata.build_strata` (the temporal sampler)."""
-    clock, p = time.perf_counter, params
-    count = lambda lab: int(lab.max()) + 1  # noqa: E731 (labels are compact 0..R−1)
-    t0 = clock()
-    labels = strata.split_disconnected(segments)
-    pieces = count(labels)
-    labels = strata.prune(labels, pix, p.zeta, frozen=frozen, colour=prune_features(frame, p))
-    pruned = count(labels)
-    t1 = clock()
-    if p.split:
-        labels = strata.adaptive_split(labels, pix, p.a, p.b, p.alpha, p.epsilon, frozen=frozen)
-    after_split = count(labels)
-    t2 = clock()
-    if p.extra_split:
-        labels = strata.split_to_count(labels, pix, n, p.a, p.b, frozen=frozen)
-    before_merge = count(labels)
-    t3 = clock()
-    if p.merge and before_merge >= n:  # fewer only with extra_split off: nothing to merge
-        labels = strata.adaptive_merge(labels, pix, n, p.a, p.b, frozen=None if merge_frozen else frozen)
-    t4 = clock()
-    timing.update(prune=t1 - t0, split=t2 - t1, extra_split=t3 - t2, merge=t4 - t3)
-    if stats is not None:
-        stats.append(
-            StageStats(
-                pieces,
-                pruned,
-                after_split,
-                before_merge - after_split,
-                before_merge - count(labels),
-                count(labels),
-                timing,
-            )
-        )
-    return labels
 
 
 def sample_tmms(batch: EnvMapBatch, n: int, *, seed: int = 0, params: TmmsParams = TmmsParams()) -> list[LightSet]:
@@ -465,52 +300,6 @@ class MergeLadder:
         lights.timing_s = timing
         lights.stats = stats[0]
         return lights
-
-
-def lights_at_seam(
-    canon: torch.Tensor,
-    labels: np.ndarray,
-    shift: int,
-    method: str,
-    placement: str = "centre",
-    terms: PixelTerms | None = None,
-) -> LightSet:
-    """One light per stratum of a frame rolled to its canonical seam (``canon``, with its
-    ``labels``), returned in the frame's own orientation (rolled back by ``shift``).
-    Computing at the canonical seam makes every tie-break of :func:`lights_from_labels`
-    content-defined, so a whole-pixel turn of the map turns the lights exactly."""
-    lab = torch.from_numpy(np.ascontiguousarray(labels, dtype=np.int32)).to(canon.device)
-    lights = lights_from_labels(canon, lab, method=method, placement=placement, terms=terms)
-    if not shift:
-        return lights
-    h, w = canon.shape[-2:]
-    rot = rotation_matrix_y(degrees_for_roll(shift, w), device=canon.device)
-    return LightSet(
-        lights.directions @ rot.T,
-        lights.power,
-        torch.roll(lights.labels, shift, dims=-1),
-        method=method,
-        width=w,
-        height=h,
-        sharpness=lights.sharpness,  # a turn of the map leaves every spread as it is
-    )
-
-
-def pixel_data(terms: PixelTerms) -> strata.PixelData:
-    """The strata's per-pixel inputs (:class:`strata.PixelData`, CPU numpy) from the placement's
-    terms of the same map: the same values as ``PixelData.from_radiance`` (luminance × Δω, Δω,
-    pixel directions), the luminance and the direction grid made once for both."""
-    cpu = lambda t: t.detach().cpu().numpy()  # noqa: E731 (shares the terms' memory on the CPU; read only)
-    return strata.PixelData(cpu(terms.energy), cpu(terms.omega), cpu(terms.dirs), terms.height, terms.width)
-
-
-def prune_features(frame: torch.Tensor, params: TmmsParams) -> np.ndarray | None:
-    """Per-pixel (H·W, 3) colours for colour-aware pruning (the clustering's own features:
-    tone-mapped, or raw with ``tonemap=False``), or None for the boundary rule."""
-    if params.prune != "colour":
-        return None
-    feats = tone_map(frame, rho=params.rho) if params.tonemap else frame
-    return feats.detach().double().cpu().numpy().reshape(3, -1).T.copy()
 
 
 register(

@@ -50,7 +50,8 @@ def test_methods_are_listed_by_rank_then_name_from_the_discovered_modules():
     assert [m for m in registry if m in built_in + ["ground_truth"]] == built_in + ["ground_truth"]
     modules = {info.fn.__module__ for info in registry.values()}
     package = Path(samplers.__file__).parent
-    found = {m.name for m in pkgutil.iter_modules([str(package)])} - {"base", "_healpix", "_points"}
+    # every public module registers a method (private ones, "_name", are helpers, as discovery skips them)
+    found = {m.name for m in pkgutil.iter_modules([str(package)]) if not m.name.startswith("_")} - {"base"}
     assert {f"pipeline.samplers.{m}" for m in found} <= modules
 
 
