@@ -1,9 +1,9 @@
 """Benchmark of the paper's sampler (tmms) on the 1024×512 Poly Haven maps, N = 300.
 
-Prints per-stage times (tone map, mean-shift, prune, split, merge, lights), the total and
-the mean-shift segment count before pruning per map, the scaling with resolution (512×256,
-1024×512, 2048×1024: the 1k map power-preservingly downsampled ×2, as is, and
-nearest-neighbour upsampled ×2), and, as a
+Prints per-stage times (tone map, mean-shift, prune, split (Algorithm 1), extra_split (the
+split to N), merge, lights), the total and the mean-shift segment count before pruning per
+map, the scaling with resolution (512×256, 1024×512, 2048×1024: the 1k map
+power-preservingly downsampled ×2, as is, and nearest-neighbour upsampled ×2), and, as a
 peer for the filtering stage, OpenCV's ``pyrMeanShiftFiltering`` on the same 8-bit
 tone-mapped input (opencv-python-headless, a benchmark-only dependency).
 
@@ -32,7 +32,7 @@ from pipeline.numerics.meanshift import DEFAULT_H_R, DEFAULT_H_S, mean_shift_seg
 from pipeline.samplers import sample  # noqa: E402
 from pipeline.samplers.tmms import clear_cache  # noqa: E402
 
-STAGES = ("tonemap", "meanshift", "prune", "split", "merge", "lights")
+STAGES = ("tonemap", "meanshift", "prune", "split", "extra_split", "merge", "lights")
 
 
 def run_once(x: torch.Tensor, n: int) -> dict:
