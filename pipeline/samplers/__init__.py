@@ -27,9 +27,11 @@ __all__ = ["NoParams", "Sampler", "SamplerInfo", "TemporalSampler", "get", "meth
 def _check_radiance(batch: EnvMapBatch) -> None:
     """Samplers need finite, non-negative radiance: say which frame is not, and how."""
     x = batch.radiance
-    finite = torch.isfinite(x)
-    if bool(finite.all()) and not bool((x < 0).any()):
+    # Two reductions and no mask on the common, clean path: a NaN propagates through amin, an
+    # infinity shows in amin (-inf) or amax (+inf).
+    if bool(x.amin() >= 0) and bool(torch.isfinite(x.amax())):
         return
+    finite = torch.isfinite(x)
     for k, name in enumerate(batch.names):
         bad = int((~finite[k]).any(dim=0).sum())
         negative = int(((x[k] < 0) & finite[k]).any(dim=0).sum())
