@@ -6,14 +6,15 @@
 #if defined(__CUDA_ARCH__)
     #define ES_PACKET @PACKET_GPU@
     #define ES_LOWEST(x) (__ffs(x) - 1)
+    typedef unsigned int lanes_t;
 #else
     #define ES_PACKET @PACKET_CPU@
-    #define ES_LOWEST(x) __builtin_ctz(x)
+    #define ES_LOWEST(x) __builtin_ctzll(x)
+    typedef unsigned long long lanes_t;
 #endif
     // Plain min/max: every operand is finite here, so no NaN handling is needed.
     #define ES_MIN(a, b) ((a) < (b) ? (a) : (b))
     #define ES_MAX(a, b) ((a) > (b) ? (a) : (b))
-    typedef unsigned int lanes_t;
     const float* node_data = nodes.data;
     const float* tri_data = triangles.data;
     const vec3* dirs = light_dir.data;
@@ -25,7 +26,18 @@
     const int skip = own < 0 ? -2 : own;  // child groups are >= -1 (-1: mixed)
     const float ox = start[0], oy = start[1], oz = start[2];
     // The packet, one entry per lane: inverse direction, Woop set-up, and the light's bit.
+#if defined(__clang__) && !defined(__CUDA_ARCH__)
+    // On a CPU the slab test runs on 8 lanes at once (clang's vector extension: the same float
+    // operations, lane by lane, as the scalar test).
+    #define ES_VECTOR 1
+    typedef float es_f8 __attribute__((ext_vector_type(8)));
+    typedef float es_f8u __attribute__((ext_vector_type(8), aligned(4)));  // an unaligned load
+    typedef int es_i8 __attribute__((ext_vector_type(8)));
     float inv_x[ES_PACKET], inv_y[ES_PACKET], inv_z[ES_PACKET];
+#else
+    #define ES_VECTOR 0
+    float inv_x[ES_PACKET], inv_y[ES_PACKET], inv_z[ES_PACKET];
+#endif
     float shear_x[ES_PACKET], shear_y[ES_PACKET], scale_z[ES_PACKET];
     int axis_x[ES_PACKET], axis_y[ES_PACKET], axis_z[ES_PACKET], lane_bit[ES_PACKET];
     int stack_node[@STACK@];
@@ -75,11 +87,9 @@
         const float d2 = cx * cx + cy * cy + cz * cz;
         if (d2 <= 1.001f * r2)
             return false;  // the origin is (nearly) inside the sphere
-        const float d = sqrtf(d2);
-        const float sin_b = sqrtf(r2) / d;
-        const float cos_b = sqrtf(ES_MAX(1.0f - sin_b * sin_b, 0.0f));
-        const float along = (cone[0] * cx + cone[1] * cy + cone[2] * cz) / d;
-        return along < cone_cos * cos_b - cone[3] * sin_b;
+        // cos(axis, centre) < cos(α + β), times the distance d: sin β = r / d, cos β = √(d² − r²) / d.
+        const float along = cone[0] * cx + cone[1] * cy + cone[2] * cz;
+        return along < cone_cos * sqrtf(d2 - r2) - cone[3] * sqrtf(r2);
     };
     // Whether some ray of the cone might hit a triangle (vertices absolute): not when the origin
     // lies clearly on one side of its plane and every ray of the cone moves away from it, nor
@@ -147,6 +157,9 @@
     }
     int j = j0;
     while (true) {
+        // The packet's smallest and largest inverse direction per axis (see the interval test below).
+        float lo_x = 3.0e38f, lo_y = 3.0e38f, lo_z = 3.0e38f;
+        float hi_x = -3.0e38f, hi_y = -3.0e38f, hi_z = -3.0e38f;
         // Gather the next rays that need the BVH, under the shade kernel's own conditions.
         int m = 0;
         for (; j < j1 && m < ES_PACKET; ++j) {
@@ -179,6 +192,9 @@
             inv_x[m] = inv[0];
             inv_y[m] = inv[1];
             inv_z[m] = inv[2];
+            lo_x = ES_MIN(lo_x, inv[0]), hi_x = ES_MAX(hi_x, inv[0]);
+            lo_y = ES_MIN(lo_y, inv[1]), hi_y = ES_MAX(hi_y, inv[1]);
+            lo_z = ES_MIN(lo_z, inv[2]), hi_z = ES_MAX(hi_z, inv[2]);
             // Ray-constant part of warp's Woop triangle test (native/intersect.h).
             int kz = max_dim(w);
             int kx = kz + 1;
@@ -197,9 +213,16 @@
         }
         if (m == 0)
             break;
+        for (int l = m; l < ((m + 7) & ~7) && l < ES_PACKET; ++l)  // defined values in a last partial group of 8
+            inv_x[l] = inv_y[l] = inv_z[l] = 1.0f;
         if (count_index >= 0)
             ray_count.data[count_index] += m;
-        lanes_t alive = (m == 32) ? ~0u : ((1u << m) - 1u);
+        // The packet's direction for the traversal order: the cone's axis, or its first ray's.
+        float dir_x = cone[0], dir_y = cone[1], dir_z = cone[2];
+        if (!(cone_cos >= -1.0f)) {
+            dir_x = 1.0f / inv_x[0], dir_y = 1.0f / inv_y[0], dir_z = 1.0f / inv_z[0];
+        }
+        lanes_t alive = (m == 8 * (int)sizeof(lanes_t)) ? ~(lanes_t)0 : (((lanes_t)1 << m) - 1u);
         int sp = 0;
         int node = 0;
         lanes_t mask = alive;
@@ -207,6 +230,7 @@
             const float* nd = node_data + node * 16;
             lanes_t hit[2];
             int ref[2];
+            float ahead[2] = {0.0f, 0.0f};  // how far along the packet's direction each child's centre is
             for (int c = 0; c < 2; ++c) {
                 ref[c] = __float_as_int(nd[12 + c]);
                 hit[c] = 0u;
@@ -216,13 +240,63 @@
                 const float* b = nd + 6 * c;
                 const float lx = b[0] - ox, ly = b[1] - oy, lz = b[2] - oz;
                 const float hx = b[3] - ox, hy = b[4] - oy, hz = b[5] - oz;
-                if (cone_cos >= -1.0f && outside_cone(lx, ly, lz, hx, hy, hz))
-                    continue;  // every ray lies in the cone: all of them miss this box
+                ahead[c] = dir_x * (lx + hx) + dir_y * (ly + hy) + dir_z * (lz + hz);
                 lanes_t todo = mask, h = 0u;
                 if (lx <= 0.0f && ly <= 0.0f && lz <= 0.0f && hx >= 0.0f && hy >= 0.0f && hz >= 0.0f) {
                     h = mask;  // the origin is in the box: each lane's test would pass (t0 = 0 <= t1)
                     todo = 0u;
+                } else {
+                    // Interval test: a lane's products l·inv lie between those of the packet's
+                    // smallest and largest inverse (rounding is monotonic), so its t0 and t1 lie
+                    // between the bounds below; when they decide, every lane's test would agree.
+                    float near_lo[3], near_hi[3], far_lo[3], far_hi[3];
+                    const float lows[3] = {lx, ly, lz}, highs[3] = {hx, hy, hz};
+                    const float inv_lo[3] = {lo_x, lo_y, lo_z}, inv_hi[3] = {hi_x, hi_y, hi_z};
+                    for (int a = 0; a < 3; ++a) {
+                        const float p0 = lows[a] * inv_lo[a], p1 = lows[a] * inv_hi[a];
+                        const float q0 = highs[a] * inv_lo[a], q1 = highs[a] * inv_hi[a];
+                        const float a_lo = ES_MIN(p0, p1), a_hi = ES_MAX(p0, p1);
+                        const float b_lo = ES_MIN(q0, q1), b_hi = ES_MAX(q0, q1);
+                        near_lo[a] = ES_MIN(a_lo, b_lo);
+                        near_hi[a] = ES_MIN(a_hi, b_hi);
+                        far_lo[a] = ES_MAX(a_lo, b_lo);
+                        far_hi[a] = ES_MAX(a_hi, b_hi);
+                    }
+                    const float t0_hi = ES_MAX(ES_MAX(near_hi[0], near_hi[1]), ES_MAX(near_hi[2], 0.0f));
+                    const float t1_lo = ES_MIN(ES_MIN(far_lo[0], far_lo[1]), far_lo[2]);
+                    const float t0_lo = ES_MAX(ES_MAX(near_lo[0], near_lo[1]), ES_MAX(near_lo[2], 0.0f));
+                    const float t1_hi = ES_MIN(ES_MIN(far_hi[0], far_hi[1]), far_hi[2]);
+                    if (!(t0_lo <= t1_hi))
+                        continue;  // every lane misses the box
+                    if (t0_hi <= t1_lo) {
+                        h = mask;  // every lane hits it
+                        todo = 0u;
+                    } else if (cone_cos >= -1.0f && outside_cone(lx, ly, lz, hx, hy, hz)) {
+                        continue;  // every ray lies in the cone: all of them miss this box
+                    }
                 }
+#if ES_VECTOR
+                for (int base = 0; base < m; base += 8) {
+                    const unsigned group = (unsigned)(todo >> base) & 0xffu;
+                    if (!group)
+                        continue;
+                    const es_f8 ix = *(const es_f8u*)(inv_x + base);
+                    const es_f8 iy = *(const es_f8u*)(inv_y + base);
+                    const es_f8 iz = *(const es_f8u*)(inv_z + base);
+                    const es_f8 ax = lx * ix, bx = hx * ix;
+                    const es_f8 ay = ly * iy, by = hy * iy;
+                    const es_f8 az = lz * iz, bz = hz * iz;
+                    const es_f8 zero = 0.0f;
+                    const es_f8 t0 = ES_MAX(ES_MAX(ES_MIN(ax, bx), ES_MIN(ay, by)), ES_MAX(ES_MIN(az, bz), zero));
+                    const es_f8 t1 = ES_MIN(ES_MIN(ES_MAX(ax, bx), ES_MAX(ay, by)), ES_MAX(az, bz));
+                    const es_i8 pass = t0 <= t1;
+                    unsigned bits8 = 0u;
+                    for (int e = 0; e < 8; ++e)
+                        bits8 |= (unsigned)(pass[e] & 1) << e;
+                    h |= (lanes_t)(bits8 & group) << base;
+                }
+                todo = 0u;
+#endif
                 while (todo) {
                     const int l = ES_LOWEST(todo);
                     todo &= todo - 1u;
@@ -249,8 +323,8 @@
                             rays &= rays - 1u;
                             if (blocks(A, B, C, l)) {  // record it and retire the ray from the packet
                                 row[lane_bit[l] >> 5] |= 1u << (lane_bit[l] & 31);
-                                alive &= ~(1u << l);
-                                h &= ~(1u << l);
+                                alive &= ~((lanes_t)1 << l);
+                                h &= ~((lanes_t)1 << l);
                             }
                         }
                     }
@@ -262,11 +336,12 @@
                 break;
             hit[0] &= alive;
             hit[1] &= alive;
-            if (hit[0] && hit[1]) {  // child 0 first, child 1 later
-                stack_node[sp] = ref[1];
-                stack_mask[sp++] = hit[1];
-                node = ref[0];
-                mask = hit[0];
+            if (hit[0] && hit[1]) {  // the nearer child first (any-hit: a blocked ray leaves sooner)
+                const int first = ahead[1] < ahead[0] ? 1 : 0;
+                stack_node[sp] = ref[1 - first];
+                stack_mask[sp++] = hit[1 - first];
+                node = ref[first];
+                mask = hit[first];
             } else if (hit[0] || hit[1]) {
                 const int c = hit[0] ? 0 : 1;
                 node = ref[c];
@@ -284,6 +359,7 @@
         }
     }
     #undef ES_PACKET
+    #undef ES_VECTOR
     #undef ES_LOWEST
     #undef ES_MIN
     #undef ES_MAX
