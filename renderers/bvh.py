@@ -2,16 +2,18 @@
 
 A shadow ray only needs *whether* something blocks it, and the rays of one pixel share
 their origin; with the lights sorted by direction (``raycaster.direction_order``), a
-packet of up to 64 of them (8 on a GPU) goes down the tree together:
+packet of up to 64 of them (32 when they are not in one cone, 8 on a GPU) goes down the
+tree together:
 
 * each node is fetched once per packet; one 64-byte node holds the boxes of *both*
   children, their references and their occluder groups, so a child is tested before
   it is fetched, and a box holding the shared origin passes every ray without a test;
-* a child's box is first tested for the whole packet at once, with the packet's smallest
-  and largest inverse direction per axis: when those bounds say every ray hits (or
-  misses) the box, each ray's own slab test would say the same; only undecided boxes
-  are tested ray by ray (8 rays at a time on a CPU), and the nearer child along the
-  packet's direction is visited first, so that blocked rays leave the packet sooner;
+* with the rays in one cone (an exact GT's block), a child's box is first tested for the
+  whole packet at once, with the packet's smallest and largest inverse direction per
+  axis: when those bounds say every ray hits (or misses) the box, each ray's own slab
+  test would say the same; undecided boxes are tested ray by ray (8 rays at a time on a
+  CPU), and the nearer child along the packet's direction is visited first, so that
+  blocked rays leave the packet sooner;
 * the triangles' vertices are copied in leaf order (36 bytes each), so a leaf is one
   contiguous read, tested against each ray that reaches it; a blocked ray leaves the
   packet (any-hit);

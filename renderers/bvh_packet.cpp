@@ -155,6 +155,10 @@
         if (!reach)
             return;
     }
+    // A block's rays (in a cone) fill the widest packet; rays spread over the sphere (no cone: the
+    // ray caster's lights) keep 32 lanes, and no interval test (it would seldom decide for them).
+    const bool coherent = cone_cos >= -1.0f;
+    const int packet_size = (coherent || ES_PACKET < 32) ? ES_PACKET : 32;
     int j = j0;
     while (true) {
         // The packet's smallest and largest inverse direction per axis (see the interval test below).
@@ -162,7 +166,7 @@
         float hi_x = -3.0e38f, hi_y = -3.0e38f, hi_z = -3.0e38f;
         // Gather the next rays that need the BVH, under the shade kernel's own conditions.
         int m = 0;
-        for (; j < j1 && m < ES_PACKET; ++j) {
+        for (; j < j1 && m < packet_size; ++j) {
             const int k = ord[j];
             const vec3 w = dirs[k];
             if (wp::dot(ng, w) <= 0.0f)
@@ -245,7 +249,7 @@
                 if (lx <= 0.0f && ly <= 0.0f && lz <= 0.0f && hx >= 0.0f && hy >= 0.0f && hz >= 0.0f) {
                     h = mask;  // the origin is in the box: each lane's test would pass (t0 = 0 <= t1)
                     todo = 0u;
-                } else {
+                } else if (coherent) {
                     // Interval test: a lane's products l·inv lie between those of the packet's
                     // smallest and largest inverse (rounding is monotonic), so its t0 and t1 lie
                     // between the bounds below; when they decide, every lane's test would agree.
