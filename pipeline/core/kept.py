@@ -2,7 +2,9 @@
 
 Several steps are asked the same question many times in one process — a view's receptance
 or shown normals for every frame of a sequence, a map's lighting reference for every N of a
-bench — and keep their last answers here. Thread-safe: Dask's threaded workers share them.
+bench, a frame's segmentation — and keep their last answers here. Thread-safe: Dask's
+threaded workers share them, and threads that ask for a key being computed wait for it
+instead of computing it again.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ Value = TypeVar("Value")
 
 
 class Kept(Generic[Value]):
-    """The last ``size`` values of :meth:`get`, by key.
+    """The last ``size`` values put or computed, by key (values are never None).
 
     ``copy`` is applied to a value as it is kept and as it is handed out (e.g.
     ``torch.Tensor.clone``), for values a caller may change in place.
@@ -27,18 +29,42 @@ class Kept(Generic[Value]):
         self.copy = copy or (lambda value: value)
         self._values: OrderedDict[Hashable, Value] = OrderedDict()
         self._lock = threading.Lock()
+        self._computing: dict[Hashable, threading.Lock] = {}
 
-    def get(self, key: Hashable, compute: Callable[[], Value]) -> Value:
-        """The value kept under ``key``, or ``compute()``'s, then kept (computed outside the lock)."""
+    def peek(self, key: Hashable) -> Value | None:
+        """The value kept under ``key`` (now the most recently used), or None."""
         with self._lock:
-            if key in self._values:
-                self._values.move_to_end(key)
-                return self.copy(self._values[key])
-        value = compute()
+            if key not in self._values:
+                return None
+            self._values.move_to_end(key)
+            return self.copy(self._values[key])
+
+    def put(self, key: Hashable, value: Value) -> None:
+        """Keep ``value`` under ``key``, dropping the least recently used beyond ``size``."""
         with self._lock:
             self._values[key] = self.copy(value)
+            self._values.move_to_end(key)
             while len(self._values) > self.size:
                 self._values.popitem(last=False)
+
+    def get(self, key: Hashable, compute: Callable[[], Value]) -> Value:
+        """The value kept under ``key``, or ``compute()``'s, then kept. One thread computes a key
+        at a time (others asking for it wait, then read it); other keys go on meanwhile."""
+        value = self.peek(key)
+        if value is not None:
+            return value
+        with self._lock:
+            computing = self._computing.setdefault(key, threading.Lock())
+        try:
+            with computing:
+                value = self.peek(key)  # computed by the thread this one waited for
+                if value is None:
+                    value = compute()
+                    self.put(key, value)
+        finally:
+            with self._lock:
+                if self._computing.get(key) is computing:
+                    del self._computing[key]
         return value
 
     def clear(self) -> None:
@@ -46,4 +72,5 @@ class Kept(Generic[Value]):
             self._values.clear()
 
     def __len__(self) -> int:
-        return len(self._values)
+        with self._lock:
+            return len(self._values)

@@ -4,7 +4,6 @@ content-defined seam they are computed at (:mod:`pipeline.samplers.tmms`)."""
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -12,6 +11,7 @@ import numpy as np
 import torch
 
 from pipeline.core.envmap import content_hash
+from pipeline.core.kept import Kept
 from pipeline.core.tonemap import tone_map
 from pipeline.numerics import meanshift
 
@@ -37,8 +37,8 @@ class Segmentation:
     meanshift: bool = True
 
 
-_CACHE_SIZE = 16
-_segment_cache: "OrderedDict[tuple, np.ndarray]" = OrderedDict()
+#: The segmentations of the last frames (a frame seen again, e.g. by the target search, is not re-segmented).
+_segment_cache: "Kept[np.ndarray]" = Kept(16)
 
 
 def clear_cache() -> None:
@@ -73,7 +73,9 @@ def segment(canon: torch.Tensor, params: TmmsParams) -> tuple[list[np.ndarray], 
     per frame (cached), and the seconds per frame of "tonemap" and "meanshift" (0 when cached)."""
     seg = params.segmentation()
     keys = [(content_hash(f), seg) for f in canon]
-    todo = [i for i, k in enumerate(keys) if not (params.cache and k in _segment_cache)]
+    # Read what is kept first: the frames computed below may push it out.
+    cached = {i: v for i, k in enumerate(keys) if params.cache and (v := _segment_cache.peek(k)) is not None}
+    todo = [i for i in range(len(keys)) if i not in cached]
     timing = {"tonemap": 0.0, "meanshift": 0.0}
     fresh: dict[int, np.ndarray] = {}
     if todo:
@@ -104,16 +106,8 @@ def segment(canon: torch.Tensor, params: TmmsParams) -> tuple[list[np.ndarray], 
         for slot, i in enumerate(todo):
             fresh[i] = labels[slot].cpu().numpy()
             if params.cache:
-                _segment_cache[keys[i]] = fresh[i]
-                while len(_segment_cache) > _CACHE_SIZE:
-                    _segment_cache.popitem(last=False)
-    segments = []
-    for i, key in enumerate(keys):
-        if i in fresh:
-            segments.append(fresh[i])
-        else:
-            _segment_cache.move_to_end(key)
-            segments.append(_segment_cache[key])
+                _segment_cache.put(keys[i], fresh[i])
+    segments = [fresh[i] if i in fresh else cached[i] for i in range(len(keys))]
     return segments, {i: (timing if i in fresh else {"tonemap": 0.0, "meanshift": 0.0}) for i in range(len(keys))}
 
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import torch
 
 from pipeline.core.kept import Kept
@@ -43,3 +46,30 @@ def test_a_failed_computation_keeps_nothing():
     except ValueError:
         pass
     assert len(kept) == 0 and kept.get("a", lambda: 5) == 5
+
+
+def test_threads_asking_for_one_key_compute_it_once():
+    kept = Kept(4)
+    calls, results = [], []
+
+    def slow():
+        calls.append(1)
+        time.sleep(0.2)
+        return 42
+
+    threads = [threading.Thread(target=lambda: results.append(kept.get("a", slow))) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert calls == [1] and results == [42] * 4
+
+
+def test_peek_and_put():
+    kept = Kept(2)
+    assert kept.peek("a") is None
+    kept.put("a", 1)
+    kept.put("b", 2)
+    assert kept.peek("a") == 1  # now the most recently used
+    kept.put("c", 3)
+    assert kept.peek("b") is None and kept.peek("a") == 1 and kept.peek("c") == 3

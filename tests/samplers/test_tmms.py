@@ -100,6 +100,17 @@ def test_two_runs_give_bit_identical_json(tmp_path):
     assert json.loads(texts[0])["n"] == 25
 
 
+def test_a_batch_larger_than_the_segment_cache_reads_its_kept_frames_first():
+    """17 frames, the first already segmented: the 16 computed would push it out of the cache
+    before it is read (a KeyError before)."""
+    clear_cache()
+    frames = [sky_with_sun(8) * (1.0 + 0.01 * k) for k in range(17)]
+    alone = sample(frames[0], 6)[0]
+    batch = sample(EnvMapBatch(torch.stack(frames), [f"f{k}" for k in range(17)]), 6)
+    assert batch[0].timing_s["meanshift"] == 0.0 and torch.equal(batch[0].labels, alone.labels)
+    assert all(lights.timing_s["meanshift"] > 0 for lights in batch[1:])
+
+
 def test_segmentation_cache_reruns_only_split_and_merge():
     clear_cache()
     x = sky_with_sun(32)
