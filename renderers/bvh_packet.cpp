@@ -157,7 +157,12 @@
     }
     // A block's rays (in a cone) fill the widest packet; rays spread over the sphere (no cone: the
     // ray caster's lights) keep 32 lanes, and no interval test (it would seldom decide for them).
+    // On a GPU the lanes stay 8 and the test is not used: it was only measured on a CPU.
+#if defined(__CUDA_ARCH__)
+    const bool coherent = false;
+#else
     const bool coherent = cone_cos >= -1.0f;
+#endif
     const int packet_size = (coherent || ES_PACKET < 32) ? ES_PACKET : 32;
     int j = j0;
     while (true) {

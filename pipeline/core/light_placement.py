@@ -40,11 +40,6 @@ class PixelTerms:
         )
 
     @cached_property
-    def power(self) -> torch.Tensor:
-        """(3, H·W) radiance × Δω."""
-        return self.power_count[:, :3].T
-
-    @cached_property
     def power_count(self) -> torch.Tensor:
         """(H·W, 4) radiance × Δω and a 1 per pixel: one sum over a stratum gives its power
         and its pixel count."""
@@ -234,7 +229,7 @@ def _sharpness(
     counts: torch.Tensor,
     energy_sums: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> torch.Tensor:
-    """(n,) vMF sharpness of each stratum's light (:func:`pipeline.core.lobes.stratum_sharpness`):
+    """(n,) vMF sharpness of each stratum's light (:func:`pipeline.core.lobes.sharpness_from_sums`):
     pixels weighted by luminance × Δω, or by Δω alone in a stratum without light. ``counts``:
     pixels per stratum; ``energy_sums``: the energy placement's sums, the same as the lit
     strata's here when no luminance is negative (then reused: a stratum's sums are added in

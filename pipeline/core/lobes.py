@@ -114,15 +114,15 @@ def half_power_angle(kappa: torch.Tensor) -> torch.Tensor:
     return torch.where(torch.isinf(k), torch.zeros_like(k), torch.rad2deg(2.0 * theta))
 
 
-def stratum_sharpness(
-    weights: torch.Tensor, directions: torch.Tensor, flat: torch.Tensor, axes: torch.Tensor, counts: torch.Tensor
+def sharpness_from_sums(
+    mean: torch.Tensor, total: torch.Tensor, axes: torch.Tensor, counts: torch.Tensor
 ) -> torch.Tensor:
-    """(n,) κ of every stratum, moment-matched about its light's direction.
+    """(n,) κ of every stratum, moment-matched about its light's direction, from its sums.
 
     Args:
-        weights: (P,) float64 weight of each pixel (luminance × Δω; Δω where a stratum is black).
-        directions: (P, 3) float64 pixel-centre directions.
-        flat: (P,) int64 stratum of each pixel.
+        mean: (n, 3) float64 Σ w d over each stratum's pixels (w: luminance × Δω, or Δω where a
+            stratum is black; d: the pixel-centre direction); the energy placement sums the same.
+        total: (n,) float64 Σ w.
         axes: (n, 3) float64 unit light directions μ.
         counts: (n,) pixels per stratum; a stratum of one pixel is a delta (κ = ∞).
 
@@ -130,18 +130,6 @@ def stratum_sharpness(
         κ from R = (Σ w d)·μ / Σ w, clamped to [0, 1]: a light placed away from its stratum's
         energy gets a broader lobe, one whose stratum is a single pixel a delta.
     """
-    n = axes.shape[0]
-    device = axes.device
-    mean = torch.zeros((n, 3), dtype=torch.float64, device=device).index_add_(0, flat, directions * weights[:, None])
-    total = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, flat, weights)
-    return sharpness_from_sums(mean, total, axes, counts)
-
-
-def sharpness_from_sums(
-    mean: torch.Tensor, total: torch.Tensor, axes: torch.Tensor, counts: torch.Tensor
-) -> torch.Tensor:
-    """:func:`stratum_sharpness` from each stratum's sums: ``mean`` (n, 3) Σ w d and ``total``
-    (n,) Σ w, for a caller that has them already (the energy placement sums the same)."""
     resultant = (mean * axes).sum(dim=1) / total.clamp_min(1e-300)
     resultant = torch.where(total > 0, resultant, torch.ones_like(resultant))
     kappa = concentration(resultant)

@@ -20,9 +20,9 @@ Geometry. Maps follow the project's convention (:mod:`pipeline.core.envmap`: row
 frame, the sky as seen from inside. Mitsuba's sunsky is +Z up; the emitter gets a
 ``to_world`` that takes its +Z to our +Y, and the sun direction in our frame.
 
-The sun's position is computed here (NOAA's solar-position formulas, geometric: no
-refraction, as the sky model has none); sunrise and sunset are the times the centre of the
-sun crosses the horizon. Radiance is Mitsuba's, in its units (RGB variant: its spectral
+The sun's position is computed in :mod:`pipeline.core.solar` (NOAA's solar-position formulas,
+geometric: no refraction, as the sky model has none); sunrise and sunset, in
+:mod:`pipeline.core.sky_day`, are the times the centre of the sun crosses the horizon. Radiance is Mitsuba's, in its units (RGB variant: its spectral
 radiance folded into linear sRGB), evaluated
 
 - for the sky, at every pixel centre, and as the mean of 8×8 equal-area sub-samples in the

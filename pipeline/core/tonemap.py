@@ -134,13 +134,9 @@ def _curve_of(i: torch.Tensor, params: ToneMapParams) -> torch.Tensor:
     return out
 
 
-def normalise_channels(y: torch.Tensor) -> torch.Tensor:
-    """Min-max normalise each channel of a (B, C, H, W) batch to [0, 1]; constant → 0."""
-    return _normalise_(y.clone())
-
-
 def _normalise_(y: torch.Tensor) -> torch.Tensor:
-    """:func:`normalise_channels` in place (``y`` is overwritten and returned)."""
+    """Min-max normalise each channel of a (B, C, H, W) batch to [0, 1] in place (``y`` is
+    overwritten and returned); a constant channel → 0."""
     lo, hi = torch.aminmax(y.flatten(-2), dim=-1)
     lo, hi = lo[..., None, None], hi[..., None, None]
     span = hi - lo

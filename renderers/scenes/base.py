@@ -139,7 +139,8 @@ def _obj_has_index_zero(path: Path) -> bool:
         return False
     with open(path, encoding="utf-8", errors="replace") as fh:
         for line in fh:
-            if line.startswith("f ") and any(v.split("/")[0] == "0" for v in line.split()[1:]):
+            words = line.split()
+            if words and words[0] == "f" and any(v.split("/")[0] == "0" for v in words[1:]):
                 return True
     return False
 
