@@ -14,8 +14,12 @@ brightness, which the shadows show.
 1. **Motion.** The map may have turned about +Y by whole pixels (a panning camera, a
    rotating sky): the candidate rolls are 0 and the difference of the two frames'
    canonical seams (:func:`samplers.tmms.canonical_shift`, exact for a whole-pixel turn);
-   the one with the smaller difference between the frames wins, and the previous strata
-   are rolled by it.
+   the previous strata are rolled by the latter only when that explains the change, i.e.
+   leaves no more than rounding of the frames' difference. A map that moved in any other
+   way — a day sky, whose glow turns with the sun's azimuth while the sun climbs, a
+   sub-pixel turn — keeps its strata where they are: a partition that stays put in the
+   world changes the render only as smoothly as the map does, where a roll moves every
+   light, and so the pattern of every light's error over the object, by a pixel or more.
 2. **Balance.** With frame t's radiance, a carried stratum is released when Algorithm 1
    would split it now, with a margin: Γ_k > h · α Γ_a (hysteresis h = 1.5) and
    ⌊Γ_k / Γ_a⌋ ≥ 2 parts possible (Eq. 6–8; tmms's own output passes this test, so a
@@ -82,6 +86,12 @@ METHOD = "tmms_temporal"
 #: Release a carried stratum at 1.5× Algorithm 1's split threshold, not at it: a stratum
 #: whose importance hovers near the threshold then does not flip between frames.
 DEFAULT_HYSTERESIS = 1.5
+#: A turn is followed only when rolling leaves at most this share of the frames' difference
+#: (a map turned by whole pixels, up to rounding). A map that changed in other ways keeps its
+#: strata where they are: a day sky's glow turns with the sun's azimuth, and following that
+#: turn would move every stratum, and so every light's error, by a pixel or more each frame,
+#: where a partition that stays put changes the render only as smoothly as the map.
+TURN_RESIDUAL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -229,16 +239,16 @@ def keep_numbering(labels: np.ndarray, old: np.ndarray) -> tuple[np.ndarray, np.
 
 def turn(frame: torch.Tensor, before: torch.Tensor, seam: int) -> int:
     """The whole-pixel roll about +Y that best maps ``before`` onto ``frame``: 0, or the
-    difference of their canonical seams (``seam``: the frame's) when that leaves a smaller
-    difference of log luminance (log, so that a bright source that flickered cannot
-    outvote the whole sky)."""
+    difference of their canonical seams (``seam``: the frame's) when that leaves at most
+    :data:`TURN_RESIDUAL` of the difference of log luminance (log, so that a bright source
+    that flickered cannot outvote the whole sky)."""
     turned = (seam - canonical_shift(before)) % frame.shape[-1]
     if not turned:
         return 0
     now, then = log_luminance(frame), log_luminance(before)
     still = float((now - then).abs().sum())
     rolled = float((now - torch.roll(then, turned, dims=-1)).abs().sum())
-    return turned if rolled < still else 0
+    return turned if rolled <= TURN_RESIDUAL * still else 0
 
 
 def log_luminance(radiance: torch.Tensor) -> torch.Tensor:
