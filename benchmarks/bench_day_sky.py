@@ -13,6 +13,14 @@ SSIM (and JOD with --jod) and sampling time, and how the sun is represented: the
 SUN_DEG of the sun (mean count) and the share of the solar disc's power in the strongest of them.
 OUT/<day>/per_frame.csv has the per-frame values, OUT/summary.txt the printout. The target of
 the issue: tmms_temporal's flicker ≤ 1/10 of tmms's with relative RMSE within 5 % of it.
+
+The sequence commits every frame to OUT/<day>/metrics.csv as it goes, so a run that is stopped
+can be resumed (the same command) or summarised as it stands: ``--summarise-only`` runs
+nothing and summarises the frames done so far, marked PARTIAL with their range when they are
+fewer than asked for. Days run in the order given (``--days 2026-12-21,2026-06-21`` puts the
+shorter December day first). Per method the summary also gives the largest ratio of a frame's
+flicker to the mean of its two neighbours' (a spike: one frame's jump) and, where the sun's
+pixel changed on some frames and not on others, the mean flicker on each kind of frame.
 """
 
 from __future__ import annotations
@@ -36,6 +44,7 @@ sys.path.insert(0, str(ROOT))
 
 from cli.main import main as envstrata  # noqa: E402
 from pipeline.core import sunsky  # noqa: E402
+from pipeline.core.envmap import directions_to_pixels  # noqa: E402
 from pipeline.core.light_files import read_lights  # noqa: E402
 from pipeline.experiments.result_folder import ResultFolder  # noqa: E402
 
@@ -50,10 +59,14 @@ def machine() -> str:
     )
 
 
-def run_day(args, day: str) -> tuple[str, ResultFolder, list]:
-    spec = f"sunsky:{args.lat:g},{args.lon:g},{day},{args.step:g}:{args.map_height}" + (
+def day_spec(args, day: str) -> str:
+    return f"sunsky:{args.lat:g},{args.lon:g},{day},{args.step:g}:{args.map_height}" + (
         f":tz={args.tz:g}" if args.tz is not None else ""
     )
+
+
+def run_day(args, day: str) -> tuple[str, ResultFolder, list]:
+    spec = day_spec(args, day)
     folder = ResultFolder(Path(args.out) / day)
     argv = ["sequence", spec, "--out", str(folder.root), "-n", str(args.n), "--width", str(args.size)]
     argv += ["--height", str(args.size), "--gt-resolution", "full", "--no-progress"]
@@ -82,14 +95,45 @@ def sun_share(folder: ResultFolder, method: str, frame, sun_power: float, radius
     return int(near.sum()), strongest / sun_power if sun_power > 0 else math.nan
 
 
+def sun_pixel(frame, height: int) -> tuple[int, int]:
+    row, col = directions_to_pixels(torch.tensor(frame.direction, dtype=torch.float64), height, 2 * height)
+    return int(row), int(col)
+
+
+def spikes_and_crossings(flicker: dict[str, float], frames: list, height: int) -> tuple[float, float, float]:
+    """Over consecutive frames: the largest flicker / mean of the two neighbours' flicker, and the mean
+    flicker on frames whose sun pixel changed from the frame before and on those where it did not."""
+    names = [f.name for f in frames]
+    spike = math.nan
+    for before, now, after in zip(names, names[1:], names[2:]):
+        if all(n in flicker for n in (before, now, after)):
+            around = (flicker[before] + flicker[after]) / 2
+            if around > 0:
+                spike = max(spike, flicker[now] / around) if not math.isnan(spike) else flicker[now] / around
+    crossed, stayed = [], []
+    for before, now in zip(frames, frames[1:]):
+        if now.name in flicker:
+            moved = sun_pixel(now, height) != sun_pixel(before, height)
+            (crossed if moved else stayed).append(flicker[now.name])
+    mean = lambda v: statistics.mean(v) if v else math.nan  # noqa: E731
+    return spike, mean(crossed), mean(stayed)
+
+
 def summarise(spec: str, folder: ResultFolder, frames: list, jod: bool) -> str:
-    radius = max(SUN_DEG, 1.5 * 180.0 / sunsky.parse_spec(spec).height)
+    height = sunsky.parse_spec(spec).height
+    radius = max(SUN_DEG, 1.5 * 180.0 / height)
+    done = {row["frame"] for row in folder.read_metrics()} if folder.metrics_csv.is_file() else set()
+    asked = len(frames)
+    frames = [f for f in frames if f.name in done]
+    if not frames:
+        return f"{spec}: no frame done yet in {folder.root}"
     sun_lum = {}
     for frame in frames:
         power = sunsky.sky_map(frame.direction, 8).sun_power  # the disc's power does not depend on the grid
         sun_lum[frame.name] = float(power[0] * 0.2126 + power[1] * 0.7152 + power[2] * 0.0722)
     per_frame = []
     cells = defaultdict(lambda: defaultdict(list))
+    flicker_of = defaultdict(dict)
     by_name = {f.name: f for f in frames}
     keys = ("flicker", "rel_rmse", "ssim", "sample_s") + (("jod",) if jod else ())
     for row in folder.read_metrics():
@@ -102,6 +146,8 @@ def summarise(spec: str, folder: ResultFolder, frames: list, jod: bool) -> str:
             if row.get(key) not in (None, ""):
                 record[key] = row[key]
                 cells[row["method"]][key].append(float(row[key]))
+        if row.get("flicker") not in (None, ""):
+            flicker_of[row["method"]][frame.name] = float(row["flicker"])
         record.update(lights_near_sun=count, sun_share_strongest=f"{share:.4f}")
         cells[row["method"]]["near"].append(count)
         cells[row["method"]]["share"].append(share)
@@ -114,17 +160,22 @@ def summarise(spec: str, folder: ResultFolder, frames: list, jod: bool) -> str:
     (folder.root / "per_frame.csv").write_text(buffer.getvalue())
 
     mean = {m: {k: statistics.mean(v) for k, v in c.items() if v} for m, c in cells.items()}
+    span = f"{frames[0].name} to {frames[-1].name}"
+    partial = f"PARTIAL: {len(frames)} of {asked} frames, " if len(frames) < asked else f"{len(frames)} frames, "
     lines = [
-        f"{spec}: {len(frames)} frames; {folder.report_html}",
+        f"{spec}: {partial}{span}; {folder.report_html}",
         f"{'method':<15}{'flicker':>10}{'rel RMSE':>10}{'SSIM':>9}"
         + (f"{'JOD':>7}" if jod else "")
-        + f"{'sample s':>10}{'lights<' + format(radius, '.3g') + 'deg':>16}{'sun in 1':>10}",
+        + f"{'sample s':>10}{'lights<' + format(radius, '.3g') + 'deg':>16}{'sun in 1':>10}"
+        + f"{'spike':>8}{'fl. sun px moved':>18}{'fl. stayed':>12}",
     ]
     for method, v in sorted(mean.items(), key=lambda kv: kv[1].get("flicker", 0.0)):
+        spike, crossed, stayed = spikes_and_crossings(flicker_of[method], frames, height)
         lines.append(
             f"{method:<15}{v.get('flicker', math.nan):>10.5f}{v['rel_rmse']:>10.5f}{v['ssim']:>9.5f}"
             + (f"{v.get('jod', math.nan):>7.3f}" if jod else "")
             + f"{v['sample_s']:>10.4f}{v['near']:>16.2f}{v['share']:>10.3f}"
+            + f"{spike:>8.2f}{crossed:>18.5f}{stayed:>12.5f}"
         )
     if "tmms" in mean and "tmms_temporal" in mean:
         a, b = mean["tmms"], mean["tmms_temporal"]
@@ -152,14 +203,22 @@ def main() -> int:
     parser.add_argument("--max-frames", type=int, help="only the first K frames of each day (sequence --frames)")
     parser.add_argument("--methods", help="comma-separated (default: every method, tmms_temporal included)")
     parser.add_argument("--jod", action="store_true", help="also ColorVideoVDP's JOD (slow)")
+    parser.add_argument(
+        "--summarise-only", action="store_true", help="run nothing: summarise the frames OUT holds (PARTIAL if short)"
+    )
     args = parser.parse_args()
     Path(args.out).mkdir(parents=True, exist_ok=True)
     text = [machine(), f"girl {args.size}², N = {args.n}, exact full GT, maps {2 * args.map_height}x{args.map_height}"]
     for day in args.days.split(","):
-        spec, folder, frames = run_day(args, day.strip())
+        if args.summarise_only:
+            spec = day_spec(args, day.strip())
+            folder, frames = ResultFolder(Path(args.out) / day.strip()), sunsky.frames(spec)[: args.max_frames]
+        else:
+            spec, folder, frames = run_day(args, day.strip())
         text.append(summarise(spec, folder, frames, args.jod))
         print(text[-1], flush=True)
-    (Path(args.out) / "summary.txt").write_text("\n\n".join(text) + "\n")
+    name = "summary_partial.txt" if args.summarise_only else "summary.txt"
+    (Path(args.out) / name).write_text("\n\n".join(text) + "\n")
     return 0
 
 
