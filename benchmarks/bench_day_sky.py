@@ -17,7 +17,9 @@ the issue: tmms_temporal's flicker ≤ 1/10 of tmms's with relative RMSE within 
 The sequence commits every frame to OUT/<day>/metrics.csv as it goes, so a run that is stopped
 can be resumed (the same command) or summarised as it stands: ``--summarise-only`` runs
 nothing and summarises the frames done so far, marked PARTIAL with their range when they are
-fewer than asked for. Days run in the order given (``--days 2026-12-21,2026-06-21`` puts the
+fewer than asked for. ``--first-frame A`` starts a day at its frame A (a window, e.g. around noon):
+the frames A to A+K−1 are written as float32 EXR to OUT/<day>/maps/ (as ``envstrata sky`` writes
+them) and the sequence runs on that folder. Days run in the order given (``--days 2026-12-21,2026-06-21`` puts the
 shorter December day first). Per method the summary also gives the largest ratio of a frame's
 flicker to the mean of its two neighbours' (a spike: one frame's jump) and, where the sun's
 pixel changed on some frames and not on others, the mean flicker on each kind of frame.
@@ -43,7 +45,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from cli.main import main as envstrata  # noqa: E402
-from pipeline.core import sunsky  # noqa: E402
+from pipeline.core import hdr_io, sunsky  # noqa: E402
 from pipeline.core.envmap import directions_to_pixels  # noqa: E402
 from pipeline.core.light_files import read_lights  # noqa: E402
 from pipeline.experiments.result_folder import ResultFolder  # noqa: E402
@@ -65,14 +67,37 @@ def day_spec(args, day: str) -> str:
     )
 
 
+def day_frames(args, spec: str) -> list:
+    """The frames of the day that the run covers: from --first-frame, at most --max-frames."""
+    start, day = args.first_frame, sunsky.frames(spec)
+    if not 0 <= start < len(day):
+        print(f"bench_day_sky: --first-frame {start} is outside {spec}'s frames 0 to {len(day) - 1}", file=sys.stderr)
+        raise SystemExit(2)
+    return day[start : start + args.max_frames if args.max_frames else None]
+
+
+def window_maps(spec: str, frames: list, folder: Path) -> Path:
+    """The frames written as EXR to ``folder/maps`` (those already there are kept: resumable)."""
+    maps = folder / "maps"
+    maps.mkdir(parents=True, exist_ok=True)
+    for frame in frames:
+        path = maps / f"{frame.name}.exr"
+        if not path.is_file():
+            skymap = sunsky.render_frame(spec, frame)
+            hdr_io.save(path, skymap.radiance, attributes=skymap.info)
+    return maps
+
+
 def run_day(args, day: str) -> tuple[str, ResultFolder, list]:
     spec = day_spec(args, day)
     folder = ResultFolder(Path(args.out) / day)
-    argv = ["sequence", spec, "--out", str(folder.root), "-n", str(args.n), "--width", str(args.size)]
+    frames = day_frames(args, spec)
+    source = str(window_maps(spec, frames, folder.root)) if args.first_frame else spec
+    argv = ["sequence", source, "--out", str(folder.root), "-n", str(args.n), "--width", str(args.size)]
     argv += ["--height", str(args.size), "--gt-resolution", "full", "--no-progress"]
     if args.methods:
         argv += ["--methods", args.methods]
-    if args.max_frames:
+    if args.max_frames and not args.first_frame:
         argv += ["--frames", str(args.max_frames)]
     if not args.jod:
         argv.append("--no-jod")
@@ -81,7 +106,7 @@ def run_day(args, day: str) -> tuple[str, ResultFolder, list]:
     if code:
         raise SystemExit(f"envstrata sequence failed with code {code}")
     print(f"{spec}: {time.perf_counter() - started:.0f} s for the sequence ({machine()})", flush=True)
-    return spec, folder, sunsky.frames(spec)[: args.max_frames]
+    return spec, folder, frames
 
 
 def sun_share(folder: ResultFolder, method: str, frame, sun_power: float, radius: float) -> tuple[int, float]:
@@ -200,19 +225,22 @@ def main() -> int:
     parser.add_argument("--map-height", type=int, default=512, help="map height (default 512: 1024x512)")
     parser.add_argument("--size", type=int, default=256, help="girl render size (default 256)")
     parser.add_argument("-n", type=int, default=300, help="lights per frame (default 300)")
-    parser.add_argument("--max-frames", type=int, help="only the first K frames of each day (sequence --frames)")
+    parser.add_argument("--max-frames", type=int, help="only K frames of each day (the first K: sequence --frames)")
+    parser.add_argument("--first-frame", type=int, default=0, help="start each day at its frame A (default 0)")
     parser.add_argument("--methods", help="comma-separated (default: every method, tmms_temporal included)")
     parser.add_argument("--jod", action="store_true", help="also ColorVideoVDP's JOD (slow)")
     parser.add_argument(
         "--summarise-only", action="store_true", help="run nothing: summarise the frames OUT holds (PARTIAL if short)"
     )
     args = parser.parse_args()
+    for day in args.days.split(","):  # a bad --first-frame stops the run before anything is written
+        day_frames(args, day_spec(args, day.strip()))
     Path(args.out).mkdir(parents=True, exist_ok=True)
     text = [machine(), f"girl {args.size}², N = {args.n}, exact full GT, maps {2 * args.map_height}x{args.map_height}"]
     for day in args.days.split(","):
         if args.summarise_only:
             spec = day_spec(args, day.strip())
-            folder, frames = ResultFolder(Path(args.out) / day.strip()), sunsky.frames(spec)[: args.max_frames]
+            folder, frames = ResultFolder(Path(args.out) / day.strip()), day_frames(args, spec)
         else:
             spec, folder, frames = run_day(args, day.strip())
         text.append(summarise(spec, folder, frames, args.jod))
