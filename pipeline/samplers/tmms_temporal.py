@@ -12,7 +12,7 @@ brightness, which the shadows show.
 ``tmms_temporal`` carries the strata of frame t−1 into frame t:
 
 1. **Motion.** The map may have turned about +Y by whole pixels (a panning camera, a
-   rotating sky): the candidate rolls are 0 and the difference of the two frames'
+   turned probe): the candidate rolls are 0 and the difference of the two frames'
    canonical seams (:func:`samplers.tmms.canonical_shift`, exact for a whole-pixel turn);
    the previous strata are rolled by the latter only when that explains the change, i.e.
    leaves no more than rounding of the frames' difference. A map that moved in any other
