@@ -85,7 +85,7 @@ def main() -> int:
     sample(sky_with_sun(64), 40)  # compile / load every warp kernel before timing
     print(f"\ntmms, N = {args.n}, 1024x512 (seconds, best of {args.repeat})")
     print(
-        f"{'map':28s}" + "".join(f"{s:>10s}" for s in STAGES) + f"{'total':>10s}{'cpu':>10s}{'opencv':>10s}"
+        f"{'map':28s}" + "".join(f"{s:>12s}" for s in STAGES) + f"{'total':>10s}{'cpu':>10s}{'opencv':>10s}"
         f"{'segments':>10s}"
     )
     totals, cpus = [], []
@@ -99,7 +99,7 @@ def main() -> int:
         cpus.append(t["cpu"])
         print(
             f"{name:28s}"
-            + "".join(f"{t[s]:10.3f}" for s in STAGES)
+            + "".join(f"{t[s]:12.3f}" for s in STAGES)
             + f"{t['total']:10.3f}{t['cpu']:10.3f}"
             + (f"{cv:10.3f}" if cv is not None else f"{'n/a':>10s}")
             + f"{segments:10d}"
