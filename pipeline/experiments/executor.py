@@ -439,7 +439,26 @@ class Timings:
         return lines
 
     def write(self, path: Path, executor: str) -> None:
-        write_text_atomic(path, json.dumps(self.as_dict(executor), indent=1))
+        """This run's record at the top of ``path``; the records of the earlier runs on the folder
+        (a killed run, then its resumptions) under ``earlier``, oldest first, so none is lost."""
+        record = self.as_dict(executor)
+        record["earlier"] = _earlier_runs(path)
+        write_text_atomic(path, json.dumps(record, indent=1))
+
+
+def _earlier_runs(path: Path) -> list[dict]:
+    """The run records ``path`` holds (its own and its ``earlier``); none if it is missing or unreadable."""
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return []
+    except (OSError, ValueError) as exc:
+        log.warning("%s: unreadable (%s); the earlier runs' timings are not kept", path, first_line(exc))
+        return []
+    if not isinstance(old, dict):
+        return []
+    earlier = old.pop("earlier", [])
+    return [*(earlier if isinstance(earlier, list) else []), old]
 
 
 def _round(x: float) -> float:

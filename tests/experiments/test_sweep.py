@@ -84,3 +84,23 @@ def test_materials_sweep_covers_table_1(run):
 def test_bad_n_range_is_a_clear_error(tmp_path, capsys):
     code = main(["sweep", "samples", "synthetic:sky:16", "--n-range", "9:3", "--out", str(tmp_path / "o")])
     assert code == 2 and "--n-range" in capsys.readouterr().err
+
+
+def test_a_resumed_run_keeps_the_earlier_runs_timings(tmp_path):
+    """timing.json's top is the last run on the folder; a resumption must not drop the units the
+    earlier run computed (they live on under ``earlier``), nor a damaged file stop the run."""
+    import json
+
+    out = tmp_path / "rot"
+    args = ["sweep", "rotation", "synthetic:sky:16", "-n", "6", *SMALL, "--angles", "2", "--out", str(out)]
+    assert main([*args, "--cache-dir", str(tmp_path / "gt")]) == 0
+    first = json.loads((out / "timing.json").read_text())
+    assert first["units"] == 2 and first["earlier"] == []
+    assert main([*args, "--cache-dir", str(tmp_path / "gt")]) == 0  # everything already complete
+    second = json.loads((out / "timing.json").read_text())
+    assert second["units"] == 0
+    assert [r["units"] for r in second["earlier"]] == [2]
+    assert second["earlier"][0]["per_unit"] == first["per_unit"]
+    (out / "timing.json").write_text("{ damaged")
+    assert main([*args, "--cache-dir", str(tmp_path / "gt")]) == 0
+    assert json.loads((out / "timing.json").read_text())["earlier"] == []
