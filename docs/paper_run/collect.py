@@ -1,12 +1,14 @@
-"""Copy a finished ``envstrata paper`` folder's checkable outputs into docs/paper_run/.
+"""Copy an ``envstrata paper`` folder's checkable outputs into docs/paper_run/.
 
-    python docs/paper_run/collect.py RUN_DIR [--dest docs/paper_run] [--protocol "reduced: --quick"]
+    python docs/paper_run/collect.py RUN_DIR [--dest docs/paper_run] [--protocol "full"]
+    python docs/paper_run/collect.py QUICK_RUN_DIR --dest docs/paper_run/quick --protocol "reduced: --quick"
 
 Copies ``RUN_DIR/tables/*.csv`` to ``DEST/tables/``, ``tables/claims.csv`` to ``DEST/claims.csv``,
 ``timing/maps/*.csv`` (Table 5 per map, with each row's CPU seconds, threads and stage seconds) to
 ``DEST/timing_maps/``, and writes ``DEST/timing.json``: every experiment's ``timing.json``, the run's
-``provenance.json`` (commit, command line, machine, load average per invocation) and the
-protocol label. Prints the README's verdict table (markdown), made from claims.csv, which
+``provenance.json`` (commit, command line, machine, load average per invocation), the
+protocol label and ``finished``: per rendered experiment, the frames its ``metrics.csv`` holds
+for every method (a run stopped part-way is tabled from these, so the count says how far it got). Prints the README's verdict table (markdown), made from claims.csv, which
 ``tests/experiments/test_paper_run_docs.py`` checks against the committed claims.csv.
 """
 
@@ -27,11 +29,25 @@ def verdict_table(claims: Path) -> str:
     return "\n".join(lines)
 
 
+def finished(run: Path) -> dict[str, dict]:
+    """Per experiment with a ``metrics.csv``: its rows, methods and the frames every method has."""
+    out = {}
+    for metrics in sorted(run.glob("*/metrics.csv")):
+        with open(metrics, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+        frames: dict[str, set[str]] = {}
+        for r in rows:
+            frames.setdefault(r["method"], set()).add(r["frame"])
+        common = set.intersection(*frames.values()) if frames else set()
+        out[metrics.parent.name] = {"rows": len(rows), "methods": len(frames), "frames_of_every_method": len(common)}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path)
     ap.add_argument("--dest", type=Path, default=Path(__file__).resolve().parent)
-    ap.add_argument("--protocol", default="reduced: envstrata paper --quick")
+    ap.add_argument("--protocol", default="full: envstrata paper")
     args = ap.parse_args()
     (args.dest / "tables").mkdir(parents=True, exist_ok=True)
     for table in sorted((args.run / "tables").glob("*.csv")):
@@ -44,6 +60,7 @@ def main() -> None:
     timing = {
         "protocol": args.protocol,
         "provenance": json.loads((args.run / "provenance.json").read_text(encoding="utf-8")),
+        "finished": finished(args.run),
         "experiments": {
             p.parent.name: json.loads(p.read_text(encoding="utf-8")) for p in sorted(args.run.glob("*/timing.json"))
         },
