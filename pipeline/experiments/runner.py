@@ -38,13 +38,14 @@ from pipeline.core.hdr_io import save
 from pipeline.core.lights import read_npz, write_npz
 from pipeline.samplers import get as get_sampler
 
-from .executor import Executor, Handle, InProcess, Timings
+from .executor import Executor, Handle, InProcess
 from .fingerprint import FrameRecords, run_inputs
 from .progress import NoBar, inner_bars, progress_bar
 from .result_folder import ResultFolder, ensure_parent
 from .spec import Frame, RunSettings, unit_label
 from .target_error import check_target_run
 from .temporal import FrameHistory
+from .timings import Timings
 from .units import FrameResult, TemporalResult, UnitSpec, compute_unit, sample_temporal
 
 log = logging.getLogger("envstrata")
