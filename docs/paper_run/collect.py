@@ -1,6 +1,6 @@
 """Copy an ``envstrata paper`` folder's checkable outputs into docs/paper_run/.
 
-    python docs/paper_run/collect.py RUN_DIR [--dest docs/paper_run] [--protocol "full"]
+    python docs/paper_run/collect.py RUN_DIR [--dest docs/paper_run] [--protocol "full: envstrata paper"]
     python docs/paper_run/collect.py QUICK_RUN_DIR --dest docs/paper_run/quick --protocol "reduced: --quick"
 
 Copies ``RUN_DIR/tables/*.csv`` to ``DEST/tables/``, ``tables/claims.csv`` to ``DEST/claims.csv``,
@@ -8,7 +8,8 @@ Copies ``RUN_DIR/tables/*.csv`` to ``DEST/tables/``, ``tables/claims.csv`` to ``
 ``DEST/timing_maps/``, and writes ``DEST/timing.json``: every experiment's ``timing.json``, the run's
 ``provenance.json`` (commit, command line, machine, load average per invocation), the
 protocol label and ``finished``: per rendered experiment, the frames its ``metrics.csv`` holds
-for every method (a run stopped part-way is tabled from these, so the count says how far it got). Prints the README's verdict table (markdown), made from claims.csv, which
+for every method (a run stopped part-way is tabled from these, so the count says how far it
+got). Prints the README's verdict table (markdown), made from claims.csv, which
 ``tests/experiments/test_paper_run_docs.py`` checks against the committed claims.csv.
 """
 
